@@ -1,0 +1,1 @@
+"""DAQ backends: NI-DAQmx, simulated rig, replay. Never imports Qt."""

@@ -1,0 +1,1 @@
+"""Damper models, signal conditioning, fitting and diagnosis. Never imports Qt."""

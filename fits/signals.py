@@ -1,0 +1,128 @@
+"""Signal conditioning: derivatives without phase lag, and current levels from a noisy channel."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import median_filter
+from scipy.signal import savgol_filter
+
+
+def sample_interval(time_s: np.ndarray) -> float:
+    """The median sample interval; raises if the record is not (nearly) uniformly sampled."""
+    dt = np.diff(np.asarray(time_s, dtype=float))
+    if dt.size == 0 or np.any(dt <= 0):
+        raise ValueError("time must be strictly increasing with at least 2 samples")
+    dt_s = float(np.median(dt))
+    if np.max(np.abs(dt - dt_s)) > 0.01 * dt_s + 1e-9:
+        raise ValueError("record is not uniformly sampled; resample it first")
+    return dt_s
+
+
+def _window_samples(window_s: float, dt_s: float, polyorder: int, n: int) -> int:
+    w = max(polyorder + 2, int(round(window_s / dt_s)))
+    w += (w + 1) % 2          # odd
+    return min(w, n - 1 if n % 2 == 0 else n)
+
+
+def derivative(time_s: np.ndarray, signal: np.ndarray, order: int = 1, window_s: float = 0.02,
+               polyorder: int = 3) -> np.ndarray:
+    """d^order signal / dt^order by a centred Savitzky–Golay filter (zero phase lag).
+
+    `window_s` sets the smoothing span; 20 ms suits strokes up to about 10 Hz. Use a longer
+    window for the second derivative of noisy data.
+    """
+    dt_s = sample_interval(time_s)
+    y = np.asarray(signal, dtype=float)
+    w = _window_samples(window_s, dt_s, max(polyorder, order), len(y))
+    if w <= max(polyorder, order):
+        return np.gradient(y, dt_s, edge_order=2) if order == 1 else np.gradient(
+            np.gradient(y, dt_s, edge_order=2), dt_s, edge_order=2)
+    return savgol_filter(y, w, max(polyorder, order), deriv=order, delta=dt_s, mode="interp")
+
+
+def velocity_and_acceleration(time_s, displacement_m, window_s: float = 0.02):
+    """Velocity and acceleration from LVDT displacement, both without phase lag."""
+    v = derivative(time_s, displacement_m, 1, window_s)
+    a = derivative(time_s, displacement_m, 2, 2.0 * window_s)
+    return v, a
+
+
+@dataclass(frozen=True)
+class Level:
+    start: int            # first sample index
+    stop: int             # one past the last sample
+    current_A: float      # median current over the level
+
+    @property
+    def length(self) -> int:
+        return self.stop - self.start
+
+
+def noise_sigma(signal: np.ndarray) -> float:
+    """Robust white-noise sigma from the first differences (MAD), insensitive to steps."""
+    d = np.diff(np.asarray(signal, dtype=float))
+    if d.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+
+
+def detect_levels(current_A: np.ndarray, *, min_step_A: float = 0.05, min_samples: int = 50,
+                  smooth_samples: int = 25) -> list[Level]:
+    """Split a noisy current record into constant levels.
+
+    A level changes where the median-filtered current moves by more than the step threshold
+    (the larger of `min_step_A` and 8 noise sigmas) from the level's running median; levels
+    shorter than `min_samples` merge into a neighbour, and neighbours closer than the threshold
+    merge. So ±0.01 A of noise never splits a level, while 0.25 A steps always do.
+    """
+    i = np.asarray(current_A, dtype=float)
+    n = len(i)
+    if n == 0:
+        return []
+    threshold = max(min_step_A, 8.0 * noise_sigma(i))
+    smooth = median_filter(i, size=max(1, min(smooth_samples, n)), mode="nearest")
+    edges = [0]
+    anchor = smooth[0]
+    for k in range(1, n):
+        if abs(smooth[k] - anchor) > threshold:
+            edges.append(k)
+            anchor = smooth[k]
+    edges.append(n)
+    levels = [Level(a, b, float(np.median(i[a:b]))) for a, b in zip(edges[:-1], edges[1:])]
+    return _merge_levels(i, levels, threshold, min_samples)
+
+
+def _merge_levels(i: np.ndarray, levels: list[Level], threshold: float,
+                  min_samples: int) -> list[Level]:
+    changed = True
+    while changed and len(levels) > 1:
+        changed = False
+        for k, lev in enumerate(levels):
+            short = lev.length < min_samples
+            nxt = levels[k + 1] if k + 1 < len(levels) else None
+            close = nxt is not None and abs(nxt.current_A - lev.current_A) <= threshold
+            if short or close:
+                if nxt is None:
+                    j = k - 1
+                elif k == 0 or close:
+                    j = k + 1
+                else:
+                    prev = levels[k - 1]
+                    j = k - 1 if abs(prev.current_A - lev.current_A) < abs(
+                        nxt.current_A - lev.current_A) else k + 1
+                a, b = min(lev.start, levels[j].start), max(lev.stop, levels[j].stop)
+                merged = Level(a, b, float(np.median(i[a:b])))
+                lo, hi = min(k, j), max(k, j)
+                levels = levels[:lo] + [merged] + levels[hi + 1:]
+                changed = True
+                break
+    return levels
+
+
+def segment_index(levels: list[Level], n: int) -> np.ndarray:
+    """Per-sample segment number (0, 1, ...) from detected levels."""
+    seg = np.empty(n, dtype=np.int32)
+    for k, lev in enumerate(levels):
+        seg[lev.start:lev.stop] = k
+    return seg

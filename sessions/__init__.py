@@ -1,0 +1,1 @@
+"""Session storage (Parquet + metadata), crash recovery and import. Never imports Qt."""
