@@ -183,7 +183,15 @@ def spencer_1997() -> SpencerParams:
                          source="Spencer et al. 1997, J. Eng. Mech. 123:230")
 
 
-PRESETS = {"paper-table2": paper_table2, "spencer1997": spencer_1997}
+def sim_rig_damper() -> SpencerParams:
+    """The simulated rig's damper: Spencer 1997's prototype driven in amperes (1 A ≈ 2 V)
+    through a coil whose field lags by η = 100 1/s. Used for demos and tests, never fitted to."""
+    s = spencer_1997()
+    return replace(s, alpha_b=2.0 * s.alpha_b, c0b=2.0 * s.c0b, c1b=2.0 * s.c1b, eta=100.0,
+                   command_unit="A", source="workbench simulated rig (Spencer 1997, 1 A ≈ 2 V)")
+
+
+PRESETS = {"paper-table2": paper_table2, "spencer1997": spencer_1997, "sim-rig": sim_rig_damper}
 
 
 def preset(name: str) -> SpencerParams:

@@ -1,0 +1,21 @@
+"""Shared fixtures. Real measurements live outside the project, in ../shared/data."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = PROJECT_ROOT.parent / "shared" / "data"
+QUIROZ_DIR = SHARED_DATA / "quiroz-utfsm-sinusoidal"
+
+
+@pytest.fixture(scope="session")
+def quiroz_dir() -> Path:
+    """The real Quiroz/UTFSM sinusoidal measurements; skips when they are not beside the project."""
+    if not QUIROZ_DIR.is_dir() or not any(QUIROZ_DIR.glob("*.txt")):
+        pytest.skip(f"real data not found at {QUIROZ_DIR} (it lives in ../shared/data, outside the project)")
+    return QUIROZ_DIR
