@@ -1,1 +1,13 @@
-"""Session storage (Parquet + metadata), crash recovery and import. Never imports Qt."""
+"""Session storage (Parquet + metadata), crash recovery and import. Never imports Qt.
+
+Public API:
+    open_session(path) -> Session         .samples (validated DataFrame), .metadata, .path, .session_id
+    write_session(path, samples, metadata) -> Session   atomic (temp dir + rename)
+    list_sessions(root) -> [Session]
+    sessions.importers.import_files(paths, out, columns=..., current_A=..., current_from_name=...)
+    sessions.live.LiveWriter / recover_session   crash-safe writing while acquiring
+"""
+from sessions.store import (Session, SessionError, list_sessions, open_session,  # noqa: F401
+                            write_session)
+
+__all__ = ["Session", "SessionError", "list_sessions", "open_session", "write_session"]
