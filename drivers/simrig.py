@@ -1,0 +1,240 @@
+"""The simulated rig: shaker kinematics + damper physics + measuring chain, sample by sample.
+
+`SimRigEngine` is the one implementation of the physics. It produces the record block by
+block (any block sizes give the same numbers), and takes commands (coil current, shaker
+motion) at sample-exact times. Two front ends use it:
+
+* `simulate_session(protocol, ...)` — the fast path: runs a whole protocol as fast as the
+  damper integrator allows and returns (samples, metadata) in the session format;
+* `drivers.simbackend.SimBackend` — the streaming `Backend` for acquisition (real time or as
+  fast as possible), driven by `workbench.acquire`.
+
+Damper: `fits.spencer.sim_rig_damper()` unless given (current-dependent, field lag η). Effects of
+the diagnosis catalogue are switched on by name, `{"thermal_fade": {...}}`; `channel_skew` is a
+property of the measuring chain (force channel delayed by `tau_s`), handled here; the others go
+to the composite damper model `fits.model.DamperModel` when it is available.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+from drivers.shaker import SliderCrank
+from drivers.signal_chain import NoiseSource, SignalChain
+from fits import spencer
+
+SKEW_EFFECT = "channel_skew"
+SKEW_PARAM_NAMES = ("tau_s", "delay_s", "skew_s")
+MEASURED = ("displacement_m", "velocity_m_s", "force_N", "current_A")
+
+
+def _split_effects(effects: Mapping[str, Mapping[str, float]] | None):
+    """(force delay from channel_skew, the damper effects proper)."""
+    effects = {k: dict(v or {}) for k, v in (effects or {}).items()}
+    tau = 0.0
+    if SKEW_EFFECT in effects:
+        params = effects.pop(SKEW_EFFECT)
+        found = [params[k] for k in SKEW_PARAM_NAMES if k in params]
+        if len(found) != 1 or len(params) != 1:
+            raise ValueError(f"{SKEW_EFFECT} takes one parameter, tau_s (force delay in s)")
+        tau = float(found[0])
+    return tau, effects
+
+
+class DamperPhysics:
+    """Damper force with its internal state carried from block to block.
+
+    Spencer only (fits.spencer.simulate), or the composite model with effects when
+    `fits.model.DamperModel` exists; both integrate on whatever time grid they are given.
+    """
+
+    def __init__(self, damper: spencer.SpencerParams, effects: Mapping[str, Mapping] | None):
+        self.damper = damper
+        self.effects = dict(effects or {})
+        self.model = None
+        if self.effects:
+            try:
+                from fits.model import DamperModel  # built by the diagnosis work (issue 4)
+            except ImportError:
+                raise ValueError("damper effects need fits.model.DamperModel, which is not "
+                                 f"available yet; only {SKEW_EFFECT} works without it") from None
+            self.model = DamperModel(damper, self.effects)
+        self.state: Any = "rest"
+        self.field: float | None = None
+
+    def step(self, t: np.ndarray, x: np.ndarray, v: np.ndarray, cmd: np.ndarray) -> np.ndarray:
+        """Force at t[1:], given the state at t[0] (t[0] is the previous block's last sample)."""
+        if self.model is not None:
+            res = self.model.simulate(t, x, v, cmd, state0=self.state, field0=self.field)
+            self.state = getattr(res, "final_state_full", None) or res.final_state[:2]
+            self.field = float(res.field[-1]) if hasattr(res, "field") else None
+            return np.asarray(res.force_N)[1:]
+        res = spencer.simulate(t, x, v, cmd, self.damper, state0=self.state, field0=self.field)
+        y, z, u = res.final_state
+        self.state, self.field = (y, z), u
+        return res.force_N[1:]
+
+
+@dataclass
+class SimRigEngine:
+    """The whole simulated rig. Time is the sample count over the rate (hardware timing)."""
+
+    sample_rate_Hz: float = 1000.0
+    damper: spencer.SpencerParams | None = None
+    effects: Mapping[str, Mapping[str, float]] | None = None
+    seed: int = 0
+    signal_chain: SignalChain | None = None
+    shaker: SliderCrank = field(default_factory=SliderCrank)
+
+    def __post_init__(self):
+        self.damper = self.damper or spencer.sim_rig_damper()
+        tau, damper_effects = _split_effects(self.effects)
+        chain = self.signal_chain or SignalChain()
+        if tau:
+            chain = chain.with_delay(tau)
+        self.signal_chain = chain
+        self.physics = DamperPhysics(self.damper, damper_effects)
+        self.noise = NoiseSource(self.seed, MEASURED)
+        self.n_done = 0
+        self._cmd_t = [-math.inf]
+        self._cmd_A = [0.0]
+        dt = 1.0 / self.sample_rate_Hz
+        t_prev = np.array([-dt - chain.force_delay_s])
+        x, v, _ = self.shaker.motion(t_prev)
+        self._carry = (t_prev[0], x[0], v[0], 0.0)
+
+    # --- commands, applied from the next sample on -----------------------------------------
+    @property
+    def now_s(self) -> float:
+        """Time of the next sample to be produced."""
+        return self.n_done / self.sample_rate_Hz
+
+    def set_current(self, current_A: float) -> None:
+        self._cmd_t.append(self.now_s)
+        self._cmd_A.append(float(current_A))
+
+    def set_motion(self, frequency_Hz: float, amplitude_m: float, ramp_s: float) -> None:
+        self.shaker.command(self.now_s, frequency_Hz, amplitude_m, ramp_s)
+
+    def stop_motion(self, ramp_s: float = 0.1) -> None:
+        self.shaker.stop(self.now_s, ramp_s)
+
+    def command_at(self, t: np.ndarray) -> np.ndarray:
+        idx = np.searchsorted(np.asarray(self._cmd_t), t, side="right") - 1
+        return np.asarray(self._cmd_A)[np.clip(idx, 0, None)]
+
+    # --- the record ---------------------------------------------------------------------------
+    def read(self, n: int) -> dict[str, np.ndarray]:
+        """The next n samples: measured channels plus `command_A`, `end_stop` and the truth
+        (`true_*`, for tests and the safety model; the session keeps only measured channels)."""
+        rate = self.sample_rate_Hz
+        t = (self.n_done + np.arange(n)) / rate
+        tau = self.signal_chain.force_delay_s
+        x, v, hit = self.shaker.motion(t)
+        if tau:
+            tp = t - tau
+            xp, vp, _ = self.shaker.motion(tp)
+        else:
+            tp, xp, vp = t, x, v
+        cmd_p = self.command_at(tp)
+        t0, x0, v0, c0 = self._carry
+        force = self.physics.step(np.concatenate(([t0], tp)), np.concatenate(([x0], xp)),
+                                  np.concatenate(([v0], vp)), np.concatenate(([c0], cmd_p)))
+        self._carry = (tp[-1], xp[-1], vp[-1], cmd_p[-1])
+        cmd = self.command_at(t) if tau else cmd_p
+        chans = self.signal_chain.channels
+        true = {"displacement_m": x, "velocity_m_s": v, "force_N": force, "current_A": cmd}
+        out = {"time_s": t, "command_A": cmd.copy(), "end_stop": hit}
+        for name in MEASURED:
+            out[name] = chans[name].convert(true[name], self.noise.draw(name, n))
+            out[f"true_{name}"] = true[name]
+        self.n_done += n
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        return {"damper": self.damper.to_dict(), "effects": {k: dict(v) for k, v in
+                                                              (self.effects or {}).items()},
+                "seed": int(self.seed), "signal_chain": self.signal_chain.to_dict(),
+                "shaker": {"rod_length_m": self.shaker.rod_length_m,
+                           "end_stop_m": self.shaker.end_stop_m}}
+
+
+def step_ramp_s(protocol, k: int) -> float:
+    """Shaker ramp at the start of step k: from rest over `ramp_s` for the first step, then
+    within the step's settle time. Shared by the fast path and the acquisition loop."""
+    step = protocol.steps[k]
+    if k == 0:
+        return float(protocol.ramp_s)
+    return float(min(protocol.ramp_s, step.settle_s))
+
+
+def sim_channels(chain: SignalChain) -> dict[str, dict[str, Any]]:
+    """Channel descriptions (with calibration) of the simulated rig, for session metadata."""
+    units = {"displacement_m": "m", "velocity_m_s": "m/s", "force_N": "N", "current_A": "A"}
+    sensors = {"displacement_m": "simulated LVDT", "velocity_m_s": "simulated crank encoder",
+               "force_N": "simulated load cell", "current_A": "simulated coil current monitor"}
+    out = {}
+    for name, ch in chain.channels.items():
+        out[name] = {"sensor": sensors.get(name, name), "units": units.get(name, ""),
+                     "sensitivity": 1.0, "offset": ch.offset, "range": [ch.range_min, ch.range_max],
+                     "bits": ch.bits, "noise_sigma": ch.noise_sigma, "calibration_date": None}
+    out["force_N"]["delay_s"] = chain.force_delay_s
+    return out
+
+
+def segment_record(protocol, k: int, times: tuple[float, float, float], n_samples: int,
+                   dt_s: float) -> dict[str, Any]:
+    """Segment metadata of protocol step k (settle interval flagged)."""
+    step = protocol.steps[k]
+    start, record_start, stop = times
+    return {"segment": k, "current_A": step.current_A, "frequency_Hz": step.frequency_Hz,
+            "amplitude_m": step.amplitude_m, "record_s": step.record_s, "settle_s": step.settle_s,
+            "start_s": start, "stop_s": stop - dt_s, "settle_start_s": start,
+            "settle_stop_s": record_start, "record_start_s": record_start,
+            "n_samples": n_samples}
+
+
+def simulate_session(protocol, *, effects: Mapping[str, Mapping[str, float]] | None = None,
+                     seed: int = 0, damper: spencer.SpencerParams | None = None,
+                     signal_chain: SignalChain | None = None,
+                     block_samples: int | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Run a protocol on the simulated rig as fast as possible.
+
+    Returns the sample table (sessions/schema.py columns plus `command_A`) and the session
+    metadata (protocol, channels, segments with settle intervals, events). The injected truth
+    (damper, effects, seed) is under metadata["simulation"]; a diagnosis must not read it.
+    """
+    engine = SimRigEngine(sample_rate_Hz=protocol.sample_rate_Hz, damper=damper,
+                          effects=effects, seed=seed, signal_chain=signal_chain)
+    dt = 1.0 / protocol.sample_rate_Hz
+    parts, segments, events = [], [], []
+    for k, (step, times) in enumerate(zip(protocol.steps, protocol.step_times())):
+        n = int(round((times[2] - times[0]) * protocol.sample_rate_Hz))
+        engine.set_current(step.current_A)
+        engine.set_motion(step.frequency_Hz, step.amplitude_m, step_ramp_s(protocol, k))
+        events.append({"time_s": times[0], "kind": "current_step",
+                       "message": f"step {k + 1}: {step.current_A:g} A, {step.frequency_Hz:g} Hz, "
+                                  f"{step.amplitude_m * 1e3:g} mm"})
+        chunk = n if not block_samples else block_samples
+        done = 0
+        while done < n:
+            m = min(chunk, n - done)
+            block = engine.read(m)
+            block["segment"] = np.full(m, k, dtype=np.int32)
+            parts.append(block)
+            done += m
+        segments.append(segment_record(protocol, k, times, n, dt))
+    cols = ("time_s", "displacement_m", "velocity_m_s", "force_N", "current_A", "segment",
+            "command_A")
+    samples = pd.DataFrame({c: np.concatenate([p[c] for p in parts]) for c in cols})
+    samples["segment"] = samples["segment"].astype("int32")
+    metadata = {
+        "source": "sim", "protocol": protocol.to_dict(), "sample_rate_Hz": protocol.sample_rate_Hz,
+        "channels": sim_channels(engine.signal_chain), "segments": segments, "events": events,
+        "simulation": engine.describe(), "status": "complete",
+    }
+    return samples, metadata
