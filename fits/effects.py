@@ -1,0 +1,323 @@
+"""Catalogue of physical effects the Spencer model leaves out (REFERENCE §6).
+
+Each effect is a small class with its parameters (bounds, units), a sentence a technician
+understands, the signature it leaves in the residual, and exactly one hook, chosen by its kind:
+
+    "input"      transform(p, sig, state) -> (sig, state)    changes what the damper sees
+                 (its stroke, velocity or field command) before the Spencer model runs;
+    "parameter"  heat_scaling(p) -> HeatScaling               scales Spencer parameters by the
+                 heat the model itself has dissipated (evaluated inside the compiled loop);
+    "force"      force(p, sig) -> array                       an additive force beside Spencer's;
+    "output"     apply(p, force, sig, state) -> (force, state) changes the force as recorded.
+
+lmfit composes outputs only (op(left, right)); effects that act on the model's insides are the
+"input" and "parameter" kinds, and `fits.model.DamperModel` runs them in this order:
+inputs → Spencer (with parameter scaling) → + forces → outputs. Every effect is neutral when
+its `magnitude` parameter is zero, so the base model is the augmented one at zero magnitude.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
+
+import numpy as np
+from numba import njit
+
+from fits.spencer_kernel import first_order_lag
+
+
+@dataclass(frozen=True)
+class EffectParam:
+    """One parameter of an effect: default, fitting bounds, unit; `log` = fit on a log scale."""
+
+    name: str
+    default: float
+    lower: float
+    upper: float
+    unit: str
+    log: bool = False
+
+
+@dataclass
+class Signals:
+    """What the damper sees over one record (or chunk). Input effects return modified copies."""
+
+    time_s: np.ndarray
+    displacement_m: np.ndarray
+    velocity_m_s: np.ndarray
+    current_A: np.ndarray
+    acceleration_m_s2: np.ndarray | None = None
+
+    def with_(self, **kw) -> "Signals":
+        return replace(self, **kw)
+
+
+@dataclass(frozen=True)
+class HeatScaling:
+    """Spencer columns multiplied by exp(−per_joule·Q), Q the heat stored in the damper (J).
+
+    Q integrates the Spencer force times velocity and leaks with `cooling_time_s`."""
+
+    columns: tuple[str, ...]
+    per_joule: float
+    cooling_time_s: float
+
+
+class Effect:
+    """Base class. Subclasses set the class attributes and implement their kind's hook."""
+
+    name: ClassVar[str]
+    kind: ClassVar[str]                 # "force" | "input" | "parameter" | "output"
+    explanation: ClassVar[str]
+    signature: ClassVar[str]
+    params: ClassVar[tuple[EffectParam, ...]]
+    magnitude: ClassVar[str]            # the parameter whose zero makes the effect neutral
+    fitted: ClassVar[tuple[str, ...]]   # parameters a fit frees; the others stay at their value
+    order: ClassVar[int] = 0            # order among effects of the same kind
+
+    def param(self, name: str) -> EffectParam:
+        for p in self.params:
+            if p.name == name:
+                return p
+        raise KeyError(f"effect {self.name!r} has no parameter {name!r}; "
+                       f"it has {', '.join(q.name for q in self.params)}")
+
+    def resolve(self, values: dict[str, float] | None) -> dict[str, float]:
+        """Full parameter dict: given values over defaults; unknown names fail with a message."""
+        values = dict(values or {})
+        known = {p.name for p in self.params}
+        extra = set(values) - known
+        if extra:
+            raise KeyError(f"effect {self.name!r} has no parameter(s) {', '.join(sorted(extra))}; "
+                           f"it has {', '.join(sorted(known))}")
+        return {p.name: float(values.get(p.name, p.default)) for p in self.params}
+
+    def is_neutral(self, p: dict[str, float]) -> bool:
+        return p[self.magnitude] == 0.0
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "kind": self.kind, "explanation": self.explanation,
+                "signature": self.signature, "magnitude": self.magnitude,
+                "params": [p.__dict__ for p in self.params]}
+
+
+# ---------------------------------------------------------------------------------- force kind
+
+
+class FluidInertia(Effect):
+    name = "fluid_inertia"
+    kind = "force"
+    explanation = ("The oil pushed through the piston has mass and must be accelerated, so the "
+                   "damper pushes back in proportion to the stroke's acceleration, more at high "
+                   "frequency.")
+    signature = ("residual in phase with acceleration (proportional to it), growing with the "
+                 "square of the frequency, the same at every current")
+    params = (EffectParam("mass_kg", 0.0, 0.0, 500.0, "kg"),)
+    magnitude = "mass_kg"
+    fitted = ("mass_kg",)
+
+    def force(self, p, sig: Signals) -> np.ndarray:
+        if sig.acceleration_m_s2 is None:
+            raise ValueError("fluid_inertia needs the acceleration")
+        return p["mass_kg"] * sig.acceleration_m_s2
+
+
+class CoulombFriction(Effect):
+    name = "coulomb_friction"
+    kind = "force"
+    explanation = ("The seals rub on the rod with a nearly constant force that flips direction "
+                   "whenever the stroke reverses, whatever the coil current.")
+    signature = ("a step of the residual at zero velocity, the same height at every current and "
+                 "frequency (residual vs velocity looks like a sign function)")
+    params = (EffectParam("force_N", 0.0, 0.0, 2000.0, "N"),
+              EffectParam("smoothing_m_s", 0.002, 1e-4, 0.05, "m/s", log=True))
+    magnitude = "force_N"
+    fitted = ("force_N",)
+
+    def force(self, p, sig: Signals) -> np.ndarray:
+        return p["force_N"] * np.tanh(sig.velocity_m_s / p["smoothing_m_s"])
+
+
+class GasSpring(Effect):
+    name = "gas_spring"
+    kind = "force"
+    explanation = ("The gas accumulator that makes room for the rod is compressed as the rod "
+                   "goes in, so it pushes back harder and harder the further the damper is "
+                   "compressed (a spring that stiffens, not a straight line).")
+    signature = ("residual a curved function of displacement only: the same at every frequency "
+                 "and current, not symmetric about mid-stroke")
+    # F = k·L/κ·[(1 − x/L)^(−κ) − 1]: polytropic gas of equivalent column length L; its slope at
+    # x = 0 is k. The linear part trades with Spencer's k1; the curvature is what betrays it.
+    POLYTROPIC_INDEX = 1.3
+    params = (EffectParam("stiffness_N_m", 0.0, 0.0, 2.0e6, "N/m"),
+              EffectParam("gas_length_m", 0.03, 0.012, 1.0, "m", log=True))
+    magnitude = "stiffness_N_m"
+    fitted = ("stiffness_N_m", "gas_length_m")
+
+    def force(self, p, sig: Signals) -> np.ndarray:
+        kappa = self.POLYTROPIC_INDEX
+        length = p["gas_length_m"]
+        # positive displacement compresses the gas; keep the column from collapsing
+        ratio = np.maximum(1.0 - sig.displacement_m / length, 0.05)
+        return p["stiffness_N_m"] * length / kappa * (ratio ** (-kappa) - 1.0)
+
+
+# ---------------------------------------------------------------------------------- input kind
+
+
+@njit(cache=True)
+def _play(x, v, half_gap, start):
+    """Backlash (play operator): the piston follows the rod only at either end of the gap."""
+    n = x.shape[0]
+    xd = np.empty(n)
+    vd = np.empty(n)
+    d = start
+    for i in range(n):
+        lo = x[i] - half_gap
+        hi = x[i] + half_gap
+        if d < lo:
+            d = lo
+        elif d > hi:
+            d = hi
+        xd[i] = d
+        if (d <= lo and v[i] > 0.0) or (d >= hi and v[i] < 0.0):
+            vd[i] = v[i]
+        else:
+            vd[i] = 0.0
+    return xd, vd, d
+
+
+class FreePlay(Effect):
+    name = "free_play"
+    kind = "input"
+    explanation = ("A loose mount or worn bush lets the rig move a little before the damper "
+                   "starts to stroke, so after every reversal the force stays flat for a moment.")
+    signature = ("flat force for a short stretch after each reversal; the residual sits at the "
+                 "loop's ends and is relatively strongest at small stroke amplitude")
+    params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),)
+    magnitude = "gap_m"
+    fitted = ("gap_m",)
+
+    def transform(self, p, sig: Signals, state):
+        x = np.ascontiguousarray(sig.displacement_m, dtype=np.float64)
+        v = np.ascontiguousarray(sig.velocity_m_s, dtype=np.float64)
+        start = float(x[0]) if state is None else float(state)
+        xd, vd, last = _play(x, v, 0.5 * p["gap_m"], start)
+        return sig.with_(displacement_m=xd, velocity_m_s=vd), last
+
+
+class CurrentLag(Effect):
+    name = "current_lag"
+    kind = "input"
+    explanation = ("The coil's inductance and eddy currents in the steel make the magnetic field "
+                   "build up and decay more slowly than the current command, so the force "
+                   "catches up late after each current step.")
+    signature = ("transients in the residual just after current steps, decaying within tens of "
+                 "milliseconds; nothing in constant-current segments")
+    # An extra first-order lag of the command, in series with Spencer's own η filter.
+    params = (EffectParam("tau_s", 0.0, 0.0, 0.3, "s"),)
+    magnitude = "tau_s"
+    fitted = ("tau_s",)
+
+    def transform(self, p, sig: Signals, state):
+        tau = p["tau_s"]
+        t = np.ascontiguousarray(sig.time_s, dtype=np.float64)
+        c = np.ascontiguousarray(sig.current_A, dtype=np.float64)
+        if tau <= 0.0:
+            return sig, None if state is None else (float(t[-1]), float(c[-1]), float(c[-1]))
+        if state is None:
+            out = first_order_lag(t, c, 1.0 / tau, float(c[0]))
+        else:   # prepend the last sample of the previous chunk: the same steps as one record
+            t_prev, c_prev, u_prev = state
+            out = first_order_lag(np.concatenate(([t_prev], t)), np.concatenate(([c_prev], c)),
+                                  1.0 / tau, u_prev)[1:]
+        return sig.with_(current_A=out), (float(t[-1]), float(c[-1]), float(out[-1]))
+
+
+# ------------------------------------------------------------------------------ parameter kind
+
+
+class ThermalFade(Effect):
+    name = "thermal_fade"
+    kind = "parameter"
+    explanation = ("The work the damper does turns into heat; the warmer oil is thinner, so the "
+                   "viscous part of the force slowly falls over a long run.")
+    signature = ("a slow downward trend of the force over the session (per-cycle residual "
+                 "drifts with the dissipated energy), largest where the velocity is highest")
+    params = (EffectParam("fade_per_kJ", 0.0, 0.0, 0.2, "1/kJ"),
+              EffectParam("cooling_time_s", 1800.0, 30.0, 1.0e5, "s", log=True))
+    magnitude = "fade_per_kJ"
+    fitted = ("fade_per_kJ",)
+
+    def heat_scaling(self, p) -> HeatScaling:
+        return HeatScaling(columns=("c0", "c1"), per_joule=p["fade_per_kJ"] / 1000.0,
+                           cooling_time_s=p["cooling_time_s"])
+
+
+# --------------------------------------------------------------------------------- output kind
+
+
+class AsymmetricDamping(Effect):
+    name = "asymmetric_damping"
+    kind = "output"
+    order = 0
+    explanation = ("The valves let oil through more easily one way than the other, so the damper "
+                   "is stronger in rebound than in compression (or the reverse).")
+    signature = ("residual even in velocity: the same sign on both strokes, growing with the "
+                 "force; shifts the loop up or down on one side only")
+    # F → F·(1 + r·sign F): rebound/compression ratio (1 + r)/(1 − r).
+    params = (EffectParam("asymmetry", 0.0, -0.5, 0.5, "1"),)
+    magnitude = "asymmetry"
+    fitted = ("asymmetry",)
+
+    def apply(self, p, force, sig: Signals, state):
+        return force + p["asymmetry"] * np.abs(force), state
+
+
+class ChannelSkew(Effect):
+    name = "channel_skew"
+    kind = "output"
+    order = 100          # last: it is the recording chain, not the damper
+    explanation = ("The force and displacement channels are not sampled at the same instant "
+                   "(different filters or modules), so the recorded force is shifted in time "
+                   "against the stroke.")
+    signature = ("residual ≈ −τ·dF/dt: large where the force changes fast (at reversals), "
+                 "growing with frequency, anti-symmetric about the loop")
+    # recorded force(t) = damper force(t − τ); τ > 0: force channel late (the physical case,
+    # exact in chunks); τ < 0 needs future samples and holds the chunk's last value.
+    MAX_DELAY_S = 0.02
+    params = (EffectParam("delay_s", 0.0, -MAX_DELAY_S, MAX_DELAY_S, "s"),)
+    magnitude = "delay_s"
+    fitted = ("delay_s",)
+
+    def apply(self, p, force, sig: Signals, state):
+        tau = p["delay_s"]
+        t = np.asarray(sig.time_s, dtype=np.float64)
+        if state is not None:
+            t_hist, f_hist = state
+            t_ext = np.concatenate((t_hist, t))
+            f_ext = np.concatenate((f_hist, force))
+        else:
+            t_ext, f_ext = t, force
+        out = force if tau == 0.0 else np.interp(t - tau, t_ext, f_ext)
+        # keep enough history for the largest delay the bounds allow
+        dt = float(t[-1] - t[0]) / max(len(t) - 1, 1) if len(t) > 1 else 1e-3
+        keep = int(math.ceil(self.MAX_DELAY_S / max(dt, 1e-9))) + 2
+        return out, (t_ext[-keep:].copy(), f_ext[-keep:].copy())
+
+
+EFFECT_CLASSES = (FluidInertia, CoulombFriction, GasSpring, AsymmetricDamping, FreePlay,
+                  CurrentLag, ThermalFade, ChannelSkew)
+
+#: The catalogue, by name. Instances are stateless: parameters and chunk state are passed in.
+EFFECTS: dict[str, Effect] = {cls.name: cls() for cls in EFFECT_CLASSES}
+
+KINDS = ("input", "parameter", "force", "output")
+
+
+def get_effect(name: str) -> Effect:
+    try:
+        return EFFECTS[name]
+    except KeyError:
+        raise KeyError(f"unknown effect {name!r}; the catalogue has {', '.join(EFFECTS)}") from None

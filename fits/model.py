@@ -1,0 +1,345 @@
+"""The composite damper model: Spencer plus any catalogue effects, simulated in chunks or whole.
+
+    model = DamperModel(sim_rig_damper(), {"fluid_inertia": {"mass_kg": 3.0}})
+    out, state = model.simulate(t, x, v, current)        # out.force_N, out.components
+    out2, state = model.simulate(t2, x2, v2, c2, state=state)   # the next block, seamless
+
+Order of composition (see fits.effects): input effects → Spencer (parameter effects scale its
+parameters by the heat it has dissipated) → + force effects → output effects. `components`
+holds each part's contribution, as lmfit's eval_components: "spencer" is the Spencer force on
+the raw inputs; an input or parameter effect's entry is the change it makes to that force
+(found by a second, reference run); a force effect's entry is its force; an output effect's
+entry is the change it makes. The components sum to `force_N`.
+
+Chunking: the state carries the kernel's integration state *including its adaptive step*,
+the heat, the filters' last samples and each effect's own state, and the next chunk starts
+by advancing from the previous chunk's last sample, so chunked and whole simulation take the
+same steps and agree to rounding. Exception: an acceleration derived here (when not given)
+is filtered per chunk, so pass `acceleration_m_s2` when streaming with fluid inertia.
+
+For fitting, every number of the model has a flat name (`flat_values()`), and
+`with_values({...})` returns a model with some of them changed: Spencer parameters by their
+field name (tables: `alpha_L2` for level 2), effect parameters as `<effect>__<param>`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Mapping
+
+import numpy as np
+from numba import njit
+
+from fits import spencer_kernel as _k
+from fits.effects import EFFECTS, KINDS, Effect, Signals, get_effect
+from fits.signals import derivative
+from fits.spencer import LEVEL_PARAM_NAMES, CurrentTable, SpencerLevel, SpencerParams
+
+SEP = "__"
+_SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)
+                                if f.name not in ("command_unit", "source"))
+
+
+# ------------------------------------------------------------------------------------- kernel
+
+
+@njit(cache=True)
+def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat, power,
+                  heat_mask, per_joule, cooling_time_s, has_prev, t_p, x_p, v_p, u_p):
+    """Spencer force with heat-scaled parameters; continues from the previous sample if given.
+
+    Heat Q follows dQ/dt = F·v − Q/τc with F the Spencer force (explicit in the power, which
+    moves slowly); parameters flagged in `heat_mask` are multiplied by exp(−per_joule·Q)."""
+    n = t.shape[0]
+    force = np.empty(n)
+    ys = np.empty(n)
+    zs = np.empty(n)
+    qs = np.empty(n)
+    p = np.empty(_k.N_PARAMS)
+    scaled = rows.copy()
+    fade = per_joule > 0.0
+    for i in range(n):
+        if i == 0:
+            if has_prev:
+                dt = t[0] - t_p
+                heat = heat * math.exp(-dt / cooling_time_s) + power * dt
+        else:
+            dt = t[i] - t[i - 1]
+            heat = heat * math.exp(-dt / cooling_time_s) + power * dt
+        if fade:
+            s = math.exp(-per_joule * heat)
+            for r in range(rows.shape[0]):
+                for c in range(_k.N_PARAMS):
+                    scaled[r, c] = rows[r, c] * s if heat_mask[c] else rows[r, c]
+        if i == 0:
+            if has_prev:
+                y, z, h = _k.advance(t_p, t[0], x_p, x[0], v_p, v[0], u_p, u[0], levels, scaled,
+                                     extrap, y, z, h, rtol, z_scale, p)
+        else:
+            y, z, h = _k.advance(t[i - 1], t[i], x[i - 1], x[i], v[i - 1], v[i], u[i - 1], u[i],
+                                 levels, scaled, extrap, y, z, h, rtol, z_scale, p)
+        _k.interpolate_into(u[i], levels, scaled, extrap, p)
+        _, _, f = _k.derivatives(x[i], v[i], y, z, p)
+        force[i] = f
+        ys[i] = y
+        zs[i] = z
+        qs[i] = heat
+        power = f * v[i]
+    return force, ys, zs, qs, y, z, h, heat, power
+
+
+@dataclass
+class _KernelState:
+    """Where the Spencer integration stopped: last sample's inputs and the integrator state."""
+
+    t: float
+    x: float
+    v: float
+    command: float
+    field: float
+    y: float
+    z: float
+    h: float
+    heat: float
+    power: float
+
+
+@dataclass
+class ModelState:
+    """Opaque carry-over between chunks (pass back as `state=`)."""
+
+    kernel: _KernelState
+    effects: dict[str, object] = field(default_factory=dict)
+    reference: "_KernelState | None" = None      # for components of input/parameter effects
+    components: bool = True
+
+
+@dataclass
+class ModelOutput:
+    force_N: np.ndarray
+    components: dict[str, np.ndarray]
+    y_m: np.ndarray                   # Spencer internal states (of the effect-modified run)
+    z_m: np.ndarray
+    field: np.ndarray                 # lagged field level seen by the Spencer parameters
+    heat_J: np.ndarray                # heat stored in the damper (thermal fade's driver)
+
+
+# --------------------------------------------------------------------------------- the model
+
+
+def _table_of(spencer) -> tuple[CurrentTable, float]:
+    if isinstance(spencer, SpencerParams):
+        return spencer.table(), float(spencer.eta)
+    if isinstance(spencer, SpencerLevel):
+        return CurrentTable(np.array([0.0]), spencer.as_row()[None, :]), math.inf
+    if isinstance(spencer, CurrentTable):
+        return spencer, math.inf
+    raise TypeError(f"spencer must be SpencerParams, SpencerLevel or CurrentTable, "
+                    f"not {type(spencer).__name__}")
+
+
+class DamperModel:
+    """Spencer model + effects. `effects` maps catalogue names to (partial) parameter dicts."""
+
+    def __init__(self, spencer: SpencerParams | SpencerLevel | CurrentTable,
+                 effects: Mapping[str, Mapping[str, float]] | None = None, *,
+                 eta: float | None = None, rtol: float = 1e-6):
+        self.spencer = spencer
+        self.effects: dict[str, dict[str, float]] = {}
+        for name, values in (effects or {}).items():
+            self.effects[name] = get_effect(name).resolve(values)
+        table, own_eta = _table_of(spencer)
+        self._table = table
+        self.eta = own_eta if eta is None else float(eta)
+        self.rtol = float(rtol)
+
+    def __repr__(self) -> str:
+        return f"DamperModel({type(self.spencer).__name__}, effects={self.effects})"
+
+    # -- parameters by flat name -------------------------------------------------------------
+
+    def spencer_values(self) -> dict[str, float]:
+        s = self.spencer
+        if isinstance(s, SpencerParams):
+            return {k: float(getattr(s, k)) for k in _SPENCER_PARAMS_NUMERIC}
+        if isinstance(s, SpencerLevel):
+            return s.to_dict()
+        out = {f"{name}_L{k}": float(s.rows[k, j]) for k in range(len(s.levels))
+               for j, name in enumerate(LEVEL_PARAM_NAMES)}
+        if math.isfinite(self.eta):
+            out["eta"] = self.eta
+        return out
+
+    def flat_values(self) -> dict[str, float]:
+        out = self.spencer_values()
+        for name, p in self.effects.items():
+            out.update({f"{name}{SEP}{k}": v for k, v in p.items()})
+        return out
+
+    def effect_params(self) -> dict[str, tuple[Effect, str]]:
+        """Flat name → (effect, parameter name), for the effects in this model."""
+        return {f"{n}{SEP}{p.name}": (EFFECTS[n], p.name) for n in self.effects
+                for p in EFFECTS[n].params}
+
+    def with_values(self, values: Mapping[str, float]) -> "DamperModel":
+        """A copy with some flat-named values changed; `<effect>__<param>` adds the effect."""
+        spencer_kw: dict[str, float] = {}
+        effects = {n: dict(p) for n, p in self.effects.items()}
+        eta = None if isinstance(self.spencer, SpencerParams) else (
+            self.eta if math.isfinite(self.eta) else None)
+        for key, val in values.items():
+            if SEP in key:
+                name, pname = key.split(SEP, 1)
+                effects.setdefault(name, {})[pname] = float(val)
+            elif key == "eta" and not isinstance(self.spencer, SpencerParams):
+                eta = float(val)
+            else:
+                spencer_kw[key] = float(val)
+        return DamperModel(self._spencer_with(spencer_kw), effects, eta=eta, rtol=self.rtol)
+
+    def _spencer_with(self, kw: dict[str, float]):
+        s = self.spencer
+        if not kw:
+            return s
+        known = set(self.spencer_values()) - {"eta"} if not isinstance(s, SpencerParams) else \
+            set(_SPENCER_PARAMS_NUMERIC)
+        unknown = set(kw) - known
+        if unknown:
+            raise KeyError(f"unknown model parameter(s) {', '.join(sorted(unknown))}")
+        if isinstance(s, (SpencerParams, SpencerLevel)):
+            return replace(s, **kw)
+        rows = s.rows.copy()
+        for key, val in kw.items():
+            name, lev = key.rsplit("_L", 1)
+            rows[int(lev), LEVEL_PARAM_NAMES.index(name)] = val
+        return CurrentTable(s.levels, rows, s.extrapolate)
+
+    def without(self, *names: str) -> "DamperModel":
+        return DamperModel(self.spencer, {n: p for n, p in self.effects.items() if n not in names},
+                           eta=None if isinstance(self.spencer, SpencerParams) else
+                           (self.eta if math.isfinite(self.eta) else None), rtol=self.rtol)
+
+    # -- simulation --------------------------------------------------------------------------
+
+    def _by_kind(self, kind: str) -> list[tuple[Effect, dict[str, float]]]:
+        items = [(EFFECTS[n], p) for n, p in self.effects.items() if EFFECTS[n].kind == kind]
+        return sorted(items, key=lambda e: (e[0].order, e[0].name))
+
+    def simulate(self, time_s, displacement_m, velocity_m_s, current_A, *,
+                 acceleration_m_s2=None, state: ModelState | None = None,
+                 components: bool = True) -> tuple[ModelOutput, ModelState]:
+        """Simulate one record or the next chunk of one. Returns (output, state for next chunk).
+
+        With no `state` the damper starts at rest (y = x(0), z = 0, no heat) with its field at
+        the first command. `components=False` skips the reference run (faster, for fitting)."""
+        t = np.ascontiguousarray(time_s, dtype=np.float64)
+        x = np.ascontiguousarray(displacement_m, dtype=np.float64)
+        v = np.ascontiguousarray(velocity_m_s, dtype=np.float64)
+        c = np.ascontiguousarray(np.broadcast_to(np.asarray(current_A, dtype=np.float64),
+                                                 t.shape))
+        if not (t.shape == x.shape == v.shape) or t.ndim != 1 or len(t) < 1:
+            raise ValueError("time, displacement and velocity must be 1-D arrays of equal length")
+        if state is None and len(t) < 2:
+            raise ValueError("a record needs at least 2 samples")
+        if np.any(np.diff(t) <= 0) or (state is not None and t[0] <= state.kernel.t):
+            raise ValueError("time must be strictly increasing (also across chunks)")
+        if state is not None and components and not state.components:
+            raise ValueError("components were off for the earlier chunks of this record")
+        acc = None if acceleration_m_s2 is None else np.ascontiguousarray(acceleration_m_s2,
+                                                                          dtype=np.float64)
+        needs_acc = any(n == "fluid_inertia" for n in self.effects)
+        if acc is None and needs_acc:
+            acc = derivative(t, v, order=1, window_s=0.03)
+        raw = Signals(t, x, v, c, acc)
+
+        effect_states = {} if state is None else dict(state.effects)
+        sig = raw
+        for eff, p in self._by_kind("input"):
+            sig, effect_states[eff.name] = eff.transform(p, sig, effect_states.get(eff.name))
+
+        scaling = [eff.heat_scaling(p) for eff, p in self._by_kind("parameter")]
+        f_sp, y, z, u, heat, kstate = self._run_spencer(
+            sig, scaling, None if state is None else state.kernel)
+
+        comps: dict[str, np.ndarray] = {}
+        ref_state = None
+        modifies_insides = bool(self._by_kind("input") or scaling)
+        if components and modifies_insides:
+            f_ref, *_, ref_state = self._run_spencer(
+                raw, [], None if state is None else state.reference)
+            comps["spencer"] = f_ref
+            # the whole change of the Spencer force goes to the inside effects, split evenly
+            # between several (their interaction cannot be attributed uniquely)
+            inside = [e.name for e, _ in self._by_kind("input") + self._by_kind("parameter")]
+            for name in inside:
+                comps[name] = (f_sp - f_ref) / len(inside)
+        elif components:
+            comps["spencer"] = f_sp
+
+        total = f_sp.copy()
+        for eff, p in self._by_kind("force"):
+            f_e = eff.force(p, sig)
+            total = total + f_e
+            if components:
+                comps[eff.name] = f_e
+        for eff, p in self._by_kind("output"):
+            new, effect_states[eff.name] = eff.apply(p, total, sig, effect_states.get(eff.name))
+            if components:
+                comps[eff.name] = new - total
+            total = new
+        out = ModelOutput(total, comps, y, z, u, heat)
+        return out, ModelState(kstate, effect_states, ref_state, components)
+
+    def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None):
+        t, x, v, cmd = sig.time_s, sig.displacement_m, sig.velocity_m_s, sig.current_A
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        cmd = np.ascontiguousarray(cmd, dtype=np.float64)
+        table = self._table
+        # the field follows the command through Spencer's η filter
+        if not math.isfinite(self.eta):
+            u = cmd.copy()
+        elif prev is None:
+            u = _k.first_order_lag(t, cmd, self.eta, float(cmd[0]))
+        else:
+            u = _k.first_order_lag(np.concatenate(([prev.t], t)),
+                                   np.concatenate(([prev.command], cmd)), self.eta,
+                                   prev.field)[1:]
+        mask = np.zeros(_k.N_PARAMS)
+        per_joule, cooling = 0.0, math.inf
+        for s in scaling:
+            for col in s.columns:
+                mask[LEVEL_PARAM_NAMES.index(col)] = 1.0
+            # several parameter effects add their rates; the fastest cooling wins (rarely >1)
+            per_joule += s.per_joule
+            cooling = min(cooling, s.cooling_time_s)
+        if prev is None:
+            y0, z0, h0, q0, p0 = float(x[0]), 0.0, 0.0, 0.0, 0.0
+            has_prev, tp, xp, vp, upv = False, 0.0, 0.0, 0.0, 0.0
+        else:
+            y0, z0, h0, q0, p0 = prev.y, prev.z, prev.h, prev.heat, prev.power
+            has_prev, tp, xp, vp, upv = True, prev.t, prev.x, prev.v, prev.field
+        z_scale = _k.z_scale_of(table.rows)
+        force, ys, zs, qs, y, z, h, q, pw = _spencer_loop(
+            t, x, v, u, table.levels, table.rows, bool(table.extrapolate), y0, z0, h0,
+            self.rtol, z_scale, q0, p0, mask, per_joule, cooling, has_prev, tp, xp, vp, upv)
+        ks = _KernelState(float(t[-1]), float(x[-1]), float(v[-1]), float(cmd[-1]),
+                          float(u[-1]), y, z, h, q, pw)
+        return force, ys, zs, u, qs, ks
+
+    def simulate_samples(self, samples, *, components: bool = True) -> ModelOutput:
+        """Simulate a whole session table (sessions.schema columns)."""
+        from sessions import schema as S
+        acc = samples[S.ACCELERATION].to_numpy() if S.ACCELERATION in samples.columns else None
+        cur = samples[S.COMMAND] if S.COMMAND in samples.columns else samples[S.CURRENT]
+        out, _ = self.simulate(samples[S.TIME].to_numpy(), samples[S.DISPLACEMENT].to_numpy(),
+                               samples[S.VELOCITY].to_numpy(), cur.to_numpy(),
+                               acceleration_m_s2=acc, components=components)
+        return out
+
+
+def effect_names() -> tuple[str, ...]:
+    return tuple(EFFECTS)
+
+
+__all__ = ["DamperModel", "ModelOutput", "ModelState", "effect_names", "KINDS", "SEP"]

@@ -1,0 +1,160 @@
+"""The effect catalogue: each effect is neutral at zero magnitude and leaves its documented
+signature in the force residual (REFERENCE §6)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fits.effects import EFFECTS, KINDS, EffectParam
+from fits.model import DamperModel
+from fits.spencer import sim_rig_damper
+
+pytestmark = pytest.mark.xdist_group("diagnosis")
+
+REQUIRED = ("fluid_inertia", "coulomb_friction", "gas_spring", "asymmetric_damping", "free_play",
+            "current_lag", "thermal_fade", "channel_skew")
+
+
+def stroke(freq_hz, amp_m=0.01, seconds=3.0, current=0.5, fs=1000.0, t0=0.0):
+    t = t0 + np.arange(int(seconds * fs)) / fs
+    w = 2 * np.pi * freq_hz
+    ph = w * (t - t0)
+    return (t, amp_m * np.sin(ph), amp_m * w * np.cos(ph), np.full(t.shape, current),
+            -amp_m * w * w * np.sin(ph))
+
+
+def run(effects, rec):
+    t, x, v, c, a = rec
+    out, _ = DamperModel(sim_rig_damper(), effects).simulate(t, x, v, c, acceleration_m_s2=a)
+    return out
+
+
+def residual(name, params, rec):
+    return run({name: params}, rec).force_N - run({}, rec).force_N
+
+
+def steady(rec, seconds=1.0, fs=1000.0):
+    """Drop the start-up transient."""
+    k = int(seconds * fs)
+    return tuple(r[k:] for r in rec)
+
+
+def test_catalogue_is_complete_and_described():
+    for name in REQUIRED:
+        eff = EFFECTS[name]
+        assert eff.name == name and eff.kind in KINDS
+        assert len(eff.explanation) > 40 and len(eff.signature) > 20
+        assert all(isinstance(p, EffectParam) and p.lower <= p.default <= p.upper
+                   for p in eff.params)
+        assert eff.magnitude in {p.name for p in eff.params}
+
+
+@pytest.mark.parametrize("name", REQUIRED)
+def test_zero_magnitude_leaves_force_unchanged(name):
+    rec = stroke(2.0)
+    steps = list(stroke(1.0, current=0.0, seconds=1.5, t0=10.0))
+    rec = tuple(np.concatenate((r, s)) for r, s in zip(rec, steps))   # includes a current step
+    base = run({}, rec).force_N
+    assert np.array_equal(run({name: {}}, rec).force_N, base)
+    eff = EFFECTS[name]
+    bump = {eff.magnitude: 0.5 * eff.param(eff.magnitude).upper}
+    assert np.max(np.abs(run({name: bump}, rec).force_N - base)) > 1.0
+
+
+def test_fluid_inertia_is_mass_times_acceleration_and_grows_with_f_squared():
+    r1, r4 = steady(stroke(1.0)), steady(stroke(4.0))
+    d1 = residual("fluid_inertia", {"mass_kg": 5.0}, r1)
+    d4 = residual("fluid_inertia", {"mass_kg": 5.0}, r4)
+    np.testing.assert_allclose(d4, 5.0 * r4[4], atol=1e-9)
+    assert np.std(d4) / np.std(d1) == pytest.approx(16.0, rel=0.02)
+
+
+def test_coulomb_step_at_zero_velocity_independent_of_current():
+    heights = []
+    for current in (0.0, 1.0):
+        rec = steady(stroke(1.0, current=current))
+        d = residual("coulomb_friction", {"force_N": 40.0}, rec)
+        v = rec[2]
+        heights.append(np.mean(d[v > 0.01]) - np.mean(d[v < -0.01]))
+        near = np.abs(v) < 0.0005
+        assert np.all(np.abs(d[near]) < 40.0)       # it switches at v = 0
+    assert heights == pytest.approx([80.0, 80.0], rel=0.01)
+
+
+def test_gas_spring_depends_on_displacement_only_and_is_nonlinear():
+    curves = []
+    for f in (1.0, 4.0):
+        rec = steady(stroke(f))
+        d = residual("gas_spring", {"stiffness_N_m": 5000.0, "gas_length_m": 0.03}, rec)
+        order = np.argsort(rec[1])
+        curves.append(np.interp(np.linspace(-0.009, 0.009, 50), rec[1][order], d[order]))
+    np.testing.assert_allclose(curves[0], curves[1], atol=0.01)          # no frequency effect
+    xs = np.linspace(-0.009, 0.009, 50)
+    lin = np.polyval(np.polyfit(xs, curves[0], 1), xs)
+    assert np.max(np.abs(curves[0] - lin)) > 0.05 * np.ptp(curves[0])    # curved
+    assert curves[0][-1] > -curves[0][0] * 1.2      # stiffens in compression
+
+
+def test_asymmetric_damping_residual_is_even_in_velocity():
+    rec = steady(stroke(2.0, current=1.0))
+    d = residual("asymmetric_damping", {"asymmetry": 0.05}, rec)
+    v = rec[2]
+    fast_up, fast_down = d[v > 0.05], d[v < -0.05]
+    assert np.mean(fast_up) > 10 and np.mean(fast_down) > 10            # same sign both ways
+    assert np.mean(fast_up) == pytest.approx(np.mean(fast_down), rel=0.25)
+
+
+def test_free_play_is_relatively_strongest_at_small_amplitude():
+    rel = []
+    for amp in (0.001, 0.01):
+        rec = steady(stroke(1.0, amp_m=amp))
+        base = run({}, rec).force_N
+        d = run({"free_play": {"gap_m": 0.0005}}, rec).force_N - base
+        rel.append(np.sqrt(np.mean(d ** 2)) / np.ptp(base))
+    assert rel[0] > 2.0 * rel[1]
+    # flat force just after each reversal: the piston waits in the gap
+    rec = steady(stroke(1.0))
+    f = run({"free_play": {"gap_m": 0.001}}, rec).force_N
+    v = rec[2]
+    rev = np.flatnonzero((v[:-1] > 0) & (v[1:] <= 0))
+    after = [np.ptp(f[i + 5:i + 40]) for i in rev]
+    before = [np.ptp(f[i - 40:i - 5]) for i in rev]
+    assert np.mean(after) < 0.01 * np.mean(before)
+
+
+def test_current_lag_acts_only_after_current_steps():
+    const = steady(stroke(2.0, current=0.5, seconds=4.0))
+    assert np.max(np.abs(residual("current_lag", {"tau_s": 0.03}, const))) < 1e-6
+    t, x, v, c, a = stroke(2.0, current=0.0, seconds=4.0)
+    c = np.where(t >= 2.0, 1.0, 0.0)
+    d = residual("current_lag", {"tau_s": 0.03}, (t, x, v, c, a))
+    assert np.max(np.abs(d[t < 2.0])) == 0.0
+    just_after = np.abs(d[(t >= 2.0) & (t < 2.1)]).max()
+    later = np.abs(d[t > 2.6]).max()
+    assert just_after > 50.0 and later < 0.05 * just_after
+
+
+def test_thermal_fade_drifts_down_with_dissipated_energy():
+    rec = stroke(4.0, current=1.0, seconds=30.0)
+    base = run({}, rec)
+    out = run({"thermal_fade": {"fade_per_kJ": 0.02}}, rec)
+    t = rec[0]
+    # heat climbs over the run (the conservative spring parts make it wiggle within a cycle)
+    assert out.heat_J[-1] > 1000.0 and out.heat_J[t > 29][0] > 1.8 * out.heat_J[t > 15][0]
+    amp = lambda f, m: np.ptp(f[m])
+    early, late = (t > 1) & (t < 2), (t > 28) & (t < 29)
+    ratio_early = amp(out.force_N, early) / amp(base.force_N, early)
+    ratio_late = amp(out.force_N, late) / amp(base.force_N, late)
+    assert ratio_early > 0.99 and ratio_late < ratio_early - 0.02
+    assert np.sqrt(np.mean((out.force_N - base.force_N)[late] ** 2)) < 0.1 * np.ptp(base.force_N)
+
+
+def test_channel_skew_residual_is_minus_tau_dF_dt():
+    rec = steady(stroke(2.0, current=0.25))
+    base = run({}, rec).force_N
+    d = run({"channel_skew": {"delay_s": 0.0005}}, rec).force_N - base
+    dfdt = np.gradient(base, rec[0])
+    inner = slice(10, -10)
+    slope = np.dot(d[inner], dfdt[inner]) / np.dot(dfdt[inner], dfdt[inner])
+    assert slope == pytest.approx(-0.0005, rel=0.1)
+    assert np.corrcoef(d[inner], dfdt[inner])[0, 1] < -0.9

@@ -1,0 +1,105 @@
+"""The composite damper model: chunked simulation equals whole-record simulation, components
+add up, flat parameters round-trip."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fits.effects import EFFECTS
+from fits.model import DamperModel
+from fits.spencer import CurrentTable, SpencerLevel, sim_rig_damper, simulate
+
+pytestmark = pytest.mark.xdist_group("diagnosis")
+
+ALL_ON = {"fluid_inertia": {"mass_kg": 3.0}, "coulomb_friction": {"force_N": 30.0},
+          "gas_spring": {"stiffness_N_m": 4000.0}, "asymmetric_damping": {"asymmetry": 0.04},
+          "free_play": {"gap_m": 0.0003}, "current_lag": {"tau_s": 0.02},
+          "thermal_fade": {"fade_per_kJ": 0.03}, "channel_skew": {"delay_s": 0.001}}
+
+
+def record(seconds=8.0, fs=1000.0):
+    t = np.arange(int(seconds * fs)) / fs
+    w = 2 * np.pi * np.where(t < seconds / 2, 1.0, 3.0)
+    ph = np.cumsum(w) / fs
+    x = 0.01 * np.sin(ph)
+    v = 0.01 * w * np.cos(ph)
+    a = -0.01 * w * w * np.sin(ph)
+    c = np.floor(t / 1.5) % 2 * 0.8         # current steps every 1.5 s
+    return t, x, v, c, a
+
+
+def test_no_effects_equals_plain_spencer():
+    t, x, v, c, a = record()
+    out, _ = DamperModel(sim_rig_damper()).simulate(t, x, v, c)
+    np.testing.assert_array_equal(out.force_N, simulate(t, x, v, c, sim_rig_damper()).force_N)
+
+
+@pytest.mark.parametrize("effects", [ALL_ON, {"thermal_fade": {"fade_per_kJ": 0.05}},
+                                     {"free_play": {"gap_m": 0.001}, "current_lag": {"tau_s": 0.05}}],
+                         ids=["all", "fade", "play+lag"])
+def test_chunked_equals_whole(effects):
+    t, x, v, c, a = record()
+    model = DamperModel(sim_rig_damper(), effects)
+    whole, _ = model.simulate(t, x, v, c, acceleration_m_s2=a)
+    rng = np.random.default_rng(1)
+    cuts = np.sort(rng.choice(np.arange(1, len(t) - 1), 12, replace=False))
+    state, parts, comps = None, [], {k: [] for k in whole.components}
+    for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(t)]):
+        out, state = model.simulate(t[lo:hi], x[lo:hi], v[lo:hi], c[lo:hi],
+                                    acceleration_m_s2=a[lo:hi], state=state)
+        parts.append(out.force_N)
+        for k in comps:
+            comps[k].append(out.components[k])
+    np.testing.assert_allclose(np.concatenate(parts), whole.force_N, rtol=0, atol=1e-9)
+    for k in comps:
+        np.testing.assert_allclose(np.concatenate(comps[k]), whole.components[k], atol=1e-9)
+
+
+def test_components_sum_to_force_and_name_every_part():
+    t, x, v, c, a = record()
+    out, _ = DamperModel(sim_rig_damper(), ALL_ON).simulate(t, x, v, c, acceleration_m_s2=a)
+    assert set(out.components) == {"spencer", *ALL_ON}
+    np.testing.assert_allclose(sum(out.components.values()), out.force_N, atol=1e-8)
+    np.testing.assert_allclose(out.components["fluid_inertia"], 3.0 * a)
+
+
+def test_derived_acceleration_when_not_given():
+    t, x, v, c, a = record()
+    m = DamperModel(sim_rig_damper(), {"fluid_inertia": {"mass_kg": 3.0}})
+    out, _ = m.simulate(t, x, v, c)
+    inner = (t > 0.1) & (t < t[-1] - 0.1) & (np.abs(t - t[-1] / 2) > 0.1)   # off the edges
+    np.testing.assert_allclose(out.components["fluid_inertia"][inner], 3.0 * a[inner],
+                               atol=0.02 * np.max(np.abs(3.0 * a)))
+
+
+def test_flat_values_round_trip_and_with_values():
+    m = DamperModel(sim_rig_damper(), {"gas_spring": {"stiffness_N_m": 1000.0}})
+    flat = m.flat_values()
+    assert flat["gas_spring__stiffness_N_m"] == 1000.0 and "alpha_a" in flat and "eta" in flat
+    m2 = m.with_values({"alpha_a": 2 * flat["alpha_a"], "fluid_inertia__mass_kg": 2.0})
+    assert m2.flat_values()["alpha_a"] == 2 * flat["alpha_a"]
+    assert m2.effects["fluid_inertia"]["mass_kg"] == 2.0 and m.effects.keys() == {"gas_spring"}
+    table = CurrentTable.from_levels({0.0: sim_rig_damper().at(0.0), 1.0: sim_rig_damper().at(1.0)})
+    mt = DamperModel(table, eta=50.0)
+    ft = mt.flat_values()
+    assert ft["eta"] == 50.0 and "c0_L1" in ft
+    mt2 = mt.with_values({"c0_L1": 123.0})
+    assert mt2.spencer.rows[1, 1] == 123.0 and mt2.eta == 50.0
+    lev = DamperModel(sim_rig_damper().at(0.5)).with_values({"k1": 7.0})
+    assert isinstance(lev.spencer, SpencerLevel) and lev.spencer.k1 == 7.0
+
+
+def test_bad_names_fail_clearly():
+    with pytest.raises(KeyError, match="unknown effect"):
+        DamperModel(sim_rig_damper(), {"warp_drive": {}})
+    with pytest.raises(KeyError, match="has no parameter"):
+        DamperModel(sim_rig_damper(), {"gas_spring": {"pressure": 1.0}})
+    with pytest.raises(KeyError, match="unknown model parameter"):
+        DamperModel(sim_rig_damper()).with_values({"alpah": 1.0})
+
+
+def test_every_catalogue_effect_has_exactly_its_kinds_hook():
+    hooks = {"force": "force", "input": "transform", "parameter": "heat_scaling", "output": "apply"}
+    for eff in EFFECTS.values():
+        assert hasattr(eff, hooks[eff.kind])
+        assert not any(hasattr(eff, h) for k, h in hooks.items() if k != eff.kind)
