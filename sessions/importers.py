@@ -185,11 +185,15 @@ def read_tdms(path: Path) -> FileTable:
         raise _fail(path, "has no channel with a known unit-suffixed name (e.g. force_N)")
     if schema.TIME not in data:
         ref = channels.get(schema.FORCE) or next(iter(channels.values()))
-        try:
-            data[schema.TIME] = np.asarray(ref.time_track(), dtype=np.float64)
-            sources[schema.TIME] = f"{ref.path} wf_increment"
-        except (KeyError, ValueError):
-            raise _fail(path, "has no time_s channel and no waveform timing (wf_increment)") from None
+        # Waveform timing: wf_increment (s per sample), wf_start_offset optional (nptdms's
+        # time_track insists on both).
+        props = ref.properties
+        if "wf_increment" not in props:
+            raise _fail(path, "has no time_s channel and no waveform timing (wf_increment)")
+        dt = float(props["wf_increment"])
+        start = float(props.get("wf_start_offset", 0.0))
+        data[schema.TIME] = start + dt * np.arange(len(ref), dtype=np.float64)
+        sources[schema.TIME] = f"{ref.path} wf_increment"
     lengths = {len(v) for v in data.values()}
     if len(lengths) != 1:
         raise _fail(path, f"channels have different lengths ({sorted(lengths)})")

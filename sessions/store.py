@@ -151,7 +151,7 @@ class Session:
         s = self.samples
         rows = (s[schema.SEGMENT] == segment).to_numpy()
         if not include_settle:
-            rows &= self.fit_mask()
+            rows = rows & self.fit_mask()
         return s.loc[rows]
 
     def fit_samples(self) -> pd.DataFrame:

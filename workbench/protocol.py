@@ -161,11 +161,14 @@ def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
     extra = set(data) - known
     if extra:
         raise ProtocolError(f"{source}: unknown key(s) {', '.join(sorted(extra))}")
-    return Protocol(steps=tuple(steps), name=str(data.get("name", Path(source).stem)),
-                    description=str(data.get("description", "")),
-                    sample_rate_Hz=float(data.get("sample_rate_Hz", 1000.0)),
-                    ramp_s=float(data.get("ramp_s", 1.0)),
-                    limits={k: float(v) for k, v in dict(data.get("limits", {})).items()})
+    try:
+        return Protocol(steps=tuple(steps), name=str(data.get("name", Path(source).stem)),
+                        description=str(data.get("description", "")),
+                        sample_rate_Hz=float(data.get("sample_rate_Hz", 1000.0)),
+                        ramp_s=float(data.get("ramp_s", 1.0)),
+                        limits={k: float(v) for k, v in dict(data.get("limits", {})).items()})
+    except ProtocolError as exc:
+        raise ProtocolError(str(exc).replace("protocol:", f"{source}:", 1)) from None
 
 
 def load_protocol(path: str | Path) -> Protocol:
