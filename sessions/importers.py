@@ -82,6 +82,14 @@ def _parse_rows(path: Path, rows: list[tuple[int, list[str]]], n_cols: int) -> n
     return values
 
 
+def _all_numbers(fields: Sequence[str]) -> bool:
+    try:
+        [float(f) for f in fields]
+    except ValueError:
+        return False
+    return bool(fields)
+
+
 def _delimiter(header: str) -> str | None:
     for d in (",", ";", "\t"):
         if d in header:
@@ -95,14 +103,14 @@ def read_csv(path: Path) -> FileTable:
     header_no, header = lines[0]
     delim = _delimiter(header)
     if delim is None:
-        if len(header.split()) > 1 and not any(c.isalpha() for c in header):
+        if _all_numbers(header.split()):
             raise _fail(path, "has no header; give the column names with --columns "
                               "(e.g. time_s,displacement_mm,velocity_mm_s,force_N)", header_no)
         raise _fail(path, "header is not comma-separated", header_no)
     if delim != ",":
         raise _fail(path, f"uses {delim!r} as delimiter; expected ','", header_no)
     names = [h.strip() for h in header.split(",")]
-    if any(not c.isalpha() for c in (n[:1] for n in names)):
+    if _all_numbers(names):
         raise _fail(path, "has no header; give the column names with --columns", header_no)
     rows = [(k, ln.split(",")) for k, ln in lines[1:]]
     if not rows:
@@ -121,8 +129,7 @@ def read_columns(path: Path, columns: Sequence[str]) -> FileTable:
     if "," in first or ";" in first:
         raise _fail(path, "uses ',' or ';' as delimiter; --columns expects whitespace-separated "
                           "numbers (a CSV needs a header instead of --columns)", first_no)
-    if any(c.isalpha() for c in first.replace("e", "").replace("E", "").replace("nan", "")
-           .replace("NaN", "")):
+    if not _all_numbers(first.split()) and not any(f.lower() == "nan" for f in first.split()):
         raise _fail(path, "starts with a header line; drop --columns to read it as a header",
                     first_no)
     rows = [(k, ln.split()) for k, ln in lines]

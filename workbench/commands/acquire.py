@@ -1,0 +1,192 @@
+"""`workbench acquire`: run a test protocol on a rig backend and record a session."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from workbench.errors import UserError
+
+EXIT_BREACH = 3
+EXIT_FAULT = 4
+
+
+def parse_effect(text: str) -> tuple[str, dict[str, float]]:
+    """`NAME[:p=v,...]` → (name, {p: v})."""
+    name, _, rest = text.partition(":")
+    params = {}
+    for item in filter(None, (s.strip() for s in rest.split(","))):
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise UserError(f"--effect {text!r}: parameters are written p=v (got {item!r})")
+        try:
+            params[key.strip()] = float(value)
+        except ValueError:
+            raise UserError(f"--effect {text!r}: {value!r} is not a number") from None
+    if not name.strip():
+        raise UserError(f"--effect {text!r} has no effect name")
+    return name.strip(), params
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("acquire", help="run a test protocol on the rig and record a session",
+                              description=__doc__)
+    p.add_argument("--backend", choices=("sim", "nidaqmx", "replay"), default="sim")
+    p.add_argument("--protocol", default=None,
+                   help="protocol TOML file or shipped name (default: standard; for replay: the "
+                        "recorded session's own steps)")
+    p.add_argument("--out", required=True, help="session directory to create")
+    p.add_argument("--operator", default=None)
+    p.add_argument("--damper-id", default=None)
+    p.add_argument("--notes", default=None)
+    p.add_argument("--effect", action="append", default=[], metavar="NAME[:p=v,...]",
+                   help="sim: switch on a physical effect (repeatable), e.g. channel_skew:tau_s=0.002")
+    p.add_argument("--seed", type=int, default=0, help="sim: random seed")
+    p.add_argument("--realtime", action="store_true", help="sim/replay: run at wall-clock speed")
+    p.add_argument("--rig-config", default=None, help="nidaqmx: rig configuration TOML")
+    p.add_argument("--source", default=None, help="replay: the session to play back")
+    p.add_argument("--speed", type=float, default=None,
+                   help="replay: 1 = real time, 10 = ten times faster (default: as fast as possible)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _ask(value, prompt: str) -> str:
+    if value is not None:
+        return value
+    if sys.stdin.isatty() and sys.stderr.isatty():
+        try:
+            return input(f"{prompt}: ").strip()
+        except EOFError:
+            return ""
+    return ""
+
+
+def _protocol(args, replay_backend=None):
+    from workbench.protocol import ProtocolError, resolve_protocol, standard_protocol
+
+    try:
+        if args.protocol:
+            return resolve_protocol(args.protocol)
+    except ProtocolError as exc:
+        raise UserError(str(exc)) from None
+    if replay_backend is not None:
+        return protocol_from_session(replay_backend.session)
+    return standard_protocol()
+
+
+def protocol_from_session(session):
+    """The steps a recorded session ran (one per segment), for replaying it."""
+    from workbench.protocol import Protocol, Step
+
+    rate = float(session.metadata.get("sample_rate_Hz") or 1000.0)
+    counts = session.samples.groupby("segment").size()
+    steps = []
+    for seg in session.segments:
+        n = int(counts.get(seg["segment"], 0))
+        if n == 0:
+            continue
+        settle = float(seg.get("settle_s") or 0.0)
+        record = n / rate - settle
+        steps.append(Step(current_A=float(seg.get("current_A") or 0.0),
+                          frequency_Hz=float(seg.get("frequency_Hz") or 1.0),
+                          amplitude_m=float(seg.get("amplitude_m") or 0.0),
+                          duration_s=record, settle_s=settle))
+    if not steps:
+        raise UserError(f"{session.path} has no segments to replay")
+    return Protocol(steps=tuple(steps), name=f"replay of {session.session_id}",
+                    sample_rate_Hz=rate, ramp_s=0.0)
+
+
+def make_backend(args, sample_rate_Hz: float | None):
+    if args.backend == "sim":
+        from drivers.simbackend import SimBackend
+
+        effects = dict(parse_effect(e) for e in args.effect)
+        try:
+            return SimBackend(sample_rate_Hz or 1000.0, realtime=args.realtime, effects=effects,
+                              seed=args.seed)
+        except ValueError as exc:
+            raise UserError(f"--effect: {exc}") from None
+    if args.effect:
+        raise UserError("--effect only applies to the simulated rig (--backend sim)")
+    if args.backend == "replay":
+        from drivers.replay import ReplayBackend
+        from sessions.store import SessionError
+
+        if not args.source:
+            raise UserError("--backend replay needs --source SESSION")
+        speed = args.speed if args.speed is not None else (1.0 if args.realtime else 0.0)
+        try:
+            return ReplayBackend(args.source, speed=speed)
+        except SessionError as exc:
+            raise UserError(str(exc)) from None
+    from drivers.nidaq import NiDaqBackend, RigConfigError, load_rig_config
+
+    if not args.rig_config:
+        raise UserError("--backend nidaqmx needs --rig-config FILE (see docs/results/rig.md)")
+    try:
+        config = load_rig_config(args.rig_config)
+    except RigConfigError as exc:
+        raise UserError(str(exc)) from None
+    return NiDaqBackend(config)
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from drivers.base import DaqFault
+    from sessions.store import SessionError
+    from workbench.acquire import Acquisition
+
+    out = Path(args.out)
+    if out.exists():
+        raise UserError(f"{out} already exists; choose another --out or remove it")
+    if args.backend == "replay":
+        backend = make_backend(args, None)
+        protocol = _protocol(args, backend)
+        if abs(protocol.sample_rate_Hz - backend.sample_rate_Hz) > 1e-9:
+            raise UserError(f"protocol rate {protocol.sample_rate_Hz:g} Hz differs from the "
+                            f"recorded {backend.sample_rate_Hz:g} Hz")
+    else:
+        protocol = _protocol(args)
+        backend = make_backend(args, protocol.sample_rate_Hz)
+        if abs(protocol.sample_rate_Hz - backend.sample_rate_Hz) > 1e-9:
+            raise UserError(f"protocol rate {protocol.sample_rate_Hz:g} Hz differs from the rig "
+                            f"configuration's {backend.sample_rate_Hz:g} Hz")
+    acq = Acquisition(backend, protocol, out, operator=_ask(args.operator, "operator"),
+                      damper_id=_ask(args.damper_id, "damper id"), notes=_ask(args.notes, "notes"))
+    bar = tqdm(total=protocol.n_samples(), unit="S", unit_scale=True, file=sys.stderr,
+               disable=args.no_progress, desc=f"acquire ({args.backend})")
+
+    def progress(kind, payload):
+        if kind == "block":
+            bar.update(len(payload["time_s"]))
+        elif kind == "step":
+            bar.set_postfix_str(f"step {payload['index'] + 1}/{payload['n_steps']} "
+                                f"{payload['current_A']:g} A {payload['frequency_Hz']:g} Hz")
+        elif kind == "event" and payload["kind"].startswith(("limit_", "fault_")):
+            bar.write(f"workbench acquire: {payload['message']}", file=sys.stderr)
+
+    acq.subscribe(progress)
+    try:
+        result = acq.run()
+    except SessionError as exc:
+        raise UserError(str(exc)) from None
+    except DaqFault as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        bar.close()
+    if result.session is not None:
+        print(f"{result.session.path}: {result.samples} samples, {len(result.session.segments)} "
+              f"segment(s), status {result.status}")
+    if result.status == "breach":
+        print(f"workbench acquire: stopped for safety: {result.message}; current set to 0 A "
+              f"and shaker stopped", file=sys.stderr)
+        return EXIT_BREACH
+    if result.status == "fault":
+        print(f"workbench acquire: {result.message}; the rig was put in its safe state",
+              file=sys.stderr)
+        return EXIT_FAULT
+    if result.status == "interrupted":
+        return 130
+    return 0

@@ -1,0 +1,41 @@
+"""`workbench import FILE... --out SESSION`: measurements from other rigs as one session.
+
+CSV with unit-suffixed headers (time_s, displacement_mm|_m, velocity_mm_s|_m_s optional,
+force_N|_kN, current_A optional), headerless whitespace text with --columns, or TDMS.
+One segment per file, in the order given; time made continuous across files.
+"""
+from __future__ import annotations
+
+from workbench.errors import UserError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("import", help="import measurement files as one session",
+                              description=__doc__)
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--out", required=True, metavar="SESSION")
+    p.add_argument("--columns", default=None,
+                   help="names of headerless columns, e.g. time_s,displacement_mm,velocity_mm_s,force_N")
+    p.add_argument("--current", type=float, default=None, metavar="A",
+                   help="coil current of files without a current column")
+    p.add_argument("--current-from-name", action="store_true",
+                   help="read the current from names like 10mm1Hz0x5A.txt")
+    p.add_argument("--operator", default="")
+    p.add_argument("--damper-id", default="")
+    p.add_argument("--notes", default="")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from sessions.importers import ImportFileError, import_files
+
+    try:
+        s = import_files(args.files, args.out, columns=args.columns, current_A=args.current,
+                         current_from_name=args.current_from_name,
+                         metadata={"operator": args.operator, "damper_id": args.damper_id,
+                                   "notes": args.notes})
+    except ImportFileError as exc:
+        raise UserError(str(exc)) from None
+    currents = ", ".join(f"{seg['current_A']:g} A" for seg in s.segments)
+    print(f"{s.path}: {len(s.samples)} samples in {len(s.segments)} segment(s) ({currents})")
+    return 0
