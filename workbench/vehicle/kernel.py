@@ -10,7 +10,8 @@ an explicit force would be unstable. The force is found implicitly instead: x⁺
 and f⁺ = F_MR(x_rel⁺, v_rel⁺, y⁺, z⁺) where (y, z) are advanced over the substep by the Spencer
 kernel's stiff `advance`, with the relative motion linear in between. A Newton iteration on f⁺
 uses the damper's instantaneous stiffness and damping as slope; from a linearly extrapolated
-guess one iteration (one `advance` per substep) already agrees with three to 1e-6 (tests).
+guess one iteration (one `advance` per substep) agrees with three to ~1e-4 of the peak, below
+the discretisation error (tests).
 
 Controllers (semi-active) set the command current once per substep from the state at its start;
 the field follows through the lag u̇ = −η·(u − command), exactly integrated for a constant command.
