@@ -68,7 +68,7 @@ def test_metrics_of_a_known_signal():
     assert m.vdv_m_s175 == pytest.approx((3 / 8 * (w * amp) ** 4 * 20.0) ** 0.25, rel=0.02)
     # √2 for a sine, plus the high-pass's start-up overshoot.
     assert m.crest_factor == pytest.approx(math.sqrt(2), rel=0.05)
-    assert m.comfort == "uncomfortable"
+    assert m.comfort == "fairly uncomfortable"          # a_w 0.73 m/s²
 
 
 def test_mtvv_catches_a_shock_that_the_overall_rms_dilutes():
