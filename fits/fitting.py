@@ -1,0 +1,486 @@
+"""Fit the Spencer model to a session: per current level, or globally across currents.
+
+    result = fit(samples, mode="per_level")          # one parameter set per current level
+    result = fit(samples, mode="global")             # α, c0, c1 linear in current, shared rest
+    result.levels[0].params, result.metrics, result.validation
+    force = result.predict(other_samples)            # score on data it was not fitted to
+    result.to_json("fit.json"); FitResult.from_json("fit.json")
+
+How a fit runs (see fits/fitting_engine.py for the optimiser, fits/fitting_model.py for the
+parameterisation): each level's samples are split into blocks over which the damper state carries
+(a break in the record starts a block with a fitted initial state); the last `holdout_fraction` of
+whole cycles of every segment is held out (simulated, state carried through, but not fitted) and
+scored separately as `validation`. Levels are fitted in parallel processes when there are several
+and the record is long.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from fits import fitting_data as fd
+from fits import initial_guess as ig
+from fits import metrics, spencer
+from fits.fitting_engine import EngineResult, FitCancelled, fit_problem
+from fits.fitting_model import Block, Problem
+
+__all__ = ["fit", "FitResult", "LevelFit", "FitCancelled"]
+
+LEVEL_KEYS = spencer.LEVEL_PARAM_NAMES
+PARALLEL_MIN_SAMPLES = 30_000
+WARMUP_PASSES = 60
+
+
+@dataclass
+class LevelFit:
+    current_A: float
+    params: dict[str, float]                       # SI, keys of spencer.LEVEL_PARAM_NAMES
+    stderr: dict[str, float] = field(default_factory=dict)
+    correlations: dict[str, dict[str, float]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    rmse_N: float = float("nan")
+    nrmse: float = float("nan")
+    r2: float = float("nan")
+    validation: dict[str, float] = field(default_factory=dict)
+    n_samples: int = 0
+    seconds: float = 0.0
+
+    def level(self) -> spencer.SpencerLevel:
+        return spencer.SpencerLevel(**{k: self.params[k] for k in LEVEL_KEYS})
+
+
+@dataclass
+class FitResult:
+    mode: str
+    levels: list[LevelFit]
+    effects: dict[str, dict[str, float]] = field(default_factory=dict)
+    metrics: dict[str, float] = field(default_factory=dict)
+    validation: dict[str, float] = field(default_factory=dict)
+    global_params: spencer.SpencerParams | None = None
+    global_stderr: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    session_id: str = ""
+    seconds: float = 0.0
+
+    @property
+    def fitted_force(self) -> np.ndarray | None:
+        """The fit's own simulation (fitted initial states) per row of the fitted samples."""
+        return getattr(self, "_pred", None)
+
+    @property
+    def scored_mask(self) -> np.ndarray | None:
+        """Rows scored in the fit (training) or as validation (held out): not settle, finite."""
+        tr, va = getattr(self, "_train", None), getattr(self, "_valid", None)
+        return None if tr is None else (tr | va)
+
+    @property
+    def train_mask(self) -> np.ndarray | None:
+        return getattr(self, "_train", None)
+
+    @property
+    def validation_mask(self) -> np.ndarray | None:
+        return getattr(self, "_valid", None)
+
+    # ---- the model -----------------------------------------------------------------------------
+    def spencer_model(self):
+        """SpencerParams (global) or CurrentTable over the fitted levels (ends held)."""
+        if self.global_params is not None:
+            return self.global_params
+        return spencer.CurrentTable.from_levels({lv.current_A: lv.level() for lv in self.levels})
+
+    def damper_model(self):
+        """The Spencer object, or the composite `fits.model.DamperModel` when effects were fitted."""
+        model = self.spencer_model()
+        if self.effects:
+            from fits.model import DamperModel
+            return DamperModel(model, effects=self.effects)
+        return model
+
+    def predict(self, samples: pd.DataFrame, initial_state: str = "fit") -> np.ndarray:
+        """Model force (N) over the continuous record of `samples`, one value per row.
+
+        State carries across segments. Each block (a break in the record) starts from a state
+        that is either fitted to the block's measured force ("fit": only y(0) and z(0), two
+        numbers per block, the model itself is not refitted) or reached by a warm-up over the
+        block's first stroke period ("warmup", for records without force). No block starts from
+        an arbitrary state. Rows with non-finite inputs get NaN.
+        """
+        return predict_force(self.spencer_model(), self.effects, samples, initial_state)
+
+    # ---- files -------------------------------------------------------------------------------
+    def to_json(self, path) -> None:
+        from fits.fitfile import write_fit
+        write_fit(self, path)
+
+    @classmethod
+    def from_json(cls, path) -> "FitResult":
+        from fits.fitfile import read_fit
+        return read_fit(path)
+
+    def summary(self) -> dict:
+        """The CLI's --json object."""
+        return {
+            "mode": self.mode,
+            "rmse_N": self.metrics.get("rmse_N"), "nrmse": self.metrics.get("nrmse"),
+            "r2": self.metrics.get("r2"), "metrics": self.metrics,
+            "validation": self.validation,
+            "levels": [{"current_A": lv.current_A, "params": lv.params, "stderr": lv.stderr,
+                        "rmse_N": lv.rmse_N, "nrmse": lv.nrmse, "r2": lv.r2,
+                        "validation": lv.validation, "warnings": lv.warnings}
+                       for lv in self.levels],
+            "global": None if self.global_params is None else _params_dict(self.global_params),
+            "effects": self.effects, "warnings": self.warnings, "seconds": self.seconds,
+        }
+
+
+def _params_dict(p: spencer.SpencerParams) -> dict:
+    d = p.to_dict()
+    if not math.isfinite(d["eta"]):
+        d["eta"] = None
+    return d
+
+
+# ---- prediction ----------------------------------------------------------------------------------
+def predict_force(model, effects: dict, samples: pd.DataFrame,
+                  initial_state: str = "fit") -> np.ndarray:
+    from fits.fitting_model import simulate_block
+    if initial_state not in ("fit", "warmup"):
+        raise ValueError(f"unknown initial_state {initial_state!r}; use 'fit' or 'warmup'")
+    cols = ["time_s", "displacement_m", "velocity_m_s", "current_A"]
+    data = samples[cols].to_numpy(dtype=float)
+    has_force = "force_N" in samples and initial_state == "fit"
+    force = samples["force_N"].to_numpy(dtype=float) if has_force else np.zeros(len(samples))
+    out = np.full(len(samples), np.nan)
+    ok = np.flatnonzero(np.all(np.isfinite(data), axis=1))
+    if len(ok) < 2:
+        return out
+    seg = samples["segment"].to_numpy()[ok] if "segment" in samples else np.zeros(len(ok))
+    rec = fd.Record(*(np.ascontiguousarray(data[ok, k]) for k in (0, 1, 2)),
+                    np.ascontiguousarray(force[ok]), np.ascontiguousarray(data[ok, 3]), seg)
+    for a, b in fd.blocks_of(rec, np.arange(rec.n)):
+        sl = slice(a, b)
+        blk = Block(rec.t[sl], rec.x[sl], rec.v[sl], rec.i[sl], rec.f[sl],
+                    np.ones(b - a, bool), np.arange(a, b))
+        state0 = _warm_state(model, effects, blk)
+        if has_force and np.all(np.isfinite(blk.f)):
+            state0 = _fit_state(model, effects, blk, state0)
+        out[ok[a:b]] = simulate_block(model, effects, blk, state0, 1e-6)
+    return out
+
+
+def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[float, float]:
+    """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
+    from scipy.optimize import least_squares
+    from fits.fitting_model import simulate_block
+    x_scale = max(0.5 * float(np.ptp(blk.x)), 1e-9)
+    f_scale = max(float(np.ptp(blk.f)), 1e-9)
+    z_s = _z_saturation(model, float(blk.i[0]))
+
+    def unpack(q):
+        return float(blk.x[0]) + q[0] * x_scale, q[1] * z_s
+
+    def resid(q):
+        e = (simulate_block(model, effects, blk, unpack(q), 1e-5) - blk.f) / f_scale
+        e[~np.isfinite(e)] = 10.0
+        return e
+
+    best, best_cost = warm, float("inf")
+    for q0 in ([(warm[0] - blk.x[0]) / x_scale, np.clip(warm[1] / z_s, -1.2, 1.2)], [0.0, 0.0]):
+        try:
+            sol = least_squares(resid, np.clip(q0, [-20, -1.2], [20, 1.2]),
+                                bounds=([-20, -1.2], [20, 1.2]), diff_step=1e-3, max_nfev=40)
+        except ValueError:
+            continue
+        if sol.cost < best_cost:
+            best, best_cost = unpack(sol.x), sol.cost
+    return best
+
+
+def _z_saturation(model, u: float) -> float:
+    lvl = model.at(u) if hasattr(model, "at") else model
+    return float((lvl.A / max(lvl.beta + lvl.gamma, 1e-300)) ** (1.0 / lvl.n))
+
+
+def _warm_state(model, effects, blk: Block) -> tuple[float, float]:
+    """Initial state of a block: the state after repeated passes over its first stroke period.
+
+    For periodic motion the state one period after the start equals the state at the start
+    (steady state), so running the first period from rest until the state repeats and shifting y by the
+    displacement drift gives a consistent start. Non-periodic blocks use their first 10 %.
+    """
+    period = fd.period_of(blk.t, blk.v)
+    if period:
+        j = int(np.searchsorted(blk.t, blk.t[0] + period))
+    else:
+        j = len(blk.t) // 10
+    j = min(max(j, 2), len(blk.t) - 1)
+    warm = Block(blk.t[:j + 1], blk.x[:j + 1], blk.v[:j + 1], blk.i[:j + 1], blk.f[:j + 1],
+                 np.ones(j + 1, bool), np.arange(j + 1))
+    state = (float(warm.x[0]), 0.0)
+    tol = 1e-6 * max(float(np.ptp(blk.x)), 1e-9)
+    for _ in range(WARMUP_PASSES):      # the slow y mode needs several periods to settle
+        y, z = _final_state(model, warm, state)
+        new = (y - float(warm.x[-1] - warm.x[0]), z)
+        done = abs(new[0] - state[0]) < tol
+        state = new
+        if done:
+            break
+    return state
+
+
+def _final_state(model, blk: Block, state0) -> tuple[float, float]:
+    try:
+        res = spencer.simulate(blk.t, blk.x, blk.v, blk.i, model, state0=state0,
+                               field0=float(blk.i[0]), rtol=1e-6)
+        y, z, _ = res.final_state
+        if math.isfinite(y) and math.isfinite(z):
+            return y, z
+    except ValueError:
+        pass
+    return float(blk.x[-1]), 0.0
+
+
+# ---- the fit ------------------------------------------------------------------------------------
+def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str] = (),
+        metadata: dict | None = None, holdout: str | None = "last_cycles",
+        holdout_fraction: float = 0.2, start: dict | None = None,
+        progress: Callable[[float, str], None] | None = None,
+        should_stop: Callable[[], bool] | None = None, parallel: bool | None = None,
+        fit_n: bool = False, session_id: str = "") -> FitResult:
+    """Fit the Spencer model (and optional physical `effects`) to a session's samples.
+
+    mode "per_level": one SpencerLevel per current level; "global": one SpencerParams with α, c0,
+    c1 linear in current (η fitted when the current varies within a segment). `start` is an SI
+    dict used as an extra first start. `progress(fraction, message)` is called along the way;
+    `should_stop()` returning True raises FitCancelled. Raises ValueError on unusable input.
+    """
+    if mode not in ("per_level", "global"):
+        raise ValueError(f"unknown fit mode {mode!r}; use 'per_level' or 'global'")
+    t0 = time.perf_counter()
+    say = progress or (lambda f, m: None)
+    rec = fd.record_from_samples(samples)
+    frac = holdout_fraction if holdout else 0.0
+    effect_objs = _effect_objects(effects)
+    warns: list[str] = []
+    if not session_id and metadata:
+        session_id = str(metadata.get("session_id", metadata.get("id", "")))
+    if mode == "per_level" and fd.current_varies(rec):
+        warns.append("the current varies within a segment: the global mode (with field lag η) "
+                     "fits such sessions properly")
+    say(0.0, "preparing")
+    settle = fd.settle_mask(rec, metadata)
+    if mode == "per_level":
+        result = _fit_per_level(rec, frac, effect_objs, start, say, should_stop, parallel, fit_n,
+                                settle)
+    else:
+        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, fit_n, settle)
+    # the fitted simulation and its masks, aligned with the rows of `samples`
+    n_rows = len(samples)
+    for name in ("_pred", "_train", "_valid"):
+        full = np.full(n_rows, np.nan) if name == "_pred" else np.zeros(n_rows, bool)
+        full[rec.rows] = getattr(result, name)
+        setattr(result, name, full)
+    result.warnings = warns + result.warnings
+    result.session_id = session_id
+    result.seconds = time.perf_counter() - t0
+    say(1.0, "done")
+    return result
+
+
+def _effect_objects(names: Sequence[str]) -> dict:
+    if not names:
+        return {}
+    from fits.effects import EFFECTS
+    unknown = [n for n in names if n not in EFFECTS]
+    if unknown:
+        raise ValueError(f"unknown effect(s) {', '.join(unknown)}; choose from "
+                         f"{', '.join(sorted(EFFECTS))}")
+    return {n: EFFECTS[n] for n in names}
+
+
+def _level_problem(rec: fd.Record, idx: np.ndarray, frac: float, mode: str,
+                   effects: dict, fit_n: bool, settle: np.ndarray | None = None) -> Problem:
+    blocks = fd.blocks_of(rec, idx)
+    fitted = fd.holdout_mask(rec, idx, blocks, frac)
+    scored = np.ones(len(idx), bool) if settle is None else ~settle[idx]
+    train, valid = fitted & scored, ~fitted & scored
+    blks = []
+    for a, b in blocks:
+        ii = idx[a:b]
+        blks.append(Block(rec.t[ii], rec.x[ii], rec.v[ii], rec.i[ii], rec.f[ii],
+                          train[a:b].copy(), ii, valid[a:b].copy()))
+    f_tr = np.concatenate([bk.f[bk.train] for bk in blks])
+    x_all = np.concatenate([bk.x for bk in blks])
+    scale_f = max(float(np.ptp(f_tr)), 1e-6)
+    scale_x = max(0.5 * float(np.ptp(x_all)), 1e-6)
+    cur = rec.i[idx]
+    return Problem(blks, mode, scale_f, scale_x, float(np.percentile(cur, 1)),
+                   float(np.percentile(cur, 99)), False, effects, fit_n)
+
+
+def _starts_for(problem: Problem, extra: dict | None) -> list[dict]:
+    x = np.concatenate([b.x[b.train] for b in problem.blocks])
+    v = np.concatenate([b.v[b.train] for b in problem.blocks])
+    f = np.concatenate([b.f[b.train] for b in problem.blocks])
+    t = np.concatenate([b.t[b.train] for b in problem.blocks])
+    feat = ig.loop_features(x, v, f)
+    period = fd.period_of(problem.blocks[0].t, problem.blocks[0].v)
+    starts = ig.candidate_starts(feat, period)
+    if extra:
+        starts.insert(0, {**starts[0], **extra})
+    del t
+    return starts
+
+
+def _decimation(problem: Problem) -> int:
+    b = max(problem.blocks, key=lambda bk: len(bk.t))
+    rec = fd.Record(b.t, b.x, b.v, b.f, b.i, np.zeros(len(b.t), int))
+    n_total = sum(len(bk.t) for bk in problem.blocks)
+    per_cycle = fd.decimation_step(rec, np.arange(len(b.t)), max_samples=10**9)
+    by_size = int(np.ceil(n_total / 4000))
+    return max(1, min(per_cycle, by_size))
+
+
+def _run_level(problem: Problem, extra: dict | None, progress=None, should_stop=None):
+    starts = _starts_for(problem, extra)
+    return fit_problem(problem, starts, decimate=_decimation(problem), progress=progress,
+                       should_stop=should_stop)
+
+
+def _level_job(problem: Problem, extra: dict | None):
+    """Top-level for worker processes."""
+    return _run_level(problem, extra)
+
+
+def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel, fit_n,
+                   settle) -> FitResult:
+    levels = fd.group_levels(rec)
+    problems = [_level_problem(rec, lv.index, frac, "per_level", effects, fit_n, settle)
+                for lv in levels]
+    use_pool = parallel if parallel is not None else (
+        len(problems) > 1 and rec.n >= PARALLEL_MIN_SAMPLES and (os.cpu_count() or 1) > 1)
+    engines: list[EngineResult | None] = [None] * len(problems)
+    if use_pool:
+        workers = min(len(problems), max(1, min(2, os.cpu_count() or 1)))
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+        try:
+            futures = [pool.submit(_level_job, p, start) for p in problems]
+            done = 0
+            while done < len(futures):
+                done = sum(f.done() for f in futures)
+                if should_stop is not None and should_stop():
+                    for proc in list(getattr(pool, "_processes", {}).values()):
+                        proc.terminate()
+                    raise FitCancelled("fit cancelled")
+                say(0.05 + 0.9 * done / len(futures), f"{done} of {len(futures)} levels fitted")
+                time.sleep(0.05)
+            engines = [f.result() for f in futures]
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+    else:
+        for k, p in enumerate(problems):
+            def sub(fr, msg, k=k):
+                say((k + fr) / len(problems), f"level {k + 1}/{len(problems)}: {msg}")
+            engines[k] = _run_level(p, start, sub, should_stop)
+    return _assemble(rec, levels, problems, engines, "per_level", effects)
+
+
+def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:
+    pred = np.full(rec.n, np.nan)
+    train = np.zeros(rec.n, bool)
+    valid = np.zeros(rec.n, bool)
+    out_levels = []
+    n_par = 0
+    fx: dict = {}
+    for lv, prob, eng in zip(levels, problems, engines):
+        forces = prob.simulate(eng.params, rtol=1e-6)
+        for blk, fo in zip(prob.blocks, forces):
+            pred[blk.index] = fo
+            train[blk.index] = blk.train
+            valid[blk.index] = blk.valid
+        idx = np.concatenate([b.index for b in prob.blocks])
+        tr, va = train[idx], valid[idx]
+        n_vary = sum(1 for q in eng.params.values() if q.vary)
+        n_par += n_vary
+        m_tr = metrics.score(rec.f[idx], pred[idx], n_vary, tr)
+        m_va = metrics.score(rec.f[idx], pred[idx], n_vary, va) if va.any() else {}
+        params = {k: float(eng.si[k]) for k in LEVEL_KEYS} if mode == "per_level" else {}
+        warns = list(eng.warnings)
+        if params and params["k1"] < 0:
+            warns.append("k1 < 0: the fit trades static stiffness against k0 (unphysical below "
+                          "the tested frequencies)")
+        out_levels.append(LevelFit(lv.current_A, params, eng.stderr, eng.correlations, warns,
+                                   m_tr["rmse_N"], m_tr["nrmse"], m_tr["r2"], m_va,
+                                   int(len(idx)), eng.seconds))
+        fx = prob.effect_values(eng.params)
+    result = FitResult(mode, out_levels, effects=fx)
+    result.metrics = metrics.score(rec.f, pred, n_par, train)
+    result.validation = metrics.score(rec.f, pred, n_par, valid) if valid.any() else {}
+    result._pred, result._train, result._valid = pred, train, valid
+    return result
+
+
+def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle) -> FitResult:
+    idx = np.arange(rec.n)
+    prob = _level_problem(rec, idx, frac, "global", effects, fit_n, settle)
+    prob.fit_eta = fd.current_varies(rec)
+    levels = fd.group_levels(rec)
+    starts: list[dict] = []
+    if not prob.fit_eta and len(levels) > 1:
+        # per-level coarse fits give the current law's ends and the shared parameters
+        say(0.02, "coarse per-level fits for the global start")
+        level_si = []
+        for k, lv in enumerate(levels):
+            sub = _level_problem(rec, lv.index, frac, "per_level", {}, fit_n, settle)
+            res = fit_problem(sub, _starts_for(sub, None)[:6], n_local=1,
+                              decimate=max(2, _decimation(sub)), should_stop=should_stop,
+                              polish_nfev=1)
+            level_si.append(res.si)
+            say(0.02 + 0.3 * (k + 1) / len(levels), f"coarse level {k + 1}/{len(levels)}")
+        lo, hi = level_si[0], level_si[-1]
+        shared = {k: float(np.exp(np.mean([np.log(abs(s[k]) + 1e-300) for s in level_si])))
+                  for k in ("k0", "beta", "gamma")}
+        for pick in (lo, hi):
+            g = {**shared, "k1": float(np.median([s["k1"] for s in level_si])),
+                 "x0": float(np.median([s["x0"] for s in level_si]))}
+            g["k1"] = g["k1"] if abs(g["k1"]) > 1e-6 else 1.0
+            for name in ("alpha", "c0", "c1"):
+                g[f"{name}_lo"], g[f"{name}_hi"] = lo[name], hi[name]
+            for name in ("k0", "beta", "gamma", "k1", "x0"):
+                g[name] = pick[name]
+            starts.append(g)
+        starts.append({**starts[0], **shared})
+    starts += _starts_for(prob, None)
+    if start:
+        starts.insert(0, {**starts[0], **start})
+
+    def sub_progress(fr, msg):
+        say(0.35 + 0.6 * fr, msg)
+    eng = fit_problem(prob, starts, n_local=2, decimate=_decimation(prob),
+                      progress=sub_progress, should_stop=should_stop)
+    result = _assemble(rec, [fd.LevelData(float(np.median(rec.i)), [], idx)], [prob], [eng],
+                       "global", effects)
+    glob = prob.spencer_object(eng.si)
+    result.global_params = glob
+    result.global_stderr = eng.stderr
+    # per-level view of the global law: metrics on each level's samples
+    lv_out = []
+    pred, train, valid = result._pred, result._train, result._valid
+    n_vary = sum(1 for q in eng.params.values() if q.vary)
+    for lv in levels:
+        i = lv.index
+        m_tr = metrics.score(rec.f[i], pred[i], n_vary, train[i])
+        m_va = metrics.score(rec.f[i], pred[i], n_vary, valid[i]) if valid[i].any() else {}
+        lv_out.append(LevelFit(lv.current_A, glob.at(lv.current_A).to_dict(), {}, {}, [],
+                               m_tr["rmse_N"], m_tr["nrmse"], m_tr["r2"], m_va, int(len(i))))
+    result.levels = lv_out
+    result.warnings = list(eng.warnings)
+    return result

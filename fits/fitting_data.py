@@ -1,0 +1,183 @@
+"""Turning a session's sample table into what a fit needs: arrays, levels, blocks, held-out cycles.
+
+A *block* is a run of samples over which the damper's internal state carries: consecutive segments
+of a protocol run form one block; a break in the record (a jump in displacement the velocity does
+not explain, or a gap in time, as between imported files) starts a new block whose initial state
+is fitted. A *level* is the set of segments at one constant current.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from sessions import schema
+
+
+@dataclass
+class Record:
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    f: np.ndarray
+    i: np.ndarray            # coil current (or command) per sample, A
+    seg: np.ndarray
+    rows: np.ndarray | None = None     # row positions in the sample table this came from
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    def take(self, idx: np.ndarray) -> "Record":
+        return Record(self.t[idx], self.x[idx], self.v[idx], self.f[idx], self.i[idx],
+                      self.seg[idx], None if self.rows is None else self.rows[idx])
+
+
+@dataclass
+class LevelData:
+    current_A: float
+    segments: list[int]
+    index: np.ndarray                                   # sample indices into the record
+    blocks: list[tuple[int, int]] = field(default_factory=list)   # ranges into `index`
+    train: np.ndarray | None = None                     # bool over `index`
+
+
+def record_from_samples(samples: pd.DataFrame) -> Record:
+    """Arrays from a schema table; non-finite rows are dropped (never reach the model)."""
+    missing = [c for c in schema.REQUIRED_COLUMNS if c not in samples.columns]
+    if missing:
+        raise ValueError(f"sample table lacks column(s) {', '.join(missing)}")
+    cols = [schema.TIME, schema.DISPLACEMENT, schema.VELOCITY, schema.FORCE, schema.CURRENT]
+    data = samples[cols].to_numpy(dtype=float)
+    seg = samples[schema.SEGMENT].to_numpy()
+    rows = np.arange(len(samples))
+    ok = np.all(np.isfinite(data), axis=1)
+    data, seg, rows = data[ok], seg[ok], rows[ok]
+    if len(data) < 20:
+        raise ValueError("fewer than 20 finite samples to fit")
+    order = np.argsort(data[:, 0], kind="stable")
+    data, seg, rows = data[order], seg[order], rows[order]
+    keep = np.concatenate([[True], np.diff(data[:, 0]) > 0])
+    data, seg, rows = data[keep], seg[keep], rows[keep]
+    return Record(*(np.ascontiguousarray(data[:, k]) for k in range(5)),
+                  np.asarray(seg, dtype=np.int64), rows)
+
+
+def settle_mask(rec: Record, metadata: dict | None) -> np.ndarray:
+    """True for samples inside a segment's settle interval (simulated, never scored)."""
+    out = np.zeros(rec.n, dtype=bool)
+    for seg in (metadata or {}).get("segments", []) or []:
+        a, b = seg.get("settle_start_s"), seg.get("settle_stop_s")
+        if a is not None and b is not None and b > a:
+            out |= (rec.t >= a) & (rec.t < b)
+    return out
+
+
+def break_points(rec: Record, idx: np.ndarray | None = None) -> list[int]:
+    """Positions (into idx) where a new block starts: time gaps or unexplained position jumps."""
+    if idx is None:
+        idx = np.arange(rec.n)
+    if len(idx) < 2:
+        return [0]
+    t, x, v = rec.t[idx], rec.x[idx], rec.v[idx]
+    dt = np.diff(t)
+    dt_typ = float(np.median(dt))
+    dx = np.abs(np.diff(x))
+    expected = 0.5 * (np.abs(v[1:]) + np.abs(v[:-1])) * dt
+    x_scale = max(float(np.ptp(x)), 1e-9)
+    jump = dx > 3.0 * expected + 0.02 * x_scale
+    gap = dt > 5.0 * dt_typ
+    return [0] + [int(k) + 1 for k in np.flatnonzero(jump | gap)]
+
+
+def blocks_of(rec: Record, idx: np.ndarray) -> list[tuple[int, int]]:
+    starts = break_points(rec, idx)
+    stops = starts[1:] + [len(idx)]
+    return [(a, b) for a, b in zip(starts, stops) if b - a >= 2]
+
+
+def cycle_starts(v: np.ndarray) -> np.ndarray:
+    """Sample indices where the velocity turns from negative to positive (one per stroke cycle).
+
+    Crossings closer than a quarter of the median spacing are noise and are dropped.
+    """
+    s = np.sign(v)
+    up = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0)) + 1
+    if len(up) < 3:
+        return up
+    spacing = np.median(np.diff(up))
+    keep = [up[0]]
+    for k in up[1:]:
+        if k - keep[-1] >= 0.25 * spacing:
+            keep.append(k)
+    return np.asarray(keep)
+
+
+def period_of(t: np.ndarray, v: np.ndarray) -> float | None:
+    up = cycle_starts(v)
+    if len(up) < 2:
+        return None
+    return float(np.median(np.diff(t[up])))
+
+
+def holdout_mask(rec: Record, idx: np.ndarray, blocks: list[tuple[int, int]],
+                 fraction: float) -> np.ndarray:
+    """Train mask over idx: in every segment the last `fraction` of whole cycles is held out.
+
+    With fewer than 3 cycles in a segment, the last `fraction` of its duration is held out.
+    """
+    train = np.ones(len(idx), dtype=bool)
+    if fraction <= 0:
+        return train
+    seg = rec.seg[idx]
+    for s in np.unique(seg):
+        pos = np.flatnonzero(seg == s)
+        if len(pos) < 10:
+            continue
+        up = cycle_starts(rec.v[idx[pos]])
+        n_cyc = len(up) - 1
+        if n_cyc >= 3:
+            n_hold = max(1, int(round(fraction * n_cyc)))
+            cut = up[len(up) - 1 - n_hold]
+        else:
+            cut = int(round((1 - fraction) * len(pos)))
+        train[pos[cut:]] = False
+    return train
+
+
+def group_levels(rec: Record, tol_A: float = 0.05) -> list[LevelData]:
+    """Segments grouped by median current (within `tol_A`), in increasing current."""
+    seg_ids = list(dict.fromkeys(rec.seg.tolist()))
+    medians = {s: float(np.median(rec.i[rec.seg == s])) for s in seg_ids}
+    levels: list[LevelData] = []
+    for s in sorted(seg_ids, key=lambda s: medians[s]):
+        if levels and abs(medians[s] - levels[-1].current_A) <= tol_A:
+            levels[-1].segments.append(s)
+        else:
+            levels.append(LevelData(medians[s], [s], np.empty(0, dtype=np.int64)))
+    for lev in levels:
+        lev.index = np.flatnonzero(np.isin(rec.seg, lev.segments))
+        lev.current_A = float(np.median(rec.i[lev.index]))
+    return levels
+
+
+def current_varies(rec: Record, idx: np.ndarray | None = None, tol_A: float = 0.05) -> bool:
+    """True when the current changes within some segment (steps, switching): needs η."""
+    seg = rec.seg if idx is None else rec.seg[idx]
+    cur = rec.i if idx is None else rec.i[idx]
+    for s in np.unique(seg):
+        c = cur[seg == s]
+        if np.percentile(c, 98) - np.percentile(c, 2) > 2 * tol_A:
+            return True
+    return False
+
+
+def decimation_step(rec: Record, idx: np.ndarray, samples_per_cycle: int = 120,
+                    max_samples: int = 4000) -> int:
+    """Keep every k-th sample for the cheap multi-start stage (≥ samples_per_cycle per cycle)."""
+    period = period_of(rec.t[idx], rec.v[idx])
+    dt = float(np.median(np.diff(rec.t[idx])))
+    k_cycle = int(period / dt / samples_per_cycle) if period else 1
+    k_size = int(np.ceil(len(idx) / max_samples))
+    return max(1, min(k_cycle, k_size))

@@ -1,0 +1,223 @@
+"""The optimiser: multi-start on decimated data, local lmfit `least_squares`, full-data polish.
+
+Stages (each cheap enough that no start needs hand tuning):
+1. score every candidate start with one simulation of a decimated copy of the data;
+2. fit the best few locally on the decimated copy (loose tolerance, few evaluations);
+3. polish the winner on all samples;
+4. if the polished fit is still poor, fit the remaining starts (the "global" stage) and keep the
+   best.
+Finite-difference steps are relative (`diff_step`) and larger than the integrator's tolerance so
+the Jacobian is not solver noise.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import lmfit
+import numpy as np
+
+from fits.fitting_model import Problem
+
+
+class FitCancelled(RuntimeError):
+    """Raised inside a fit when `should_stop()` returned True."""
+
+
+@dataclass
+class EngineResult:
+    params: lmfit.Parameters
+    si: dict[str, float]
+    stderr: dict[str, float]
+    correlations: dict[str, dict[str, float]]
+    warnings: list[str] = field(default_factory=list)
+    nfev: int = 0
+    seconds: float = 0.0
+    cost: float = float("inf")        # mean squared normalised residual on the full data
+
+
+POOR_NRMSE = 0.05       # a polished fit worse than this triggers the extra starts
+
+
+def _minimize(problem: Problem, params: lmfit.Parameters, *, max_nfev: int, rtol: float,
+              tol: float, should_stop) -> lmfit.minimizer.MinimizerResult:
+    counter = {"n": 0}
+
+    def fcn(p):
+        counter["n"] += 1
+        if should_stop is not None and counter["n"] % 5 == 0 and should_stop():
+            raise FitCancelled("fit cancelled")
+        return problem.residual(p, rtol=rtol)
+
+    mini = lmfit.Minimizer(fcn, params, nan_policy="omit")
+    return mini.minimize(method="least_squares", max_nfev=max_nfev, diff_step=3e-4,
+                         ftol=tol, xtol=tol, gtol=tol, x_scale="jac")
+
+
+def _cost(problem: Problem, params, rtol: float) -> float:
+    r = problem.residual(params, rtol=rtol)
+    return float(np.mean(r * r))
+
+
+def fit_problem(problem: Problem, starts: list[dict], *, n_local: int = 3,
+                progress: Callable[[float, str], None] | None = None,
+                should_stop: Callable[[], bool] | None = None,
+                decimate: int = 1, fixed: dict | None = None,
+                polish_nfev: int | None = None) -> EngineResult:
+    """Fit one problem from a list of SI starts; returns the best full-data fit."""
+    t_start = time.perf_counter()
+    say = progress or (lambda f, m: None)
+    coarse = problem.decimated(decimate)
+    n_par = None
+
+    def prepare(start):
+        p = coarse.make_params(start)
+        for k, v in (fixed or {}).items():
+            if k in p:
+                p[k].set(value=v, vary=False)
+        return p
+
+    # 1. rank the starts by one simulation each.
+    ranked = []
+    for k, s in enumerate(starts):
+        p = prepare(s)
+        ranked.append((_cost(coarse, p, 1e-4), k, p))
+        if should_stop is not None and should_stop():
+            raise FitCancelled("fit cancelled")
+    ranked.sort(key=lambda r: r[0])
+    say(0.1, f"ranked {len(starts)} starts")
+    # 2. local fits of the best few on the coarse copy.
+    tried = []
+    nfev = 0
+    for j, (_, k, p) in enumerate(ranked[:n_local]):
+        n_par = sum(1 for q in p.values() if q.vary)
+        res = _minimize(coarse, p, max_nfev=30 * (n_par + 1), rtol=1e-4, tol=1e-6,
+                        should_stop=should_stop)
+        nfev += res.nfev
+        tried.append((float(np.mean(res.residual ** 2)), k, res.params))
+        say(0.1 + 0.5 * (j + 1) / max(1, min(n_local, len(ranked))),
+            f"local fit {j + 1} of {min(n_local, len(ranked))}")
+    tried.sort(key=lambda r: r[0])
+    # 3. polish the best on all samples.
+    best = _polish(problem, tried[0][2], polish_nfev, should_stop)
+    nfev += best.nfev
+    best_cost = float(np.mean(best.residual ** 2))
+    # 4. global stage: remaining starts when the fit is poor.
+    if math.sqrt(best_cost) > POOR_NRMSE and len(ranked) > n_local:
+        say(0.8, "fit poor: trying the remaining starts")
+        for _, k, p in ranked[n_local:]:
+            res = _minimize(coarse, p, max_nfev=30 * (n_par + 1), rtol=1e-4, tol=1e-6,
+                            should_stop=should_stop)
+            nfev += res.nfev
+            if float(np.mean(res.residual ** 2)) < tried[0][0]:
+                cand = _polish(problem, res.params, polish_nfev, should_stop)
+                nfev += cand.nfev
+                c = float(np.mean(cand.residual ** 2))
+                if c < best_cost:
+                    best, best_cost = cand, c
+    say(1.0, "fit done")
+    return _summarise(problem, best, nfev, time.perf_counter() - t_start)
+
+
+def _polish(problem, params, polish_nfev, should_stop):
+    n_par = sum(1 for q in params.values() if q.vary)
+    return _minimize(problem, params.copy(), max_nfev=polish_nfev or 8 * (n_par + 1),
+                     rtol=1e-6, tol=1e-8, should_stop=should_stop)
+
+
+def _summarise(problem: Problem, res, nfev: int, seconds: float) -> EngineResult:
+    p = res.params
+    if res.covar is None:
+        _covariance_from_jacobian(res)
+    si = problem.si(p)
+    stderr: dict[str, float] = {}
+    corr: dict[str, dict[str, float]] = {}
+    warns: list[str] = []
+    for name, par in p.items():
+        if not par.vary:
+            continue
+        label, value = _label(name, si)
+        se = par.stderr
+        if se is None or not np.isfinite(se):
+            stderr[label] = float("nan")
+        elif name.startswith("log_"):
+            stderr[label] = float(value * se)            # δ(e^q) ≈ e^q·δq
+        else:
+            stderr[label] = float(se * _linear_scale(problem, name, si["k1"]))
+        if par.correl:
+            corr[label] = {_label(o, si)[0]: float(c) for o, c in par.correl.items()}
+    if res.covar is None:
+        warns.append("covariance not available: parameters may be degenerate or at a bound")
+    elif getattr(res, "_pinv_rank_deficient", False):
+        warns.append("the Jacobian is rank deficient: some parameter combination is not "
+                      "identified (standard errors from a pseudo-inverse)")
+    seen = set()
+    for a, row in corr.items():
+        for b, c in row.items():
+            if abs(c) > 0.98 and (b, a) not in seen and not (a.startswith("state") or
+                                                           b.startswith("state")):
+                seen.add((a, b))
+                warns.append(f"{a} and {b} are degenerate (correlation {c:+.3f}): "
+                             "only a combination of them is identified")
+    for name, par in p.items():
+        if par.vary and par.min is not None and par.max is not None and np.isfinite(par.min) \
+                and (abs(par.value - par.min) < 1e-6 * max(1.0, abs(par.min)) or
+                     abs(par.value - par.max) < 1e-6 * max(1.0, abs(par.max))):
+            if not name.startswith(("dy", "z")):
+                warns.append(f"{_label(name, si)[0]} is at a bound")
+    return EngineResult(params=p, si=si, stderr=stderr, correlations=corr, warnings=warns,
+                        nfev=nfev, seconds=seconds, cost=float(np.mean(res.residual ** 2)))
+
+
+def _covariance_from_jacobian(res) -> None:
+    """Covariance by SVD pseudo-inverse when lmfit's plain inverse failed (singular JᵀJ)."""
+    jac = getattr(res, "jac", None)
+    if jac is None or not np.all(np.isfinite(jac)):
+        return
+    u, sv, vt = np.linalg.svd(np.asarray(jac), full_matrices=False)
+    if sv.size == 0 or sv[0] <= 0:
+        return
+    keep = sv > sv[0] * 1e-10
+    inv = (vt[keep].T / sv[keep] ** 2) @ vt[keep]
+    dof = max(1, len(res.residual) - len(res.var_names))
+    cov = inv * float(np.sum(res.residual ** 2)) / dof
+    res.covar = cov
+    res._pinv_rank_deficient = bool(not keep.all())
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    for k, name in enumerate(res.var_names):
+        par = res.params[name]
+        par.stderr = float(sd[k])
+        par.correl = {}
+        for j, other in enumerate(res.var_names):
+            if j != k and sd[k] > 0 and sd[j] > 0:
+                par.correl[other] = float(cov[k, j] / (sd[k] * sd[j]))
+
+
+def _label(name: str, si: dict) -> tuple[str, float]:
+    if name.startswith("log_"):
+        key = name[4:]
+        if key.startswith("fx_"):
+            return key[3:].replace("__", "."), math.exp(0.0)
+        return key, si.get(key, float("nan"))
+    if name == "k1_n":
+        return "k1", si["k1"]
+    if name == "f0_n":
+        return "x0", si["x0"]
+    if name.startswith("fx_"):
+        return name[3:].replace("__", "."), float("nan")
+    if name.startswith(("dy", "z")) and name.endswith("_n"):
+        return f"state.{name[:-2]}", float("nan")
+    return name, si.get(name, float("nan"))
+
+
+def _linear_scale(problem: Problem, name: str, k1: float) -> float:
+    if name == "k1_n":
+        return problem.force_scale / problem.x_scale
+    if name == "f0_n":
+        # σ(x0) = σ(f0)/k1 to first order (k1's own spread is in its own stderr)
+        return problem.force_scale / max(abs(k1), 1e-300)
+    if name.startswith("dy"):
+        return problem.x_scale
+    return 1.0

@@ -1,0 +1,105 @@
+"""Comparison plots like the source paper's Figs. 4–6: measured vs model force against time,
+displacement and velocity, each with its residual panel beneath (matplotlib, Agg backend).
+
+    fig = comparison_figure(samples, predicted, kind="velocity", level=0.5)
+    paths = save_comparison_plots(samples, predicted, "out/", level=0.5)
+
+`samples` is a sessions.schema table; `predicted` the model force per row (e.g.
+`FitResult.predict(samples)`). The diagnosis report reuses these functions.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from fits import metrics  # noqa: E402
+
+KINDS = {"time": ("time_s", "time [s]", 1.0), "displacement": ("displacement_m",
+                                                               "displacement [mm]", 1e3),
+         "velocity": ("velocity_m_s", "velocity [mm/s]", 1e3)}
+
+
+def level_rows(samples, level: float | None, tol_A: float = 0.05,
+               mask: np.ndarray | None = None) -> np.ndarray:
+    """Boolean rows at one current level (all rows when `level` is None)."""
+    rows = np.ones(len(samples), dtype=bool) if mask is None else np.asarray(mask, bool).copy()
+    if level is not None:
+        rows &= np.abs(samples["current_A"].to_numpy() - float(level)) <= tol_A
+    return rows
+
+
+def comparison_figure(samples, predicted, *, kind: str = "time", level: float | None = None,
+                      mask: np.ndarray | None = None, title: str | None = None,
+                      max_points: int = 20000) -> Figure:
+    """One figure: force vs `kind` (time | displacement | velocity), measured and model, with
+    the residual (model − measured) in a panel beneath. Returns the Figure (not shown)."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown plot kind {kind!r}; choose from {', '.join(KINDS)}")
+    col, label, scale = KINDS[kind]
+    rows = level_rows(samples, level, mask=mask)
+    pred = np.asarray(predicted, dtype=float)
+    rows &= np.isfinite(pred)
+    if not rows.any():
+        raise ValueError("no samples to plot at this level")
+    xval = samples[col].to_numpy()[rows] * scale
+    meas = samples["force_N"].to_numpy()[rows]
+    model = pred[rows]
+    step = max(1, len(xval) // max_points)
+    xs, ms, mo = xval[::step], meas[::step], model[::step]
+    fig = Figure(figsize=(8.0, 6.0), dpi=100)
+    ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    style = "-" if kind == "time" else "-"
+    ax.plot(xs, ms, style, color="0.2", lw=1.0, label="measured")
+    ax.plot(xs, mo, style, color="tab:red", lw=1.0, alpha=0.85, label="model")
+    ax.set_ylabel("force [N]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    rm, nr = metrics.rmse(meas, model), metrics.nrmse(meas, model)
+    head = title or (f"force vs {kind}" + ("" if level is None else f" at {level:g} A"))
+    ax.set_title(f"{head}  (RMSE {rm:.1f} N, NRMSE {100 * nr:.2f} %)", fontsize=10)
+    axr.plot(xs, mo - ms, style, color="tab:blue", lw=0.8)
+    axr.axhline(0.0, color="0.5", lw=0.8)
+    axr.set_ylabel("residual [N]")
+    axr.set_xlabel(label)
+    axr.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def levels_of(samples, tol_A: float = 0.05) -> list[float]:
+    """Distinct current levels of a session (medians of segments, merged within tol)."""
+    seg = samples["segment"].to_numpy()
+    cur = samples["current_A"].to_numpy()
+    meds = sorted(float(np.median(cur[seg == s])) for s in np.unique(seg))
+    out: list[float] = []
+    for m in meds:
+        if not out or abs(m - out[-1]) > tol_A:
+            out.append(m)
+    return out
+
+
+def save_comparison_plots(samples, predicted, out_dir, *, level: float | None = None,
+                          kinds: Iterable[str] = ("time", "displacement", "velocity"),
+                          mask: np.ndarray | None = None, prefix: str = "") -> list[Path]:
+    """Write force-vs-time/displacement/velocity PNGs for one level (or every level when
+    `level` is None and the session has several). Returns the written paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    levels = [level] if level is not None else levels_of(samples)
+    written = []
+    for lv in levels:
+        tag = f"{lv:g}A".replace(".", "p")
+        for kind in kinds:
+            fig = comparison_figure(samples, predicted, kind=kind, level=lv, mask=mask)
+            path = out / f"{prefix}force_vs_{kind}_{tag}.png"
+            fig.savefig(path)
+            plt.close(fig)
+            written.append(path)
+    return written

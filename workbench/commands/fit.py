@@ -1,0 +1,109 @@
+"""`workbench fit SESSION`: fit the Spencer model per current level or globally across currents.
+
+    workbench fit runs/s1 --per-level --out fit.json
+    workbench fit runs/s1 --global --with fluid_inertia --json
+
+With --json one JSON object goes to stdout: rmse_N, nrmse, r2, metrics, validation (the same
+metrics on held-out cycles), levels [{current_A, params, stderr, rmse_N, nrmse, ...}], global,
+effects, warnings. Otherwise a short table. The fit is saved with --out (fits/fitfile.py format).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from workbench.errors import UserError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("fit", help="fit the Spencer model to a session",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("session", help="session directory")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--per-level", dest="mode", action="store_const", const="per_level",
+                      help="one parameter set per current level (default)")
+    mode.add_argument("--global", dest="mode", action="store_const", const="global",
+                      help="one current-dependent parameter set (α, c0, c1 linear in current)")
+    p.add_argument("--with", dest="effects", action="append", default=[], metavar="EFFECT",
+                   help="also fit a physical effect from fits.effects (repeatable)")
+    p.add_argument("--out", help="write the fit as JSON here")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--no-holdout", action="store_true",
+                   help="fit every cycle (no held-out validation cycles)")
+    p.add_argument("--holdout-fraction", type=float, default=0.2,
+                   help="fraction of whole cycles per segment held out (default 0.2)")
+    p.set_defaults(func=run, mode="per_level")
+
+
+def open_session_or_fail(path):
+    """(samples, metadata) of a session directory; UserError with one sentence otherwise."""
+    from sessions.store import SessionError, open_session
+    try:
+        s = open_session(path)
+        return s.samples, s.metadata
+    except SessionError as exc:
+        raise UserError(str(exc)) from None
+
+
+def json_safe(obj):
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, str):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def print_table(summary: dict, out=sys.stdout) -> None:
+    v = summary.get("validation") or {}
+    print(f"mode {summary['mode']}: RMSE {summary['rmse_N']:.2f} N, NRMSE "
+          f"{100 * summary['nrmse']:.2f} %, R² {summary['metrics'].get('r2', float('nan')):.4f}"
+          + (f"; held-out RMSE {v['rmse_N']:.2f} N, NRMSE {100 * v['nrmse']:.2f} %" if v else ""),
+          file=out)
+    for lv in summary["levels"]:
+        lv_v = lv.get("validation") or {}
+        print(f"  {lv['current_A']:.3f} A: RMSE {lv['rmse_N']:.2f} N, NRMSE "
+              f"{100 * lv['nrmse']:.2f} %"
+              + (f" (held-out {100 * lv_v['nrmse']:.2f} %)" if lv_v.get("nrmse") else ""),
+              file=out)
+        for w in lv.get("warnings") or []:
+            print(f"    warning: {w}", file=out)
+    for w in summary.get("warnings") or []:
+        print(f"  warning: {w}", file=out)
+
+
+def run(args) -> int:
+    from fits.fitting import fit
+    samples, meta = open_session_or_fail(args.session)
+    if not 0.0 <= args.holdout_fraction < 0.9:
+        raise UserError("--holdout-fraction must be between 0 and 0.9")
+    progress = None
+    if not args.json:
+        def progress(fraction, message):
+            print(f"\r[{100 * fraction:5.1f} %] {message:<50}", end="", file=sys.stderr,
+                  flush=True)
+    try:
+        result = fit(samples, mode=args.mode, effects=tuple(args.effects), metadata=meta,
+                     holdout=None if args.no_holdout else "last_cycles",
+                     holdout_fraction=args.holdout_fraction, progress=progress,
+                     session_id=str(meta.get("session_id", "")))
+    except (ValueError, KeyError) as exc:
+        raise UserError(f"cannot fit {args.session}: {exc}") from None
+    if progress:
+        print(file=sys.stderr)
+    if args.out:
+        result.to_json(args.out)
+    summary = result.summary()
+    if args.out:
+        summary["fit_file"] = str(args.out)
+    if args.json:
+        print(json.dumps(json_safe(summary)))
+    else:
+        print_table(summary)
+        if args.out:
+            print(f"fit written to {args.out}")
+    return 0
