@@ -9,10 +9,11 @@ motion) at sample-exact times. Two front ends use it:
 * `drivers.simbackend.SimBackend` — the streaming `Backend` for acquisition (real time or as
   fast as possible), driven by `workbench.acquire`.
 
-Damper: `fits.spencer.sim_rig_damper()` unless given (current-dependent, field lag η). Effects of
-the diagnosis catalogue are switched on by name, `{"thermal_fade": {...}}`; `channel_skew` is a
-property of the measuring chain (force channel delayed by `tau_s`), handled here; the others go
-to the composite damper model `fits.model.DamperModel` when it is available.
+Damper: `fits.spencer.sim_rig_damper()` unless given (current-dependent, field lag η), simulated
+by the composite model `fits.model.DamperModel` with any effects of the diagnosis catalogue
+(`fits.effects`) switched on by name, `{"thermal_fade": {"fade_per_kJ": 0.05}}`.
+`channel_skew` (`delay_s`) is a property of the measuring chain, not of the damper: it is
+handled here, exactly, by sampling the force physics at t − delay (see signal_chain.py).
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ from drivers.signal_chain import NoiseSource, SignalChain
 from fits import spencer
 
 SKEW_EFFECT = "channel_skew"
-SKEW_PARAM_NAMES = ("tau_s", "delay_s", "skew_s")
+SKEW_PARAM_NAMES = ("delay_s", "tau_s")      # the catalogue calls it delay_s
 MEASURED = ("displacement_m", "velocity_m_s", "force_N", "current_A")
 
 
@@ -40,7 +41,7 @@ def _split_effects(effects: Mapping[str, Mapping[str, float]] | None):
         params = effects.pop(SKEW_EFFECT)
         found = [params[k] for k in SKEW_PARAM_NAMES if k in params]
         if len(found) != 1 or len(params) != 1:
-            raise ValueError(f"{SKEW_EFFECT} takes one parameter, tau_s (force delay in s)")
+            raise ValueError(f"{SKEW_EFFECT} takes one parameter, delay_s (force delay in s)")
         tau = float(found[0])
     return tau, effects
 
@@ -48,35 +49,30 @@ def _split_effects(effects: Mapping[str, Mapping[str, float]] | None):
 class DamperPhysics:
     """Damper force with its internal state carried from block to block.
 
-    Spencer only (fits.spencer.simulate), or the composite model with effects when
-    `fits.model.DamperModel` exists; both integrate on whatever time grid they are given.
+    The composite model `fits.model.DamperModel` (Spencer + catalogue effects) integrates each
+    block continuing from the previous block's last sample, so any block sizes give the same
+    force to rounding. The very first call gets one extra sample in front (the rig at rest,
+    command 0 A, one sample before t = 0) so the coil field starts from zero.
     """
 
     def __init__(self, damper: spencer.SpencerParams, effects: Mapping[str, Mapping] | None):
-        self.damper = damper
-        self.effects = dict(effects or {})
-        self.model = None
-        if self.effects:
-            try:
-                from fits.model import DamperModel  # built by the diagnosis work (issue 4)
-            except ImportError:
-                raise ValueError("damper effects need fits.model.DamperModel, which is not "
-                                 f"available yet; only {SKEW_EFFECT} works without it") from None
-            self.model = DamperModel(damper, self.effects)
-        self.state: Any = "rest"
-        self.field: float | None = None
+        from fits.model import DamperModel
 
-    def step(self, t: np.ndarray, x: np.ndarray, v: np.ndarray, cmd: np.ndarray) -> np.ndarray:
-        """Force at t[1:], given the state at t[0] (t[0] is the previous block's last sample)."""
-        if self.model is not None:
-            res = self.model.simulate(t, x, v, cmd, state0=self.state, field0=self.field)
-            self.state = getattr(res, "final_state_full", None) or res.final_state[:2]
-            self.field = float(res.field[-1]) if hasattr(res, "field") else None
-            return np.asarray(res.force_N)[1:]
-        res = spencer.simulate(t, x, v, cmd, self.damper, state0=self.state, field0=self.field)
-        y, z, u = res.final_state
-        self.state, self.field = (y, z), u
-        return res.force_N[1:]
+        self.damper = damper
+        self.effects = {k: dict(v) for k, v in (effects or {}).items()}
+        try:
+            self.model = DamperModel(damper, self.effects)
+        except KeyError as exc:
+            raise ValueError(str(exc.args[0]) if exc.args else str(exc)) from None
+        self.needs_acceleration = "fluid_inertia" in self.effects
+        self.state = None
+
+    def step(self, t: np.ndarray, x: np.ndarray, v: np.ndarray, cmd: np.ndarray,
+             a: np.ndarray | None = None, *, prefix: bool = False) -> np.ndarray:
+        """Force at the samples; with `prefix` the first sample is the rest sample (dropped)."""
+        out, self.state = self.model.simulate(t, x, v, cmd, acceleration_m_s2=a,
+                                              state=self.state, components=False)
+        return out.force_N[1:] if prefix else out.force_N
 
 
 @dataclass
@@ -102,10 +98,6 @@ class SimRigEngine:
         self.n_done = 0
         self._cmd_t = [-math.inf]
         self._cmd_A = [0.0]
-        dt = 1.0 / self.sample_rate_Hz
-        t_prev = np.array([-dt - chain.force_delay_s])
-        x, v, _ = self.shaker.motion(t_prev)
-        self._carry = (t_prev[0], x[0], v[0], 0.0)
 
     # --- commands, applied from the next sample on -----------------------------------------
     @property
@@ -141,10 +133,17 @@ class SimRigEngine:
         else:
             tp, xp, vp = t, x, v
         cmd_p = self.command_at(tp)
-        t0, x0, v0, c0 = self._carry
-        force = self.physics.step(np.concatenate(([t0], tp)), np.concatenate(([x0], xp)),
-                                  np.concatenate(([v0], vp)), np.concatenate(([c0], cmd_p)))
-        self._carry = (tp[-1], xp[-1], vp[-1], cmd_p[-1])
+        first = self.n_done == 0
+        if first:   # the rest sample one interval before t = 0 (command 0 A)
+            t_rest = np.array([tp[0] - 1.0 / rate])
+            x_rest, v_rest, _ = self.shaker.motion(t_rest)
+            tp, xp, vp = (np.concatenate((t_rest, tp)), np.concatenate((x_rest, xp)),
+                          np.concatenate((v_rest, vp)))
+            cmd_p = np.concatenate(([0.0], cmd_p))
+        acc = self._acceleration(tp) if self.physics.needs_acceleration else None
+        force = self.physics.step(tp, xp, vp, cmd_p, acc, prefix=first)
+        if first:
+            cmd_p = cmd_p[1:]
         cmd = self.command_at(t) if tau else cmd_p
         chans = self.signal_chain.channels
         true = {"displacement_m": x, "velocity_m_s": v, "force_N": force, "current_A": cmd}
@@ -154,6 +153,12 @@ class SimRigEngine:
             out[f"true_{name}"] = true[name]
         self.n_done += n
         return out
+
+    def _acceleration(self, t: np.ndarray, h: float = 1e-5) -> np.ndarray:
+        """Piston acceleration by a central difference of the analytic velocity (error ~h²)."""
+        _, v_plus, _ = self.shaker.motion(t + h)
+        _, v_minus, _ = self.shaker.motion(t - h)
+        return (v_plus - v_minus) / (2.0 * h)
 
     def describe(self) -> dict[str, Any]:
         return {"damper": self.damper.to_dict(), "effects": {k: dict(v) for k, v in

@@ -69,7 +69,7 @@ def test_channel_skew_delays_force_exactly():
     tau = 0.0023       # 2.3 samples at 1 kHz: a fractional delay
     plain, _ = simulate_session(_short(), signal_chain=SignalChain.ideal())
     skew, meta = simulate_session(_short(), signal_chain=SignalChain.ideal(),
-                                  effects={"channel_skew": {"tau_s": tau}})
+                                  effects={"channel_skew": {"delay_s": tau}})
     assert meta["channels"]["force_N"]["delay_s"] == tau
     assert np.array_equal(plain["displacement_m"], skew["displacement_m"])
     t = plain["time_s"].to_numpy()
@@ -90,9 +90,26 @@ def test_signal_chain_noise_offset_quantisation():
     assert steps.min() == 1.0                                       # values on the ADC grid
 
 
-def test_unknown_effect_without_composite_model():
+def test_bad_effects_are_refused():
     with pytest.raises(ValueError):
         simulate_session(_short(), effects={"channel_skew": {"bogus": 1.0}})
+    with pytest.raises(ValueError, match="unknown effect"):
+        simulate_session(_short(), effects={"warp_drive": {}})
+
+
+def test_catalogue_effects_go_through_the_composite_model():
+    """Coulomb friction adds ±F_c with the sign of the stroke velocity; chunking is seamless."""
+    plain, _ = simulate_session(_short(), signal_chain=SignalChain.ideal())
+    fric, meta = simulate_session(_short(), signal_chain=SignalChain.ideal(),
+                                  effects={"coulomb_friction": {"force_N": 150.0}})
+    assert meta["simulation"]["effects"] == {"coulomb_friction": {"force_N": 150.0}}
+    d = (fric["force_N"] - plain["force_N"]).to_numpy()
+    fast = np.abs(plain["velocity_m_s"].to_numpy()) > 0.05
+    np.testing.assert_allclose(np.abs(d[fast]), 150.0, rtol=0.02)
+    assert np.all(np.sign(d[fast]) == np.sign(plain["velocity_m_s"].to_numpy()[fast]))
+    chunked, _ = simulate_session(_short(), signal_chain=SignalChain.ideal(), block_samples=33,
+                                  effects={"coulomb_friction": {"force_N": 150.0}})
+    np.testing.assert_allclose(chunked["force_N"], fric["force_N"], atol=1e-6)
 
 
 def test_slider_crank_kinematics_and_end_stop():
