@@ -259,3 +259,42 @@ def test_cli_sweep_and_table4(capsys):
     assert "speed=10.0" in out and "speed=20.0" in out
     assert main(["simulate", "--table4"]) == 0
     assert "does NOT reproduce" in capsys.readouterr().out
+
+
+def _write_fit(path, mode):
+    from fits.spencer import LEVEL_PARAM_NAMES, sim_rig_damper
+
+    s = sim_rig_damper()
+    levels = [{"current_A": i, "params": s.at(i).to_dict()} for i in (0.0, 0.5, 1.0)]
+    g = s.to_dict() if mode == "global" else None
+    data = {"format": "damper-workbench-fit/1", "mode": mode, "levels": levels, "global": g,
+            "eta_1_s": 100.0, "effects": {"current_lag": {"tau_s": 0.01},
+                                          "coulomb_friction": {"force_N": 20.0}}}
+    assert set(levels[0]["params"]) == set(LEVEL_PARAM_NAMES)
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("mode", ["global", "per_level"])
+def test_fitted_damper_file_drives_the_vehicle(tmp_path, mode, capsys):
+    pytest.importorskip("fits.fitfile")
+    from workbench.cli import main
+    from workbench.vehicle.control import damper_from_fit
+
+    path = _write_fit(tmp_path / "fit.json", mode)
+    d = damper_from_fit(path)
+    assert (d.i_min, d.i_max) == (0.0, 1.0)
+    assert d.eta_1_s == pytest.approx(1 / (0.01 + 0.01))       # η 100 1/s and τ 10 ms in series
+    assert any("coulomb_friction" in n for n in d.notes)
+    road = HalfSineBump(0.05, 1.0, 10.0)
+    r_fit = simulate(paper(), road, d, Control("constant", 0.5), duration_s=1.0)
+    r_pre = simulate(paper(), road, damper_from_preset("sim-rig"), Control("constant", 0.5),
+                     duration_s=1.0)
+    # Same damper (the linear law is exact at the table's levels): same ride.
+    assert np.allclose(r_fit.accel_m_s2, r_pre.accel_m_s2, rtol=1e-6, atol=1e-6)
+    assert main(["simulate", "--damper", str(path), "--duration", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["runs"][1]["bodies"]["head"]["peak_m_s2"] > 0
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert main(["simulate", "--damper", str(bad)]) == 2
+    assert "bad.json" in capsys.readouterr().err

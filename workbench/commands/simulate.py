@@ -5,7 +5,7 @@ import json
 import math
 import os
 import sys
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 
 from workbench.errors import UserError
@@ -157,13 +157,15 @@ def _print_text(road, vehicle, summaries) -> None:
 
 def run(args) -> int:
     from workbench.vehicle.control import parse_control
-    from workbench.vehicle.roads import parse_road
+    from workbench.vehicle.roads import ISO8608Road, parse_road
     from workbench.vehicle.simulator import simulate
 
     if args.table4:
         return _table4(args)
     vehicle = _vehicle(args)
     road = _parse(parse_road, args.road, "--road")
+    if args.duration and isinstance(road, ISO8608Road) and "duration=" not in args.road:
+        road = replace(road, duration_s_=args.duration)     # drive a road as long as the run
     control = _parse(parse_control, args.control, "--control")
     damper = _damper(args)
     if args.dt <= 0 or args.substeps < 1 or (args.duration is not None and args.duration <= 0):

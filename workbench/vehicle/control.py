@@ -164,15 +164,32 @@ def damper_from_preset(name: str) -> MRDamper:
 
 
 def damper_from_fit(path) -> MRDamper:
-    """A fitted damper JSON (`fits.fitfile.load_damper`); effects beyond Spencer are not used."""
+    """A fitted damper JSON (`fits.fitfile.load_damper`).
+
+    The command range is the span of fitted current levels (0–1 A when none are listed). The
+    field lag is the fit's η; a fitted `current_lag` effect (time constant τ) is folded in as one
+    first-order lag with time constant 1/η + τ (the two lags in series, to first order). Other
+    fitted effects (friction, inertia, …) are not modelled in the vehicle and are listed in
+    `notes`.
+    """
     try:
-        from fits.fitfile import load_damper
+        from fits.fitfile import load_damper, read_dict
     except ImportError:
         raise ValueError("fitted damper files need fits.fitfile.load_damper, which this "
                          "installation does not have yet; use a preset "
                          f"({', '.join(PRESET_RANGES)})") from None
     spencer, effects = load_damper(path)
-    notes = ()
-    if effects:
-        notes = (f"fitted effects not modelled in the vehicle: {', '.join(sorted(effects))}",)
-    return MRDamper.from_spencer(spencer, name=str(path), notes=notes)
+    data = read_dict(path)
+    currents = sorted(float(lv["current_A"]) for lv in data.get("levels") or []
+                      if lv.get("current_A") is not None)
+    i_range = (currents[0], currents[-1]) if len(currents) > 1 else (0.0, 1.0)
+    damper = MRDamper.from_spencer(spencer, name=str(path), i_range=i_range)
+    eta = damper.eta_1_s
+    if not np.isfinite(eta) and data.get("eta_1_s"):
+        eta = float(data["eta_1_s"])
+    tau = float((effects.get("current_lag") or {}).get("tau_s") or 0.0)
+    if tau > 0.0:
+        eta = 1.0 / ((1.0 / eta if np.isfinite(eta) else 0.0) + tau)
+    others = sorted(k for k, v in effects.items() if k != "current_lag")
+    notes = (f"fitted effects not modelled in the vehicle: {', '.join(others)}",) if others else ()
+    return replace(damper, eta_1_s=float(eta), notes=notes)
