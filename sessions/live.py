@@ -243,6 +243,11 @@ def _compact(path: Path, out_file: Path) -> tuple[int, dict[int, tuple[float, fl
         if t[0] <= last_t or np.any(np.diff(t) <= 0):
             raise SessionError(f"{path}: recorded time is not strictly increasing")
         last_t = t[-1]
+        for name in table.column_names:
+            if name != schema.SEGMENT:
+                values = table.column(name).to_numpy()
+                if not np.all(np.isfinite(values)):
+                    raise SessionError(f"{path}: recorded {name} has a non-finite value")
         seg = table.column(schema.SEGMENT).to_numpy()
         for k in np.unique(seg):
             sel = t[seg == k]
@@ -316,9 +321,9 @@ def finalise(path: str | os.PathLike, *, status: str,
     os.replace(tmp, path / SAMPLES_FILE)
     dump_json(meta, path / METADATA_FILE)
     shutil.rmtree(path / LIVE_DIR, ignore_errors=True)
-    session = open_session(path)
-    session.samples                          # validate now: a broken table fails here, loudly
-    return session
+    # the chunks were checked while compacting (time strictly increasing, values finite), so
+    # the table is not loaded here: a long session would cost its whole size in memory
+    return open_session(path)
 
 
 def needs_recovery(path: str | os.PathLike) -> bool:
