@@ -113,11 +113,25 @@ CONTROLS = [("constant 0 A", Control("constant", 0.0)),
             ("hybrid α 0.8", Control("hybrid", hybrid_alpha=0.8))]
 
 
-def controls(seeds=range(1, 6)) -> None:
+def soft_off_damper():
+    """The sim-rig damper with its 0 A terms α_a and c0a cut to 5 %: a damper whose off-state
+    is softer than Table 3's passive one (what a semi-active law needs to have room)."""
+    from dataclasses import replace
+
+    from fits.spencer import sim_rig_damper
+    from workbench.vehicle.control import MRDamper
+
+    s = sim_rig_damper()
+    return MRDamper.from_spencer(replace(s, alpha_a=0.05 * s.alpha_a, c0a=0.05 * s.c0a),
+                                 name="sim-rig, soft off-state", i_range=(0.0, 1.0))
+
+
+def controls(seeds=range(1, 6), damper=None, title="sim-rig preset (Spencer 1997 prototype "
+             "driven in A, 1 A ≈ 2 V, η 100 1/s), current range 0–1 A") -> None:
+    damper = damper or damper_from_preset("sim-rig")
     print("## Control strategies: ISO 8608 class C, 20 m/s, 10 s, seeds 1–5, Table 3 vehicle "
           "(k1 = 10000)\n")
-    print("MR damper: sim-rig preset (Spencer 1997 prototype driven in A, 1 A ≈ 2 V, η 100 1/s),"
-          " current range 0–1 A.\n")
+    print(f"MR damper: {title}.\n")
     cases = []
     for s in seeds:
         road = ISO8608Road("C", 20.0, seed=s)
@@ -125,8 +139,7 @@ def controls(seeds=range(1, 6)) -> None:
         cases.append(Case(road=road, vehicle=paper().with_(cs_Ns_m=2100.0),
                           label="passive cs = 2100 (≈ MR at 0 A)"))
         for name, ctrl in CONTROLS:
-            cases.append(Case(road=road, damper=damper_from_preset("sim-rig"), control=ctrl,
-                              label=name))
+            cases.append(Case(road=road, damper=damper, control=ctrl, label=name))
     rows = run_cases(cases)
     agg = defaultdict(list)
     for r in rows:
@@ -183,6 +196,8 @@ def main(argv=None) -> int:
         convergence()
         sweep100()
         controls()
+        controls(damper=soft_off_damper(), title="sim-rig with its 0 A terms α_a, c0a cut to "
+                 "5 % (a soft off-state), 0–1 A")
         table4_section()
         transmissibility()
     return 0

@@ -14,8 +14,7 @@ pytestmark = pytest.mark.xdist_group("vehicle")
 
 @pytest.mark.parametrize("road", [HalfSineBump(0.1, 1.0, 10.0), HaversineBump(0.08, 2.0, 5.0),
                                   Pothole(0.05, 0.6, 8.0), SineSweep(0.01, 0.5, 10.0, 5.0),
-                                  SineSweep(0.01, 0.5, 10.0, 5.0, log=True),
-                                  ISO8608Road("C", 20.0, duration_s_=5.0)])
+                                  SineSweep(0.01, 0.5, 10.0, 5.0, log=True)])
 def test_velocity_is_the_derivative_of_the_profile(road):
     t = np.arange(0, road.duration_s, 1e-5)
     q, qd = road.sample(t)
@@ -24,6 +23,18 @@ def test_velocity_is_the_derivative_of_the_profile(road):
     # Ignore the samples at slope discontinuities (bump edges).
     err = np.abs(num - qd)
     assert np.percentile(err[inside], 99.5) < 1e-3 * np.abs(qd).max()
+
+
+def test_iso8608_profile_and_velocity_match_the_exact_sum_of_sinusoids():
+    road = ISO8608Road("C", 20.0, seed=5, duration_s_=5.0)
+    n, amp, ph = road.components()
+    t = np.random.default_rng(1).uniform(0, 5.0, 300)
+    arg = 2 * np.pi * n[None, :] * (road.speed_m_s * t[:, None]) + ph[None, :]
+    q_exact = (amp * np.sin(arg)).sum(axis=1)
+    qd_exact = (amp * 2 * np.pi * n * road.speed_m_s * np.cos(arg)).sum(axis=1)
+    q, qd = road.sample(t)
+    assert np.max(np.abs(q - q_exact)) < 1e-3 * np.abs(q_exact).max()
+    assert np.max(np.abs(qd - qd_exact)) < 3e-3 * np.abs(qd_exact).max()
 
 
 def test_bump_geometry():

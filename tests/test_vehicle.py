@@ -298,3 +298,26 @@ def test_fitted_damper_file_drives_the_vehicle(tmp_path, mode, capsys):
     bad.write_text("{not json")
     assert main(["simulate", "--damper", str(bad)]) == 2
     assert "bad.json" in capsys.readouterr().err
+
+
+def test_skyhook_beats_every_constant_current_when_the_off_state_is_soft():
+    """A sign error in the law would make skyhook worse than a fixed setting."""
+    from dataclasses import replace
+
+    from fits.spencer import sim_rig_damper
+    from workbench.vehicle.comfort import body_metrics
+    from workbench.vehicle.control import MRDamper
+
+    s = sim_rig_damper()
+    d = MRDamper.from_spencer(replace(s, alpha_a=0.05 * s.alpha_a, c0a=0.05 * s.c0a),
+                              i_range=(0.0, 1.0))
+    road = ISO8608Road("C", 20.0, seed=2, duration_s_=6.0)
+
+    def head_aw(damper=None, control=None):
+        r = simulate(paper(), road, damper, control)
+        return body_metrics(r.accel("head"), 1000.0).a_w_m_s2
+
+    sky = head_aw(d, Control("skyhook", c_sky_Ns_m=4000.0))
+    assert sky < head_aw()                                     # passive Table 3
+    for i in (0.0, 0.3, 1.0):
+        assert sky < head_aw(d, Control("constant", current=i))

@@ -202,10 +202,10 @@ def _plots(out: Path, results, road) -> None:
         raise UserError(f"--out {out}: cannot create the directory ({exc.strerror})") from None
     plots.acceleration_panels(results, out / "accelerations.png", title=road.describe())
     plots.head_displacement(results, out / "head_displacement.png", title=road.describe())
-    plots.transmissibility({"k1 = 10000 (paper)": paper(),
-                            "k1 = 310000 (Boileau & Rakheja)": boileau_rakheja(),
-                            f"this run, k1 = {results[0].vehicle.k1_N_m:g}": results[0].vehicle},
-                           out / "transmissibility.png")
+    curves = {"k1 = 10000 (paper)": paper(), "k1 = 310000 (Boileau & Rakheja)": boileau_rakheja()}
+    if results[0].vehicle not in curves.values():
+        curves[f"this run, k1 = {results[0].vehicle.k1_N_m:g}"] = results[0].vehicle
+    plots.transmissibility(curves, out / "transmissibility.png")
 
 
 def _table4(args) -> int:

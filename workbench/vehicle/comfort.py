@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import signal
@@ -92,6 +93,13 @@ def wk_digital_response(freq_Hz, fs_Hz: float) -> np.ndarray:
 PAD_S = 10.0
 
 
+@lru_cache(maxsize=16)
+def _wk_on_grid(m: int, fs_Hz: float) -> np.ndarray:
+    h = wk_analog(np.fft.rfftfreq(m, 1.0 / fs_Hz))
+    h.setflags(write=False)
+    return h
+
+
 def weight(accel_m_s2: np.ndarray, fs_Hz: float, method: str = "fft") -> np.ndarray:
     """Wk-weighted acceleration along axis 0 (causal; the record starts from rest)."""
     a = np.asarray(accel_m_s2, dtype=float)
@@ -103,7 +111,7 @@ def weight(accel_m_s2: np.ndarray, fs_Hz: float, method: str = "fft") -> np.ndar
         raise ValueError(f"Wk needs a sample rate above {2 * F2:g} Hz, got {fs_Hz:g}")
     n = a.shape[0]
     m = 1 << int(math.ceil(math.log2(n + int(PAD_S * fs_Hz))))
-    h = wk_analog(np.fft.rfftfreq(m, 1.0 / fs_Hz))
+    h = _wk_on_grid(m, float(fs_Hz))
     shape = (-1,) + (1,) * (a.ndim - 1)
     out = np.fft.irfft(np.fft.rfft(a, m, axis=0) * h.reshape(shape), m, axis=0)
     return out[:n]
@@ -148,9 +156,11 @@ class BodyMetrics:
         return self.crest_factor > 9.0
 
 
-def body_metrics(accel_m_s2: np.ndarray, fs_Hz: float) -> BodyMetrics:
+def body_metrics(accel_m_s2: np.ndarray, fs_Hz: float, weighted: np.ndarray | None = None
+                 ) -> BodyMetrics:
+    """Metrics of one acceleration record; pass `weighted` if a_w(t) is already computed."""
     a = np.asarray(accel_m_s2, dtype=float)
-    aw = weight(a, fs_Hz)
+    aw = weight(a, fs_Hz) if weighted is None else weighted
     a_w = float(np.sqrt(np.mean(aw**2)))
     mtvv = float(np.max(running_rms(aw, fs_Hz)))
     vdv = float((np.sum(aw**4) / fs_Hz) ** 0.25)
@@ -186,7 +196,9 @@ def ride_metrics(result) -> RideMetrics:
     from workbench.vehicle.model import BODIES
 
     fs = 1.0 / result.dt_s
-    bodies = {name: body_metrics(result.accel_m_s2[:, i], fs) for i, name in enumerate(BODIES)}
+    aw = weight(result.accel_m_s2, fs)          # all bodies in one transform
+    bodies = {name: body_metrics(result.accel_m_s2[:, i], fs, aw[:, i])
+              for i, name in enumerate(BODIES)}
     travel = result.suspension_travel_m
     tyre = result.tyre_force_N
     static = result.vehicle.static_tyre_load_N

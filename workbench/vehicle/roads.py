@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 #: ISO 8608 class means Gd(n0) in m³ at n0 = 0.1 cycles/m (REFERENCE §5).
 ISO8608_GD0_M3 = {c: 16e-6 * 4**i for i, c in enumerate("ABCDEFGH")}
@@ -183,8 +182,10 @@ class ISO8608Road:
     Sum of sinusoids at spatial frequencies nᵢ = i·Δn (Δn = 1/length) within [n_min, n_max],
     amplitude √(2·Gd(nᵢ)·Δn), uniform random phase; Gd(n) = Gd(n0)·(n/n0)^−2 with the class
     mean Gd(n0) (or `gd0_m3` to override). The profile is evaluated once on a fine spatial grid
-    by inverse FFT (the exact sum at the grid points) and interpolated by a cubic spline, so the
+    by inverse FFT (the exact sum at the grid points), so the
     road does not depend on the simulator's time step. It repeats after `length_m`.
+    Between grid points (≥ 80 per shortest wavelength) q and dq/ds are interpolated linearly:
+    error < 0.1 % of the shortest-wavelength components, which carry the least amplitude.
     """
 
     road_class: str = "C"
@@ -237,7 +238,7 @@ class ISO8608Road:
         if "grid" not in self._cache:
             L = self.road_length_m
             n, amp, phase = self.components()
-            ds_target = min(0.02, 1.0 / (40.0 * self.n_max))
+            ds_target = min(0.01, 1.0 / (80.0 * self.n_max))
             m = int(2 ** math.ceil(math.log2(L / ds_target)))
             idx = np.rint(n * L).astype(int)
             spec = np.zeros(m // 2 + 1, dtype=complex)
@@ -250,19 +251,14 @@ class ISO8608Road:
             self._cache["grid"] = (s, q, dq)
         return self._cache["grid"]
 
-    def _splines(self):
-        if "spl" not in self._cache:
-            s, q, dq = self.profile()
-            L = self.road_length_m
-            ss = np.append(s, L)
-            self._cache["spl"] = (CubicSpline(ss, np.append(q, q[0]), bc_type="periodic"),
-                                  CubicSpline(ss, np.append(dq, dq[0]), bc_type="periodic"))
-        return self._cache["spl"]
-
     def sample(self, t):
-        sq, sdq = self._splines()
-        s = np.mod(np.asarray(t, dtype=float) * self.speed_m_s, self.road_length_m)
-        return sq(s), sdq(s) * self.speed_m_s
+        s_grid, q, dq = self.profile()
+        L = self.road_length_m
+        s = np.mod(np.asarray(t, dtype=float) * self.speed_m_s, L)
+        # Periodic linear interpolation on the fine grid.
+        xp = np.append(s_grid, L)
+        return (np.interp(s, xp, np.append(q, q[0])),
+                np.interp(s, xp, np.append(dq, dq[0])) * self.speed_m_s)
 
     def describe(self) -> str:
         return (f"ISO 8608 class {self.road_class.upper()} road at {self.speed_m_s:g} m/s, "
