@@ -30,7 +30,7 @@ def rss_MB() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
-def _three_channel_backend(rate):
+def _three_channel_backend(rate, realtime=False):
     from drivers.simbackend import SimBackend
 
     class ThreeChannelSim(SimBackend):
@@ -41,10 +41,11 @@ def _three_channel_backend(rate):
             block.data.pop("velocity_m_s")
             return block
 
-    return ThreeChannelSim(rate, seed=0)
+    return ThreeChannelSim(rate, seed=0, realtime=realtime)
 
 
-def bench_loop(minutes: float, rate: float, step_s: float, root: Path) -> dict:
+def bench_loop(minutes: float, rate: float, step_s: float, root: Path,
+               realtime: bool = False) -> dict:
     from workbench.acquire import run_acquisition
     from workbench.protocol import Protocol, Step
 
@@ -55,14 +56,20 @@ def bench_loop(minutes: float, rate: float, step_s: float, root: Path) -> dict:
     proto = Protocol(steps=steps, sample_rate_Hz=rate, ramp_s=1.0, name="benchmark")
     expected = proto.n_samples()
     rss = []
+    lag = []                      # wall clock behind the sample clock, per block (real time)
+    start = []
 
     def watch(kind, payload):
+        if kind == "started":
+            start.append(time.perf_counter())
         if kind == "block":
             rss.append(rss_MB())
+            lag.append(time.perf_counter() - start[0] - (payload["time_s"][-1] + 1.0 / rate))
 
     out = root / "bench-session"
     t0 = time.perf_counter()
-    result = run_acquisition(_three_channel_backend(rate), proto, out, subscribers=[watch],
+    result = run_acquisition(_three_channel_backend(rate, realtime), proto, out,
+                             subscribers=[watch],
                              block_s=0.1)
     wall = time.perf_counter() - t0
     import pyarrow.parquet as pq
@@ -74,7 +81,8 @@ def bench_loop(minutes: float, rate: float, step_s: float, root: Path) -> dict:
             "dropped": expected - len(t), "gaps": gaps, "wall_s": wall,
             "samples_per_s": len(t) / wall, "realtime_factor": (len(t) / rate) / wall,
             "rss_first_MB": rss[0], "rss_last_MB": rss[-1], "rss_peak_MB": max(rss),
-            "rss_after_compaction_MB": rss_MB(), "parquet_MB": disk / 1e6, "blocks": len(rss)}
+            "rss_after_compaction_MB": rss_MB(), "parquet_MB": disk / 1e6, "blocks": len(rss),
+            "max_lag_s": max(lag), "final_lag_s": lag[-1]}
 
 
 def bench_writer(n_total: int, rate: float, root: Path) -> dict:
@@ -106,12 +114,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=10_000.0)
     ap.add_argument("--step-s", type=float, default=60.0)
+    ap.add_argument("--realtime", action="store_true",
+                    help="pace the simulated rig by the wall clock (takes --minutes)")
     args = ap.parse_args(argv)
     root = Path(tempfile.mkdtemp(prefix="wb-bench-"))
     try:
-        loop = bench_loop(args.minutes, args.rate, args.step_s, root)
-        print(f"acquisition loop, 3 channels at {args.rate:g} S/s, {args.minutes:g} min equivalent "
-              f"(as fast as possible)")
+        loop = bench_loop(args.minutes, args.rate, args.step_s, root, args.realtime)
+        mode = "real time" if args.realtime else "as fast as possible"
+        print(f"acquisition loop, 3 channels at {args.rate:g} S/s, {args.minutes:g} min ({mode})")
         print(f"  status {loop['status']}: expected {loop['expected']} samples/channel, recorded "
               f"{loop['recorded']}, dropped {loop['dropped']}, clock gaps {loop['gaps']}")
         print(f"  wall {loop['wall_s']:.1f} s → {loop['samples_per_s']:,.0f} samples/s per channel "
@@ -120,6 +130,9 @@ def main(argv: list[str] | None = None) -> None:
               f"{loop['rss_last_MB']:.1f} MB, peak {loop['rss_peak_MB']:.1f} MB over "
               f"{loop['blocks']} blocks; after compaction {loop['rss_after_compaction_MB']:.1f} MB")
         print(f"  session on disk {loop['parquet_MB']:.1f} MB")
+        if args.realtime:
+            print(f"  wall clock behind the sample clock: max {loop['max_lag_s'] * 1e3:.0f} ms, "
+                  f"at the end {loop['final_lag_s'] * 1e3:.0f} ms")
         w = bench_writer(loop["recorded"], args.rate, root)
         print(f"writer only: {w['samples']} samples in {w['flushes']} fsync'ed flushes, "
               f"{w['append_samples_per_s']:,.0f} samples/s; compaction "
