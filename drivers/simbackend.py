@@ -78,13 +78,7 @@ class SimBackend(Backend):
             pass
 
     def channels(self) -> dict[str, ChannelCalibration]:
-        out = {}
-        for name, d in sim_channels(self.engine.signal_chain).items():
-            out[name] = ChannelCalibration(name=name, physical="sim", kind="simulated",
-                                           units=d["units"], offset=d["offset"],
-                                           range=tuple(d["range"]),
-                                           extra={k: d[k] for k in ("sensor", "bits", "noise_sigma")})
-        return out
+        return sim_channels(self.engine.signal_chain)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "realtime": self.realtime,

@@ -24,6 +24,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
+from drivers.base import ChannelCalibration
 from drivers.shaker import SliderCrank
 from drivers.signal_chain import NoiseSource, SignalChain
 from fits import spencer
@@ -177,17 +178,21 @@ def step_ramp_s(protocol, k: int) -> float:
     return float(min(protocol.ramp_s, step.settle_s))
 
 
-def sim_channels(chain: SignalChain) -> dict[str, dict[str, Any]]:
+def sim_channels(chain: SignalChain) -> dict[str, ChannelCalibration]:
     """Channel descriptions (with calibration) of the simulated rig, for session metadata."""
     units = {"displacement_m": "m", "velocity_m_s": "m/s", "force_N": "N", "current_A": "A"}
     sensors = {"displacement_m": "simulated LVDT", "velocity_m_s": "simulated crank encoder",
                "force_N": "simulated load cell", "current_A": "simulated coil current monitor"}
     out = {}
     for name, ch in chain.channels.items():
-        out[name] = {"sensor": sensors.get(name, name), "units": units.get(name, ""),
-                     "sensitivity": 1.0, "offset": ch.offset, "range": [ch.range_min, ch.range_max],
-                     "bits": ch.bits, "noise_sigma": ch.noise_sigma, "calibration_date": None}
-    out["force_N"]["delay_s"] = chain.force_delay_s
+        extra = {"sensor": sensors.get(name, name), "bits": ch.bits, "lsb": ch.lsb,
+                 "noise_sigma": ch.noise_sigma}
+        if name == "force_N":
+            extra["delay_s"] = chain.force_delay_s
+        out[name] = ChannelCalibration(name=name, physical="sim", kind="simulated",
+                                       units=units.get(name, ""), sensitivity=1.0,
+                                       offset=ch.offset, range=(ch.range_min, ch.range_max),
+                                       extra=extra)
     return out
 
 
@@ -239,7 +244,7 @@ def simulate_session(protocol, *, effects: Mapping[str, Mapping[str, float]] | N
     samples["segment"] = samples["segment"].astype("int32")
     metadata = {
         "source": "sim", "protocol": protocol.to_dict(), "sample_rate_Hz": protocol.sample_rate_Hz,
-        "channels": sim_channels(engine.signal_chain), "segments": segments, "events": events,
+        "channels": {k: c.to_dict() for k, c in sim_channels(engine.signal_chain).items()}, "segments": segments, "events": events,
         "simulation": engine.describe(), "status": "complete",
     }
     return samples, metadata

@@ -70,7 +70,7 @@ def test_channel_skew_delays_force_exactly():
     plain, _ = simulate_session(_short(), signal_chain=SignalChain.ideal())
     skew, meta = simulate_session(_short(), signal_chain=SignalChain.ideal(),
                                   effects={"channel_skew": {"delay_s": tau}})
-    assert meta["channels"]["force_N"]["delay_s"] == tau
+    assert meta["channels"]["force_N"]["extra"]["delay_s"] == tau
     assert np.array_equal(plain["displacement_m"], skew["displacement_m"])
     t = plain["time_s"].to_numpy()
     k = slice(1000, 2900)
