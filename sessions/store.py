@@ -133,18 +133,9 @@ class Session:
         return self.metadata.get("events", [])
 
     def fit_mask(self) -> np.ndarray:
-        """True for samples meant for fitting: everything except the settle intervals.
-
-        Acquired segments record their settle time (current/amplitude transients) but flag it in
-        the segment metadata as `settle_start_s`..`settle_stop_s`; imported files have none.
-        """
-        t = self.samples[schema.TIME].to_numpy()
-        mask = np.ones(len(t), dtype=bool)
-        for seg in self.segments:
-            a, b = seg.get("settle_start_s"), seg.get("settle_stop_s")
-            if a is not None and b is not None and b > a:
-                mask &= ~((t >= a) & (t < b))
-        return mask
+        """True for samples meant for fitting: everything except the settle intervals
+        (see `fit_mask`)."""
+        return fit_mask(self.samples, self.metadata)
 
     def segment_samples(self, segment: int, *, include_settle: bool = False) -> pd.DataFrame:
         """The rows of one segment, without its settle interval unless asked."""
@@ -157,6 +148,22 @@ class Session:
     def fit_samples(self) -> pd.DataFrame:
         """All rows except settle intervals (what the fitters should use)."""
         return self.samples.loc[self.fit_mask()]
+
+
+def fit_mask(samples: pd.DataFrame, metadata: Mapping[str, Any]) -> np.ndarray:
+    """True for rows meant for fitting, for any (samples, metadata) pair.
+
+    Acquired segments record their settle time (current/amplitude transients) but flag it in
+    the segment metadata as `settle_start_s`..`settle_stop_s` (end exclusive); those rows are
+    False. Imported files have no settle interval.
+    """
+    t = samples[schema.TIME].to_numpy()
+    mask = np.ones(len(t), dtype=bool)
+    for seg in metadata.get("segments") or []:
+        a, b = seg.get("settle_start_s"), seg.get("settle_stop_s")
+        if a is not None and b is not None and b > a:
+            mask &= ~((t >= a) & (t < b))
+    return mask
 
 
 def read_metadata(path: Path) -> dict[str, Any]:

@@ -67,3 +67,9 @@ def test_list_sessions(tmp_path):
 def test_open_missing_is_one_sentence(tmp_path):
     with pytest.raises(SessionError, match="does not exist"):
         sessions.open_session(tmp_path / "nope")
+
+
+def test_fit_mask_works_on_a_bare_pair():
+    meta = {"segments": [{"segment": 0, "settle_start_s": 0.0, "settle_stop_s": 0.25}]}
+    assert sessions.fit_mask(_samples(), meta).sum() == 75
+    assert sessions.fit_mask(_samples(), {}).all()
