@@ -38,6 +38,7 @@ class FileTable:
     data: dict[str, np.ndarray]          # schema column → values
     sources: dict[str, str]              # schema column → column name in the file
     velocity_derived: bool = False
+    header_line: int | None = None       # line of the header naming the columns (CSV)
 
 
 def _fail(path: Path, message: str, line: int | None = None) -> ImportFileError:
@@ -157,7 +158,7 @@ def _table(path: Path, names: Sequence[str], values: np.ndarray, line: int | Non
             raise _fail(path, f"has two {u.quantity} columns ({sources[u.column]}, {u.name})", line)
         data[u.column] = values[:, k] * u.factor
         sources[u.column] = u.name
-    return FileTable(path, data, sources)
+    return FileTable(path, data, sources, header_line=line)
 
 
 # --- TDMS -------------------------------------------------------------------------------------
@@ -239,7 +240,7 @@ def _check_table(table: FileTable, has_header: bool) -> float:
     for col, hint in ((schema.TIME, "time_s"), (schema.DISPLACEMENT, "displacement_mm or _m"),
                       (schema.FORCE, "force_N or force_kN")):
         if col not in data:
-            raise _fail(path, f"lacks a {col.split('_')[0]} column ({hint})")
+            raise _fail(path, f"lacks a {col.split('_')[0]} column ({hint})", table.header_line)
     t = data[schema.TIME]
     if len(t) < 3:
         raise _fail(path, f"has only {len(t)} sample(s)")

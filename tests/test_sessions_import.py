@@ -74,7 +74,7 @@ def test_tdms(tmp_path):
 
 @pytest.mark.parametrize("content, kwargs, match", [
     ("", {}, "is empty"),
-    ("time_s,displacement_mm,current_A\n0,1,0\n0.001,2,0\n0.002,3,0\n", {}, "lacks a force column"),
+    ("time_s,displacement_mm,current_A\n0,1,0\n0.001,2,0\n0.002,3,0\n", {}, "line 1: lacks a force column"),
     ("time_s,displacement_mm,force_N\n0,1,2\n0.001,,3\n0.002,3,4\n", {}, "line 3"),
     ("time_s,displacement_mm,force_N\n0,1,2\n0.002,2,3\n0.001,3,4\n", {}, "line 4"),
     ("time_s,displacement_furlong,force_N\n0,1,2\n", {}, "unknown unit"),
