@@ -31,7 +31,7 @@ class SimBackend(Backend):
         self.truth: dict[str, Any] = {}
 
     def configure(self) -> None:
-        pass
+        self.engine.warm_up()
 
     def start(self) -> None:
         self.started = True

@@ -155,6 +155,14 @@ class SimRigEngine:
         self.n_done += n
         return out
 
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) the damper kernels on a throwaway copy, so the
+        first real block is not seconds late (matters in real time)."""
+        probe = DamperPhysics(self.damper, self.physics.effects)
+        t = np.arange(4) / self.sample_rate_Hz
+        probe.step(t, 1e-3 * t, np.full(4, 1e-3), np.zeros(4),
+                   np.zeros(4) if probe.needs_acceleration else None)
+
     def _acceleration(self, t: np.ndarray, h: float = 1e-5) -> np.ndarray:
         """Piston acceleration by a central difference of the analytic velocity (error ~h²)."""
         _, v_plus, _ = self.shaker.motion(t + h)
