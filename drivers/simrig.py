@@ -170,7 +170,7 @@ class SimRigEngine:
         return (v_plus - v_minus) / (2.0 * h)
 
     def describe(self) -> dict[str, Any]:
-        return {"damper": self.damper.to_dict(), "effects": {k: dict(v) for k, v in
+        return {"damper": _describe_damper(self.damper), "effects": {k: dict(v) for k, v in
                                                               (self.effects or {}).items()},
                 "seed": int(self.seed), "signal_chain": self.signal_chain.to_dict(),
                 "shaker": {"rod_length_m": self.shaker.rod_length_m,
@@ -256,3 +256,14 @@ def simulate_session(protocol, *, effects: Mapping[str, Mapping[str, float]] | N
         "simulation": engine.describe(), "status": "complete",
     }
     return samples, metadata
+
+
+def _describe_damper(damper) -> dict[str, Any]:
+    """JSON-able description of any damper the composite model accepts."""
+    if hasattr(damper, "to_dict"):
+        return {"type": type(damper).__name__, **damper.to_dict()}
+    if isinstance(damper, spencer.CurrentTable):
+        return {"type": "CurrentTable", "levels": damper.levels.tolist(),
+                "rows": damper.rows.tolist(), "columns": list(spencer.LEVEL_PARAM_NAMES),
+                "extrapolate": bool(damper.extrapolate)}
+    return {"type": type(damper).__name__, "repr": repr(damper)}
