@@ -60,6 +60,17 @@ class ReplayBackend(Backend):
         # replayed time restarts at zero so it lines up with the new session's clock
         return Block(a, self._cols["time_s"][a:b] - self._cols["time_s"][0], data)
 
+    def next_time(self, n: int) -> np.ndarray:
+        """The recorded clock (re-based to zero), which may have gaps (pauses); continued at
+        the sample rate past the end of the record."""
+        t = self._cols["time_s"]
+        known = t[self.samples_read:self.samples_read + n] - t[0]
+        extra = n - len(known)
+        if extra > 0:
+            last = t[-1] - t[0]
+            known = np.concatenate((known, last + np.arange(1, extra + 1) / self.sample_rate_Hz))
+        return known
+
     def set_current(self, current_A: float) -> None:
         self.commands.append((time.monotonic(), "current", (current_A,)))
 
