@@ -195,3 +195,18 @@ def test_replay_in_real_time_takes_real_time(tmp_path):
     t0 = time.monotonic()
     run_acquisition(ReplayBackend(tmp_path / "orig", speed=1.0), p, tmp_path / "rt", fsync=False)
     assert time.monotonic() - t0 >= 0.45
+
+
+def test_background_acquisition_stops_on_request(tmp_path):
+    import time
+
+    from workbench.acquire import BackgroundAcquisition
+
+    p = Protocol(steps=(Step(0.5, 2.0, 0.01, duration_s=30.0, settle_s=0.5),), ramp_s=0.2)
+    bg = BackgroundAcquisition(Acquisition(SimBackend(1000.0, realtime=True), p, tmp_path / "s",
+                                           fsync=False)).start()
+    time.sleep(1.0)
+    bg.stop()
+    r = bg.join(10)
+    assert r.status == "stopped" and 300 <= r.samples <= 3000
+    assert len(sessions.open_session(tmp_path / "s").samples) == r.samples

@@ -238,6 +238,52 @@ class Acquisition:
         self._event(writer, float(be.next_time(1)[0]), "resumed", "resumed")
 
 
+class BackgroundAcquisition:
+    """An acquisition on a plain worker thread, with stop/pause controls (for a GUI: call
+    `stop()` from the UI thread; subscribers run on the worker thread, so a Qt GUI should
+    forward them through a queued signal)."""
+
+    def __init__(self, acquisition: Acquisition):
+        import threading
+
+        self.acquisition = acquisition
+        self._stop = threading.Event()
+        self._pause = threading.Event()
+        self.result: AcquisitionResult | None = None
+        self.error: BaseException | None = None
+        outer = acquisition.context
+        acquisition.context = AcquireContext(
+            emit=outer.emit,
+            should_stop=lambda: self._stop.is_set() or outer.should_stop(),
+            is_paused=lambda: self._pause.is_set() or outer.is_paused())
+        self.thread = threading.Thread(target=self._run, name="acquisition", daemon=True)
+
+    def _run(self) -> None:
+        try:
+            self.result = self.acquisition.run()
+        except BaseException as exc:          # handed to the caller through `error`
+            self.error = exc
+
+    def start(self) -> "BackgroundAcquisition":
+        self.thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def pause(self) -> None:
+        self._pause.set()
+
+    def resume(self) -> None:
+        self._pause.clear()
+
+    def join(self, timeout_s: float | None = None) -> AcquisitionResult | None:
+        self.thread.join(timeout_s)
+        if self.error is not None:
+            raise self.error
+        return self.result
+
+
 def run_acquisition(backend: Backend, protocol: Protocol, out: str | Path, *,
                     subscribers: Iterable[Subscriber] = (), **kw) -> AcquisitionResult:
     """Convenience wrapper: build an `Acquisition` and run it."""
