@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--step-s", type=float, default=60.0)
     ap.add_argument("--realtime", action="store_true",
                     help="pace the simulated rig by the wall clock (takes --minutes)")
-    args = ap.parse_args(argv)
+    # parse_known_args: `python -m benchmarks acquisition` leaves its own argv behind
+    args, _ = ap.parse_known_args(argv)
     root = Path(tempfile.mkdtemp(prefix="wb-bench-"))
     try:
         loop = bench_loop(args.minutes, args.rate, args.step_s, root, args.realtime)
