@@ -251,14 +251,18 @@ class ISO8608Road:
             self._cache["grid"] = (s, q, dq)
         return self._cache["grid"]
 
+    def _periodic_grid(self):
+        if "ext" not in self._cache:
+            s_grid, q, dq = self.profile()
+            self._cache["ext"] = (np.append(s_grid, self.road_length_m), np.append(q, q[0]),
+                                  np.append(dq, dq[0]))
+        return self._cache["ext"]
+
     def sample(self, t):
-        s_grid, q, dq = self.profile()
-        L = self.road_length_m
-        s = np.mod(np.asarray(t, dtype=float) * self.speed_m_s, L)
+        xp, q, dq = self._periodic_grid()
+        s = np.mod(np.asarray(t, dtype=float) * self.speed_m_s, self.road_length_m)
         # Periodic linear interpolation on the fine grid.
-        xp = np.append(s_grid, L)
-        return (np.interp(s, xp, np.append(q, q[0])),
-                np.interp(s, xp, np.append(dq, dq[0])) * self.speed_m_s)
+        return np.interp(s, xp, q), np.interp(s, xp, dq) * self.speed_m_s
 
     def describe(self) -> str:
         return (f"ISO 8608 class {self.road_class.upper()} road at {self.speed_m_s:g} m/s, "
