@@ -170,6 +170,12 @@ class LiveWriter:
             self._events.close()
             self.closed = True
 
+    def discard(self) -> None:
+        """Close and remove the whole session directory (nothing was recorded worth keeping)."""
+        if not self.closed:
+            self.abandon()
+        shutil.rmtree(self.path, ignore_errors=True)
+
 
 # --- reading what a writer left ---------------------------------------------------------------
 

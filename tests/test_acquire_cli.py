@@ -93,6 +93,7 @@ def test_nidaqmx_without_driver_is_one_sentence(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 4
     assert "NI-DAQmx driver is not installed" in err and "safe state" in err
+    assert not (tmp_path / "s").exists()          # nothing recorded, nothing left behind
 
 
 def test_replay_cli(tmp_path, short_protocol):

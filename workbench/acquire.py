@@ -209,7 +209,7 @@ class Acquisition:
             session = writer.close({"result": {"status": status, "message": message,
                                                "breach": breach.to_dict() if breach else None}})
         else:
-            writer.abandon()
+            writer.discard()          # nothing recorded: leave no half-made session behind
         result = AcquisitionResult(status, session, breach, message, recorded,
                                    self._subscriber_errors)
         self._emit("finished", {"status": status, "message": message,
