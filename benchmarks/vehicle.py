@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from collections import defaultdict
 
@@ -187,10 +188,11 @@ def transmissibility() -> None:
     print()
 
 
-def main(argv=None) -> int:
+def main(argv=()) -> int:
+    """`argv` defaults to none, so `python -m benchmarks vehicle` (which calls main()) runs all."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="speed section only")
-    args = ap.parse_args(argv)
+    args = ap.parse_args(list(argv))
     speed()
     if not args.quick:
         convergence()
@@ -204,4 +206,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(sys.argv[1:]))
