@@ -9,7 +9,6 @@ nothing is written: the session is built in a temporary directory and renamed at
 """
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
