@@ -163,3 +163,42 @@ def test_rig_config_file(tmp_path):
     f.write_text('[force]\nphysical_channel = "x"\n')
     with pytest.raises(RigConfigError, match="displacement"):
         load_rig_config(f)
+
+
+def test_acquisition_through_the_ni_backend(interpreter, tmp_path):
+    """The whole loop on the (mocked) NI rig: 0.1 s reads, current steps on the AO, velocity
+    derived from the LVDT at compaction, 0 A at the end."""
+    import sessions
+    from workbench.acquire import run_acquisition
+    from workbench.protocol import Protocol, Step
+
+    clock = {"n": 0}
+
+    def read(handle, n, timeout, fill_mode, array):
+        t = (clock["n"] + np.arange(n)) / 1000.0
+        clock["n"] += n
+        array[0, :] = 200.0 * np.cos(2 * np.pi * 2.0 * t)        # force, N
+        array[1, :] = 0.01 * np.sin(2 * np.pi * 2.0 * t)         # LVDT, m
+        array[2, :] = 1.0                                         # monitor, V (0.5 A)
+        return array, n
+
+    interpreter.read_analog_f64.side_effect = read
+    p = Protocol(steps=(Step(0.25, 2.0, 0.01, duration_s=1.0, settle_s=0.2),
+                        Step(1.0, 2.0, 0.01, duration_s=1.0, settle_s=0.2)), ramp_s=0.2)
+    r = run_acquisition(NiDaqBackend(example_rig_config()), p, tmp_path / "ni", fsync=False)
+    assert r.status == "complete"
+    reads = interpreter.read_analog_f64.call_args_list
+    assert len(reads) == 24 and all(c.args[1] == 100 for c in reads)     # 10 reads per second
+    coil = [c.args[3] for c in interpreter.write_analog_scalar_f64.call_args_list
+            if c.args[0] == "task1"]
+    assert coil[:3] == [0.0, 0.5, 2.0] and coil[-1] == 0.0                 # 0 A, 0.25 A, 1 A, … 0 A
+    s = sessions.open_session(tmp_path / "ni")
+    df = s.samples
+    assert len(df) == 2400
+    np.testing.assert_allclose(df["current_A"], 0.5)
+    np.testing.assert_allclose(df["command_A"].iloc[:1200], 0.25)
+    inner = df.iloc[50:1150]
+    v_true = 0.01 * 2 * np.pi * 2.0 * np.cos(2 * np.pi * 2.0 * inner["time_s"])
+    np.testing.assert_allclose(inner["velocity_m_s"], v_true, atol=2e-4)
+    assert s.metadata["channels"]["force_N"]["physical"] == "cDAQ1Mod1/ai0"
+    assert s.metadata["source"] == "nidaqmx"
