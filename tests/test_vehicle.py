@@ -321,3 +321,17 @@ def test_skyhook_beats_every_constant_current_when_the_off_state_is_soft():
     assert sky < head_aw()                                     # passive Table 3
     for i in (0.0, 0.3, 1.0):
         assert sky < head_aw(d, Control("constant", current=i))
+
+
+def test_ten_seconds_of_mr_ride_is_compiled_fast():
+    """A loose guard (the benchmark measures the real figure): falling out of compiled code
+    would cost seconds, not milliseconds."""
+    import time
+
+    road = ISO8608Road("C", 20.0, duration_s_=10.0)
+    d = damper_from_preset("sim-rig")
+    simulate(paper(), road, d, Control("skyhook"), duration_s=0.1)
+    t0 = time.perf_counter()
+    r = simulate(paper(), road, d, Control("skyhook"))
+    assert time.perf_counter() - t0 < 0.5
+    assert r.accel_m_s2.shape == (10001, 7)

@@ -41,7 +41,8 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--out", type=Path, help="directory for PNG plots")
     p.add_argument("--table4", action="store_true",
-                   help="print the paper's Table 4 comparison (ignores road/damper options)")
+                   help="print the paper's Table 4 comparison (ignores road/damper options; "
+                        "with --out, plots passive vs Table 2 on its bump)")
     p.add_argument("--sweep", metavar="PARAM=VALUES",
                    help="batch over speed|class|current|gain|sky|ground|alpha|k1|seed|height, "
                         "e.g. speed=10:30:5 or class=A,B,C (uses all cores)")
@@ -212,11 +213,23 @@ def _table4(args) -> int:
     from workbench.vehicle import table4
 
     t = table4.compare()
+    if args.out:
+        from workbench.vehicle.control import Control, damper_from_preset
+        from workbench.vehicle.model import paper
+        from workbench.vehicle.simulator import simulate
+
+        runs = [simulate(paper(), table4.BUMP),
+                simulate(paper(), table4.BUMP, damper_from_preset("paper-table2"),
+                         Control("constant", current=table4.CURRENT_A),
+                         label="MR, Table 2 at 0.4 A")]
+        _plots(args.out, runs, table4.BUMP)
     if args.json:
         json.dump(t.to_dict(), sys.stdout, indent=2, default=_jsonable)
         print()
     else:
         print(t.markdown())
+        if args.out:
+            print(f"\nplots written to {args.out}/")
     return 0
 
 
