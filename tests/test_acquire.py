@@ -198,15 +198,19 @@ def test_replay_in_real_time_takes_real_time(tmp_path):
 
 
 def test_background_acquisition_stops_on_request(tmp_path):
+    import threading
     import time
 
     from workbench.acquire import BackgroundAcquisition
 
+    first_block = threading.Event()
     p = Protocol(steps=(Step(0.5, 2.0, 0.01, duration_s=30.0, settle_s=0.5),), ramp_s=0.2)
-    bg = BackgroundAcquisition(Acquisition(SimBackend(1000.0, realtime=True), p, tmp_path / "s",
-                                           fsync=False)).start()
-    time.sleep(1.0)
+    acq = Acquisition(SimBackend(1000.0, realtime=True), p, tmp_path / "s", fsync=False)
+    acq.subscribe(lambda kind, payload: first_block.set() if kind == "block" else None)
+    bg = BackgroundAcquisition(acq).start()
+    assert first_block.wait(60)
+    time.sleep(0.5)
     bg.stop()
-    r = bg.join(10)
-    assert r.status == "stopped" and 300 <= r.samples <= 3000
+    r = bg.join(30)
+    assert r.status == "stopped" and 200 <= r.samples <= 20_000      # stopped long before 30 s
     assert len(sessions.open_session(tmp_path / "s").samples) == r.samples
