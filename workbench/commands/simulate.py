@@ -183,7 +183,11 @@ def run(args) -> int:
     if args.out:
         _plots(args.out, results, road)
     if args.json:
-        json.dump({"road": road.describe(), "vehicle": vehicle.to_dict(), "runs": summaries},
+        from workbench.vehicle.model import transmissibility_peak
+
+        f_res, peak = transmissibility_peak(vehicle)
+        json.dump({"road": road.describe(), "vehicle": vehicle.to_dict(),
+                   "seat_to_head": {"resonance_Hz": f_res, "peak": peak}, "runs": summaries},
                   sys.stdout, indent=2, default=_jsonable)
         print()
     else:
