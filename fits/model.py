@@ -43,7 +43,7 @@ _SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)
 # ------------------------------------------------------------------------------------- kernel
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat, power,
                   heat_mask, per_joule, cooling_time_s, has_prev, t_p, x_p, v_p, u_p):
     """Spencer force with heat-scaled parameters; continues from the previous sample if given.

@@ -1,0 +1,614 @@
+"""Diagnosis: which physical effect is the fitted model missing? Rank, decide, add, iterate.
+
+    diag = Diagnosis.start(samples)                 # base fit (or Diagnosis.start(samples, base=model))
+    ranking = diag.rank()                           # every catalogue effect, best first
+    ranking.verdict                                 # effect name, or None: "no missing effect found"
+    diag.add(ranking.verdict)                       # refit with it; diag.history records the fall
+
+How a candidate is judged. The record is split per segment: the last `holdout_fraction` of each
+segment is held out (simulated with the state carried through, never fitted). For each effect
+the augmented model (base + effect) is refitted on the training part, warm-started from the base
+with the effect at zero magnitude. So that extra parameters never win by overfitting or by
+mere extra optimisation, every candidate is compared with a *reference*: the base refitted with
+the same optimiser and the same effort but no effect. The verdict rule:
+
+    significant  ⇔  ΔBIC = BIC(candidate) − BIC(reference) < −10   (on the training samples)
+                    AND validation RMSE falls by more than 5 % against the reference;
+    verdict      =  the significant candidate with the lowest validation RMSE, else None.
+
+Speed: each candidate's refit is Levenberg–Marquardt in which the Jacobian columns of the Spencer
+parameters are those of the base fit (computed once, shared by all candidates) and only the
+effect's own columns are recomputed each iteration; residuals are always exact. Finite-difference
+columns run in threads (the compiled kernel releases the GIL). `add()` then refits with full
+Jacobians, so the error reported in the history is that of a proper fit.
+"""
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from fits.effects import EFFECTS, get_effect
+from fits.model import SEP, DamperModel
+from fits.signals import derivative, sample_interval
+from fits.spencer import LEVEL_PARAM_NAMES, CurrentTable, SpencerLevel, SpencerParams
+
+BIC_THRESHOLD = -10.0
+MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE
+HOLDOUT_FRACTION = 0.25
+BLOCK_SKIP_S = 0.3                  # start of each continuous block not scored (start-up state)
+THREADS = 2
+
+# ------------------------------------------------------------------------------------- data
+
+
+@dataclass
+class DiagnosisData:
+    """A session's recorded channels, prepared once: continuous blocks, scored/training masks."""
+
+    time_s: np.ndarray
+    displacement_m: np.ndarray
+    velocity_m_s: np.ndarray
+    command_A: np.ndarray
+    acceleration_m_s2: np.ndarray
+    force_N: np.ndarray
+    segment: np.ndarray
+    blocks: list[tuple[int, int]]
+    scored: np.ndarray               # bool: used at all (block start-up excluded)
+    train: np.ndarray                # bool: scored and fitted
+    valid: np.ndarray                # bool: scored and held out
+
+    @property
+    def n_train(self) -> int:
+        return int(self.train.sum())
+
+    @classmethod
+    def from_samples(cls, samples: pd.DataFrame, *,
+                     holdout_fraction: float = HOLDOUT_FRACTION) -> "DiagnosisData":
+        from sessions import schema as S
+        S.validate_samples(samples)
+        t = samples[S.TIME].to_numpy(float)
+        x = samples[S.DISPLACEMENT].to_numpy(float)
+        v = samples[S.VELOCITY].to_numpy(float)
+        cmd = (samples[S.COMMAND] if S.COMMAND in samples.columns else samples[S.CURRENT])
+        cmd = cmd.to_numpy(float)
+        f = samples[S.FORCE].to_numpy(float)
+        seg = samples[S.SEGMENT].to_numpy(int)
+        blocks = continuous_blocks(t)
+        a = np.empty_like(v)
+        for lo, hi in blocks:
+            a[lo:hi] = derivative(t[lo:hi], v[lo:hi], order=1, window_s=0.03) if hi - lo > 8 \
+                else 0.0
+        scored = np.zeros(len(t), bool)
+        for lo, hi in blocks:
+            scored[lo:hi] = t[lo:hi] >= t[lo] + BLOCK_SKIP_S
+        valid = np.zeros(len(t), bool)
+        for s in np.unique(seg):
+            idx = np.flatnonzero((seg == s) & scored)
+            if idx.size:
+                cut = int(round(idx.size * (1.0 - holdout_fraction)))
+                valid[idx[cut:]] = True
+        train = scored & ~valid
+        return cls(t, x, v, cmd, a, f, seg, blocks, scored, train, valid)
+
+
+def continuous_blocks(t: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges without a time gap (> 1.5 sample intervals): state carries within each."""
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    cuts = np.flatnonzero(dt > 1.5 * step) + 1
+    edges = np.r_[0, cuts, len(t)]
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b - a >= 2]
+
+
+def simulate_force(model: DamperModel, data: DiagnosisData) -> np.ndarray:
+    """Model force over every continuous block (each starting at rest)."""
+    out = np.empty_like(data.force_N)
+    for lo, hi in data.blocks:
+        sl = slice(lo, hi)
+        res, _ = model.simulate(data.time_s[sl], data.displacement_m[sl], data.velocity_m_s[sl],
+                                data.command_A[sl], acceleration_m_s2=data.acceleration_m_s2[sl],
+                                components=False)
+        out[sl] = res.force_N
+    bad = ~np.isfinite(out)
+    if bad.any():
+        out[bad] = 0.0
+    return out
+
+
+def bic(rss: float, n: int, k: int) -> float:
+    """n·ln(RSS/n) + k·ln(n), as fits.metrics (Gaussian, variance profiled out)."""
+    return n * math.log(max(rss, 1e-300) / n) + k * math.log(n)
+
+
+# ------------------------------------------------------------------------ free parameters
+
+
+@dataclass(frozen=True)
+class FreeParam:
+    """A fitted number: flat model name, bounds, and the coordinate the optimiser moves."""
+
+    name: str
+    lower: float
+    upper: float
+    log: bool
+    scale: float = 1.0
+
+    def to_q(self, value: float) -> float:
+        value = min(max(value, self.lower), self.upper)
+        return math.log(value) if self.log else value / self.scale
+
+    def from_q(self, q: float) -> float:
+        return math.exp(q) if self.log else q * self.scale
+
+    @property
+    def q_bounds(self) -> tuple[float, float]:
+        if self.log:
+            return math.log(self.lower), math.log(self.upper)
+        return self.lower / self.scale, self.upper / self.scale
+
+
+def _pos(name, value, lo=1e-3, hi=1e12):
+    return FreeParam(name, lo, hi, True)
+
+
+def spencer_free_params(model: DamperModel) -> list[FreeParam]:
+    """Spencer numbers a refit frees. A and n stay fixed (the Bouc-Wen scale redundancy)."""
+    vals = model.spencer_values()
+    out: list[FreeParam] = []
+    s = model.spencer
+    if isinstance(s, SpencerParams):
+        for name in ("alpha_a", "c0a", "c1a", "k0", "beta"):
+            out.append(_pos(name, vals[name]))
+        for name, ref in (("alpha_b", "alpha_a"), ("c0b", "c0a"), ("c1b", "c1a")):
+            sc = max(abs(vals[name]), 0.05 * abs(vals[ref]), 1e-6)
+            out.append(FreeParam(name, -1e12, 1e12, False, sc))
+        out.append(FreeParam("gamma", -1e12, 1e12, False, max(abs(vals["gamma"]),
+                                                                  0.1 * vals["beta"], 1e-6)))
+        out.append(FreeParam("k1", -1e9, 1e9, False, max(abs(vals["k1"]), 100.0)))
+        out.append(FreeParam("x0", -10.0, 10.0, False, max(abs(vals["x0"]), 0.01)))
+        if math.isfinite(s.eta):
+            out.append(_pos("eta", vals["eta"], 1.0, 1e5))
+        return out
+    levels = [""] if isinstance(s, SpencerLevel) else [f"_L{k}" for k in range(len(s.levels))]
+    for suf in levels:
+        for name in ("alpha", "c0", "c1", "k0", "beta"):
+            out.append(_pos(name + suf, vals[name + suf]))
+        out.append(FreeParam("gamma" + suf, -1e12, 1e12, False,
+                             max(abs(vals["gamma" + suf]), 0.1 * vals["beta" + suf], 1e-6)))
+        out.append(FreeParam("k1" + suf, -1e9, 1e9, False, max(abs(vals["k1" + suf]), 100.0)))
+        out.append(FreeParam("x0" + suf, -10.0, 10.0, False, max(abs(vals["x0" + suf]), 0.01)))
+    return out
+
+
+def effect_free_params(name: str) -> list[FreeParam]:
+    eff = get_effect(name)
+    out = []
+    for p in eff.params:
+        if p.name not in eff.fitted:
+            continue
+        if p.log:
+            out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, True))
+        else:
+            out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, False,
+                                 (p.upper - p.lower) / 200.0))
+    return out
+
+
+# ------------------------------------------------------------------------------ optimiser
+
+
+@dataclass
+class RefitResult:
+    model: DamperModel
+    force_N: np.ndarray              # model force over the whole record
+    rss_train: float
+    n_params: int
+    jacobian: np.ndarray | None      # at the solution, training rows, columns of `params`
+    params: list[FreeParam]
+    evaluations: int
+    seconds: float
+
+
+class _Objective:
+    def __init__(self, data: DiagnosisData, template: DamperModel, params: list[FreeParam]):
+        self.data, self.template, self.params = data, template, params
+        self.evaluations = 0
+
+    def model(self, q: np.ndarray) -> DamperModel:
+        return self.template.with_values({p.name: p.from_q(float(v))
+                                          for p, v in zip(self.params, q)})
+
+    def force(self, q: np.ndarray) -> np.ndarray:
+        self.evaluations += 1
+        return simulate_force(self.model(q), self.data)
+
+    def residual(self, force: np.ndarray) -> np.ndarray:
+        tr = self.data.train
+        return force[tr] - self.data.force_N[tr]
+
+
+def _fd_step(p: FreeParam) -> float:
+    return 1e-3
+
+
+def _jacobian(obj: _Objective, q: np.ndarray, r0: np.ndarray, columns: Sequence[int],
+              pool: ThreadPoolExecutor, out: np.ndarray) -> None:
+    lo_hi = [p.q_bounds for p in obj.params]
+
+    def column(j: int):
+        h = _fd_step(obj.params[j])
+        qj = q.copy()
+        lo, hi = lo_hi[j]
+        if qj[j] + h > hi:
+            h = -h
+        qj[j] += h
+        return j, (obj.residual(obj.force(qj)) - r0) / h
+
+    for j, col in pool.map(column, columns):
+        out[:, j] = col
+
+
+def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
+                        ftol: float = 1e-6, frozen: np.ndarray | None = None,
+                        pool: ThreadPoolExecutor | None = None,
+                        should_stop: Callable[[], bool] | None = None):
+    """Bounded LM (projected steps, Marquardt scaling) on the training residual.
+
+    `frozen` (N × k) supplies fixed Jacobian columns (NaN columns are recomputed every
+    iteration): the candidates' shared Spencer columns. Returns (q, force, rss, J)."""
+    own_pool = pool is None
+    pool = pool or ThreadPoolExecutor(THREADS)
+    try:
+        k = len(q0)
+        lo = np.array([p.q_bounds[0] for p in obj.params])
+        hi = np.array([p.q_bounds[1] for p in obj.params])
+        q = np.clip(np.asarray(q0, float), lo, hi)
+        f = obj.force(q)
+        r = obj.residual(f)
+        cost = float(r @ r)
+        J = np.empty((len(r), k))
+        if frozen is not None:
+            J[:] = frozen
+            live = [j for j in range(k) if np.isnan(frozen[0, j])]
+        else:
+            live = list(range(k))
+        lam = 1e-3
+        _jacobian(obj, q, r, live, pool, J)
+        for _ in range(max_iter):
+            if should_stop and should_stop():
+                break
+            JTJ = J.T @ J
+            g = J.T @ r
+            d = np.maximum(np.diag(JTJ), 1e-12 * max(np.max(np.diag(JTJ)), 1e-30))
+            accepted = False
+            for _attempt in range(8):
+                try:
+                    step = np.linalg.solve(JTJ + lam * np.diag(d), -g)
+                except np.linalg.LinAlgError:
+                    lam *= 10.0
+                    continue
+                qn = np.clip(q + step, lo, hi)
+                fn = obj.force(qn)
+                rn = obj.residual(fn)
+                cn = float(rn @ rn)
+                if np.isfinite(cn) and cn < cost:
+                    accepted = True
+                    break
+                lam *= 8.0
+            if not accepted:
+                break
+            gain = (cost - cn) / cost
+            q, f, r, cost = qn, fn, rn, cn
+            lam = max(lam / 5.0, 1e-9)
+            if gain < ftol:
+                break
+            _jacobian(obj, q, r, live, pool, J)
+        return q, f, cost, J
+    finally:
+        if own_pool:
+            pool.shutdown()
+
+
+def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[str] = (),
+          fit_spencer: bool = True, max_iter: int = 30, frozen_spencer: np.ndarray | None = None,
+          pool=None, should_stop=None) -> RefitResult:
+    """Refit `model`'s Spencer numbers and the named effects' numbers on the training samples.
+
+    Effects named but absent from `model` are added at their defaults (zero magnitude)."""
+    tic = time.perf_counter()
+    template = model
+    for name in effects_to_fit:
+        if name not in template.effects:
+            template = template.with_values({f"{name}{SEP}{p.name}": p.default
+                                             for p in get_effect(name).params})
+    params = spencer_free_params(template) if fit_spencer else []
+    n_sp = len(params)
+    for name in template.effects:
+        params += effect_free_params(name)
+    obj = _Objective(data, template, params)
+    vals = template.flat_values()
+    q0 = np.array([p.to_q(vals[p.name]) for p in params])
+    frozen = None
+    if frozen_spencer is not None:
+        frozen = np.full((data.n_train, len(params)), np.nan)
+        frozen[:, :n_sp] = frozen_spencer[:, :n_sp]
+    q, f, rss, J = levenberg_marquardt(obj, q0, max_iter=max_iter, frozen=frozen, pool=pool,
+                                       should_stop=should_stop)
+    return RefitResult(obj.model(q), f, rss, len(params), J, params, obj.evaluations,
+                       time.perf_counter() - tic)
+
+
+# ------------------------------------------------------------------------------- ranking
+
+
+@dataclass
+class Score:
+    """How a model does on the session: training and held-out errors, BIC."""
+
+    label: str
+    rmse_N: float
+    validation_rmse_N: float
+    bic: float
+    n_params: int
+    nrmse: float
+    validation_nrmse: float
+
+    @classmethod
+    def of(cls, label: str, data: DiagnosisData, force: np.ndarray, rss_train: float,
+           n_params: int) -> "Score":
+        ptp = float(np.ptp(data.force_N[data.scored]))
+        rt = math.sqrt(rss_train / data.n_train)
+        ev = force[data.valid] - data.force_N[data.valid]
+        rv = float(np.sqrt(np.mean(ev ** 2))) if ev.size else float("nan")
+        return cls(label, rt, rv, bic(rss_train, data.n_train, n_params), n_params, rt / ptp,
+                   rv / ptp)
+
+
+@dataclass
+class Candidate:
+    effect: str
+    score: Score
+    delta_bic: float
+    validation_gain: float           # relative fall of validation RMSE against the reference
+    significant: bool
+    values: dict[str, float]         # the effect's fitted parameters
+    explanation: str
+    seconds: float
+    model: DamperModel | None = None
+
+    def to_dict(self) -> dict:
+        return {"effect": self.effect, "rmse_N": self.score.rmse_N,
+                "validation_rmse_N": self.score.validation_rmse_N,
+                "delta_bic": self.delta_bic, "validation_gain": self.validation_gain,
+                "significant": self.significant, "params": self.values,
+                "explanation": self.explanation}
+
+
+@dataclass
+class Ranking:
+    base: Score
+    reference: Score
+    candidates: list[Candidate]      # best first
+    verdict: str | None
+    seconds: float
+
+    def to_dict(self) -> dict:
+        return {"base": _score_dict(self.base), "reference": _score_dict(self.reference),
+                "candidates": [c.to_dict() for c in self.candidates], "verdict": self.verdict,
+                "rule": verdict_rule(), "seconds": self.seconds}
+
+
+def verdict_rule() -> str:
+    return (f"significant if ΔBIC < {BIC_THRESHOLD:g} against the equally refitted base AND the "
+            f"validation RMSE falls by more than {100 * MIN_VALIDATION_GAIN:g} %; the verdict is "
+            f"the significant candidate with the lowest validation RMSE, else none")
+
+
+def _score_dict(s: Score) -> dict:
+    return {"rmse_N": s.rmse_N, "validation_rmse_N": s.validation_rmse_N, "bic": s.bic,
+            "n_params": s.n_params, "nrmse": s.nrmse, "validation_nrmse": s.validation_nrmse}
+
+
+def is_significant(delta_bic: float, validation_gain: float) -> bool:
+    return delta_bic < BIC_THRESHOLD and validation_gain > MIN_VALIDATION_GAIN
+
+
+def rank_effects(data: DiagnosisData, base: RefitResult, *,
+                 effects: Sequence[str] | None = None, candidate_iter: int = 8,
+                 progress: Callable[[float, str], None] | None = None,
+                 should_stop=None) -> Ranking:
+    """Fit base + each effect (not already in the base) and rank them on held-out data."""
+    tic = time.perf_counter()
+    say = progress or (lambda f, m: None)
+    names = [n for n in (effects or EFFECTS) if n not in base.model.effects]
+    n_sp = len(spencer_free_params(base.model))
+    frozen = base.jacobian[:, :n_sp] if base.jacobian is not None else None
+    base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
+    with ThreadPoolExecutor(THREADS) as pool:
+        if frozen is None:
+            full = refit(data, base.model, max_iter=1, pool=pool)
+            frozen = full.jacobian[:, :n_sp]
+        say(0.05, "refitting the base (reference)")
+        # the reference gets the same optimiser and effort as the candidates
+        ref = refit(data, base.model, max_iter=candidate_iter, frozen_spencer=frozen, pool=pool,
+                    should_stop=should_stop)
+        ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
+        if ref_score.bic > base_score.bic:
+            ref, ref_score = base, base_score
+        cands = []
+        for i, name in enumerate(names):
+            say(0.1 + 0.9 * i / max(len(names), 1), f"trying {name}")
+            res = refit(data, ref.model, effects_to_fit=[name], max_iter=candidate_iter,
+                        frozen_spencer=frozen, pool=pool, should_stop=should_stop)
+            sc = Score.of(name, data, res.force_N, res.rss_train, res.n_params)
+            gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
+            dbic = sc.bic - ref_score.bic
+            cands.append(Candidate(name, sc, dbic, gain, is_significant(dbic, gain),
+                                   dict(res.model.effects[name]), EFFECTS[name].explanation,
+                                   res.seconds, res.model))
+    cands.sort(key=lambda c: (c.score.validation_rmse_N, c.delta_bic))
+    sig = [c for c in cands if c.significant]
+    verdict = sig[0].effect if sig else None
+    return Ranking(base_score, ref_score, cands, verdict, time.perf_counter() - tic)
+
+
+# ------------------------------------------------------------------------- starting model
+
+
+def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
+    """A rough Spencer model from the loops alone (per level: offset, stiffness, post-yield
+    slope, yield force), good enough for the base refit to converge from."""
+    from fits.residuals import current_levels
+    ids, reps = current_levels(data.command_A[data.scored])
+    m_idx = np.flatnonzero(data.scored)
+    rows = {}
+    for k, cur in enumerate(reps):
+        sel = m_idx[ids == k]
+        x, v, f = data.displacement_m[sel], data.velocity_m_s[sel], data.force_N[sel]
+        vmax = float(np.percentile(np.abs(v), 99)) or 1e-3
+        amp = 0.5 * float(np.ptp(np.percentile(x, [1, 99]))) or 1e-3
+        X = np.column_stack([np.ones_like(x), x, v, np.tanh(v / (0.05 * vmax))])
+        (off, k1, c, fy), *_ = np.linalg.lstsq(X, f, rcond=None)
+        c = max(float(c), 1.0)
+        fy = max(float(fy), 1.0)
+        delta = 0.01 * amp                      # yield displacement: z saturates within it
+        c0 = 1.1 * c
+        c1 = 10.0 * c0
+        k1 = float(k1)
+        x0 = float(np.clip(-off / k1, -1.0, 1.0)) if abs(k1) > 1.0 else 0.0
+        rows[float(cur)] = SpencerLevel(alpha=1.1 * fy / delta, c0=c0, c1=c1, k0=max(abs(k1), 100.0),
+                                        k1=k1, x0=x0, beta=0.5 / delta ** 2, gamma=0.5 / delta ** 2,
+                                        A=1.0, n=2.0)
+    if mode == "per_level" or len(rows) == 1:
+        if len(rows) == 1:
+            return DamperModel(next(iter(rows.values())))
+        return DamperModel(CurrentTable.from_levels(rows))
+    cur = np.array(sorted(rows))
+    fitlin = lambda name: np.polyfit(cur, [getattr(rows[c], name) for c in cur], 1)
+    (ab, aa), (c0b, c0a), (c1b, c1a) = fitlin("alpha"), fitlin("c0"), fitlin("c1")
+    mean = lambda name: float(np.mean([getattr(rows[c], name) for c in cur]))
+    sp = SpencerParams(alpha_a=max(aa, 0.05 * mean("alpha")), alpha_b=ab,
+                       c0a=max(c0a, 0.05 * mean("c0")), c0b=c0b, c1a=max(c1a, 0.05 * mean("c1")),
+                       c1b=c1b, k0=mean("k0"), k1=mean("k1"), x0=mean("x0"), beta=mean("beta"),
+                       gamma=mean("gamma"), A=1.0, n=2.0,
+                       eta=100.0 if _current_steps_inside_blocks(data) else math.inf,
+                       source="diagnosis initial guess")
+    return DamperModel(sp)
+
+
+def _current_steps_inside_blocks(data: DiagnosisData) -> bool:
+    for lo, hi in data.blocks:
+        if np.any(np.abs(np.diff(data.command_A[lo:hi])) > 0.05):
+            return True
+    return False
+
+
+# ------------------------------------------------------------------ the diagnosis session
+
+
+@dataclass
+class HistoryEntry:
+    label: str                       # "base", "+fluid_inertia", ...
+    effects: list[str]
+    rmse_N: float
+    validation_rmse_N: float
+    bic: float
+    n_params: int
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class Diagnosis:
+    """One diagnosis session: a base fit, rankings, effects added one by one, the history."""
+
+    def __init__(self, data: DiagnosisData, base: RefitResult):
+        self.data = data
+        self.current = base
+        self.history: list[HistoryEntry] = [self._entry("base", base)]
+        self.last_ranking: Ranking | None = None
+
+    @classmethod
+    def start(cls, samples: pd.DataFrame, *, base_model: DamperModel | None = None,
+              mode: str = "global", holdout_fraction: float = HOLDOUT_FRACTION,
+              base_iter: int = 40, should_stop=None) -> "Diagnosis":
+        """Prepare the data and fit the base (from `base_model`, e.g. a saved fit, or from a
+        data-driven guess). The base is always refitted on the diagnosis's own training set."""
+        data = DiagnosisData.from_samples(samples, holdout_fraction=holdout_fraction)
+        start = base_model or initial_model(data, mode)
+        base = refit(data, start, max_iter=base_iter, should_stop=should_stop)
+        return cls(data, base)
+
+    def _entry(self, label: str, res: RefitResult) -> HistoryEntry:
+        sc = Score.of(label, self.data, res.force_N, res.rss_train, res.n_params)
+        return HistoryEntry(label, list(res.model.effects), sc.rmse_N, sc.validation_rmse_N,
+                            sc.bic, sc.n_params)
+
+    @property
+    def model(self) -> DamperModel:
+        return self.current.model
+
+    def rank(self, effects: Sequence[str] | None = None, **kw) -> Ranking:
+        self.last_ranking = rank_effects(self.data, self.current, effects=effects, **kw)
+        return self.last_ranking
+
+    def add(self, effect: str, *, max_iter: int = 25, should_stop=None) -> HistoryEntry:
+        """Refit with `effect` added (warm from the ranking's candidate when there is one)."""
+        get_effect(effect)
+        if effect in self.model.effects:
+            raise ValueError(f"{effect} is already in the model")
+        start = self.model
+        if self.last_ranking is not None:
+            for c in self.last_ranking.candidates:
+                if c.effect == effect and c.model is not None:
+                    start = c.model
+        res = refit(self.data, start, effects_to_fit=[effect], max_iter=max_iter,
+                    should_stop=should_stop)
+        self.current = res
+        self.last_ranking = None
+        entry = self._entry("+" + effect, res)
+        self.history.append(entry)
+        return entry
+
+    def views(self):
+        from fits.residuals import residual_views
+        d = self.data
+        return residual_views(d.time_s, d.displacement_m, d.velocity_m_s, d.acceleration_m_s2,
+                              d.command_A, d.force_N, self.current.force_N, mask=d.scored)
+
+    def hint(self):
+        from fits.sparse_hint import sparse_hint
+        d = self.data
+        m = d.scored
+        out, _ = self.model.simulate(d.time_s[d.blocks[0][0]:d.blocks[0][1]],
+                                     d.displacement_m[d.blocks[0][0]:d.blocks[0][1]],
+                                     d.velocity_m_s[d.blocks[0][0]:d.blocks[0][1]],
+                                     d.command_A[d.blocks[0][0]:d.blocks[0][1]],
+                                     acceleration_m_s2=d.acceleration_m_s2[
+                                         d.blocks[0][0]:d.blocks[0][1]], components=False)
+        heat = np.zeros_like(d.force_N)
+        heat[d.blocks[0][0]:d.blocks[0][1]] = out.heat_J
+        r = d.force_N - self.current.force_N
+        return sparse_hint(r[m], d.displacement_m[m], d.velocity_m_s[m],
+                           d.acceleration_m_s2[m], heat_J=heat[m],
+                           model_force=self.current.force_N[m],
+                           dt_s=sample_interval(d.time_s[d.blocks[0][0]:d.blocks[0][1]]))
+
+    def to_dict(self, ranking: Ranking | None = None) -> dict:
+        ranking = ranking or self.last_ranking
+        first = self.history[0]
+        out = {"base": {"rmse_N": first.rmse_N, "validation_rmse_N": first.validation_rmse_N,
+                        "bic": first.bic, "n_params": first.n_params},
+               "model_effects": {k: dict(v) for k, v in self.model.effects.items()},
+               "history": [h.to_dict() for h in self.history]}
+        if ranking is not None:
+            r = ranking.to_dict()
+            out.update(candidates=r["candidates"], verdict=r["verdict"], rule=r["rule"],
+                       reference=r["reference"], ranking_seconds=r["seconds"])
+        return out

@@ -1,0 +1,103 @@
+"""`workbench diagnose SESSION`: which physical effect is the model missing?
+
+Fits the base model (or starts from `--fit FIT.json`), refits it with each catalogue effect,
+judges every candidate on held-out cycles with ΔBIC, and names the most likely missing effect
+(or none). `--add EFFECT ...` adds effects (in order) and records the error history;
+`--report DIR` writes the residual views as PNG and an HTML page.
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from workbench.errors import UserError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("diagnose", help="rank the physical effects the model misses",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("session", help="session directory")
+    p.add_argument("--fit", help="start from this fit file (`workbench fit --out`)")
+    p.add_argument("--mode", choices=("global", "per_level"), default="global",
+                   help="base model without --fit: one current-dependent set or one per level")
+    p.add_argument("--add", nargs="+", default=[], metavar="EFFECT",
+                   help="effects to add after ranking, in order (e.g. --add fluid_inertia)")
+    p.add_argument("--effects", nargs="+", metavar="EFFECT",
+                   help="rank only these effects (default: the whole catalogue)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--report", metavar="DIR", help="write PNG views and index.html here")
+    p.set_defaults(func=run)
+
+
+def _check_effects(names, what: str) -> None:
+    from fits.effects import EFFECTS
+    bad = [n for n in names if n not in EFFECTS]
+    if bad:
+        raise UserError(f"unknown effect(s) {', '.join(bad)} in {what}; the catalogue has "
+                        f"{', '.join(EFFECTS)}")
+
+
+def run(args) -> int:
+    from fits.diagnosis import Diagnosis
+    from fits.model import DamperModel
+    from workbench.commands.fit import json_safe, open_session_or_fail
+
+    _check_effects(args.add, "--add")
+    if args.effects:
+        _check_effects(args.effects, "--effects")
+    samples, _meta = open_session_or_fail(args.session)
+    base_model = None
+    if args.fit:
+        from fits.fitfile import FitFileError, load_damper
+        try:
+            sp, effects = load_damper(args.fit)
+        except FitFileError as exc:
+            raise UserError(str(exc)) from None
+        base_model = DamperModel(sp, effects)
+    say = (lambda m: None) if args.json else (lambda m: print(m, file=sys.stderr))
+    say("fitting the base model ...")
+    try:
+        diag = Diagnosis.start(samples, base_model=base_model, mode=args.mode)
+    except ValueError as exc:
+        raise UserError(f"{args.session}: {exc}") from None
+    say("ranking the catalogue effects ...")
+    ranking = diag.rank(effects=args.effects)
+    result = diag.to_dict(ranking)
+    for name in args.add:
+        if name in diag.model.effects:
+            continue
+        say(f"adding {name} ...")
+        diag.add(name)
+    result["history"] = [h.to_dict() for h in diag.history]
+    result["model_effects"] = {k: dict(v) for k, v in diag.model.effects.items()}
+    views = diag.views()
+    result["where"] = views.where
+    hint = diag.hint()
+    result["hint"] = hint.to_dict()
+    if args.report:
+        from fits.report import write_report
+        page = write_report(args.report, views, result, hint_text=hint.text)
+        result["report"] = str(page)
+    if args.json:
+        print(json.dumps(json_safe(result)))
+        return 0
+    _print_human(result)
+    return 0
+
+
+def _print_human(result: dict) -> None:
+    b = result["base"]
+    print(f"base model: RMSE {b['rmse_N']:.2f} N, validation {b['validation_rmse_N']:.2f} N")
+    print(f"{'effect':20s} {'valid. RMSE [N]':>15s} {'ΔBIC':>12s} {'gain':>7s}  significant")
+    for c in result.get("candidates", []):
+        print(f"{c['effect']:20s} {c['validation_rmse_N']:15.2f} {c['delta_bic']:12.1f} "
+              f"{100 * c['validation_gain']:6.1f}%  {'yes' if c['significant'] else 'no'}")
+    v = result.get("verdict")
+    print(f"verdict: {v}" if v else "verdict: no missing effect found")
+    print(result["where"]["summary"])
+    print("hint:", result["hint"]["text"])
+    if len(result["history"]) > 1:
+        print("history: " + " → ".join(f"{h['label']} {h['validation_rmse_N']:.2f} N"
+                                        for h in result["history"]))
+    if result.get("report"):
+        print(f"report: {result['report']}")
