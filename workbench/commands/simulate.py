@@ -246,9 +246,12 @@ def _sweep(args, vehicle, road, damper, control) -> int:
     try:
         cases = sweep_cases(base, param, values)
         if damper is not None and param not in ("current", "gain", "sky", "ground", "alpha"):
-            cases = [c for case in cases for c in (case.__class__(
-                road=case.road, vehicle=case.vehicle, damper=None, control=case.control,
-                label=case.label + " passive", duration_s=case.duration_s), case)]
+            # Road/vehicle sweeps: each MR case beside its passive twin.
+            cases = [c for case in cases for c in (replace(
+                case, damper=None, label=case.label + " passive"), case)]
+        elif damper is not None:
+            # Control sweeps: one passive baseline on the same road.
+            cases = [replace(base, damper=None, label="passive")] + cases
     except (ValueError, TypeError) as exc:
         raise UserError(f"--sweep {args.sweep}: {exc}") from None
     rows = run_cases(cases, workers=args.workers or os.cpu_count())
