@@ -37,6 +37,7 @@ __all__ = ["fit", "FitResult", "LevelFit", "FitCancelled"]
 LEVEL_KEYS = spencer.LEVEL_PARAM_NAMES
 PARALLEL_MIN_SAMPLES = 30_000
 WARMUP_PASSES = 60
+COARSE_SAMPLES = 3000      # target size of the decimated copy for the multi-start stage
 
 
 @dataclass
@@ -345,7 +346,7 @@ def _decimation(problem: Problem) -> int:
     rec = fd.Record(b.t, b.x, b.v, b.f, b.i, np.zeros(len(b.t), int))
     n_total = sum(len(bk.t) for bk in problem.blocks)
     per_cycle = fd.decimation_step(rec, np.arange(len(b.t)), max_samples=10**9)
-    by_size = int(np.ceil(n_total / 4000))
+    by_size = int(np.ceil(n_total / COARSE_SAMPLES))
     return max(1, min(per_cycle, by_size))
 
 

@@ -173,8 +173,8 @@ def current_varies(rec: Record, idx: np.ndarray | None = None, tol_A: float = 0.
     return False
 
 
-def decimation_step(rec: Record, idx: np.ndarray, samples_per_cycle: int = 120,
-                    max_samples: int = 4000) -> int:
+def decimation_step(rec: Record, idx: np.ndarray, samples_per_cycle: int = 60,
+                    max_samples: int = 3000) -> int:
     """Keep every k-th sample for the cheap multi-start stage (≥ samples_per_cycle per cycle)."""
     period = period_of(rec.t[idx], rec.v[idx])
     dt = float(np.median(np.diff(rec.t[idx])))

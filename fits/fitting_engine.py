@@ -11,6 +11,7 @@ the Jacobian is not solver noise.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -36,9 +37,13 @@ class EngineResult:
     nfev: int = 0
     seconds: float = 0.0
     cost: float = float("inf")        # mean squared normalised residual on the full data
+    stages: dict = field(default_factory=dict)   # stage → {"nfev", "seconds"}
 
 
 POOR_NRMSE = 0.05       # a polished fit worse than this triggers the extra starts
+N_LOCAL = 3             # starts fitted locally on the decimated copy (best of each group first)
+LOCAL_NFEV = 20         # evaluation budget per free parameter, coarse local fits
+POLISH_NFEV = 6         # evaluation budget per free parameter, full-data polish
 
 
 def _minimize(problem: Problem, params: lmfit.Parameters, *, max_nfev: int, rtol: float,
@@ -61,12 +66,27 @@ def _cost(problem: Problem, params, rtol: float) -> float:
     return float(np.mean(r * r))
 
 
-def fit_problem(problem: Problem, starts: list[dict], *, n_local: int = 3,
+def single_thread_blas():
+    """Limit BLAS to one thread: the optimiser's SVDs of a tall Jacobian are ~30× slower when
+    OpenBLAS threads compete on a loaded 2-core machine (measured 0.46 s vs 0.015 s)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:          # optional: without it the fit is only slower under load
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def fit_problem(problem: Problem, starts: list[dict], **kw) -> EngineResult:
+    """Fit one problem from a list of SI starts; returns the best full-data fit."""
+    with single_thread_blas():
+        return _fit_problem(problem, starts, **kw)
+
+
+def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL,
                 progress: Callable[[float, str], None] | None = None,
                 should_stop: Callable[[], bool] | None = None,
                 decimate: int = 1, fixed: dict | None = None,
                 polish_nfev: int | None = None) -> EngineResult:
-    """Fit one problem from a list of SI starts; returns the best full-data fit."""
     t_start = time.perf_counter()
     say = progress or (lambda f, m: None)
     coarse = problem.decimated(decimate)
@@ -87,28 +107,36 @@ def fit_problem(problem: Problem, starts: list[dict], *, n_local: int = 3,
         if should_stop is not None and should_stop():
             raise FitCancelled("fit cancelled")
     ranked.sort(key=lambda r: r[0])
+    ranked = _diversified(ranked, starts)
+    stages = {"rank": {"nfev": len(starts), "seconds": time.perf_counter() - t_start,
+                       "samples": coarse.n_samples}}
+    t_stage = time.perf_counter()
     say(0.1, f"ranked {len(starts)} starts")
     # 2. local fits of the best few on the coarse copy.
     tried = []
     nfev = 0
     for j, (_, k, p) in enumerate(ranked[:n_local]):
         n_par = sum(1 for q in p.values() if q.vary)
-        res = _minimize(coarse, p, max_nfev=30 * (n_par + 1), rtol=1e-4, tol=1e-6,
+        res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4, tol=1e-6,
                         should_stop=should_stop)
         nfev += res.nfev
         tried.append((float(np.mean(res.residual ** 2)), k, res.params))
         say(0.1 + 0.5 * (j + 1) / max(1, min(n_local, len(ranked))),
             f"local fit {j + 1} of {min(n_local, len(ranked))}")
     tried.sort(key=lambda r: r[0])
+    stages["local"] = {"nfev": nfev, "seconds": time.perf_counter() - t_stage}
+    t_stage = time.perf_counter()
     # 3. polish the best on all samples.
     best = _polish(problem, tried[0][2], polish_nfev, should_stop)
     nfev += best.nfev
+    stages["polish"] = {"nfev": best.nfev, "seconds": time.perf_counter() - t_stage,
+                        "samples": problem.n_samples}
     best_cost = float(np.mean(best.residual ** 2))
     # 4. global stage: remaining starts when the fit is poor.
     if math.sqrt(best_cost) > POOR_NRMSE and len(ranked) > n_local:
         say(0.8, "fit poor: trying the remaining starts")
         for _, k, p in ranked[n_local:]:
-            res = _minimize(coarse, p, max_nfev=30 * (n_par + 1), rtol=1e-4, tol=1e-6,
+            res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4, tol=1e-6,
                             should_stop=should_stop)
             nfev += res.nfev
             if float(np.mean(res.residual ** 2)) < tried[0][0]:
@@ -118,18 +146,33 @@ def fit_problem(problem: Problem, starts: list[dict], *, n_local: int = 3,
                 if c < best_cost:
                     best, best_cost = cand, c
     say(1.0, "fit done")
-    return _summarise(problem, best, nfev, time.perf_counter() - t_start)
+    out = _summarise(problem, best, nfev, time.perf_counter() - t_start)
+    out.stages = stages
+    return out
+
+
+def _diversified(ranked, starts):
+    """Reorder ranked starts: the best of each `_group` first (by cost), then the rest."""
+    firsts, rest, seen = [], [], set()
+    for item in ranked:
+        grp = starts[item[1]].get("_group")
+        g = ("start", item[1]) if grp is None else ("group", grp)
+        (rest if g in seen else firsts).append(item)
+        seen.add(g)
+    return firsts + rest
 
 
 def _polish(problem, params, polish_nfev, should_stop):
     n_par = sum(1 for q in params.values() if q.vary)
-    return _minimize(problem, params.copy(), max_nfev=polish_nfev or 8 * (n_par + 1),
+    return _minimize(problem, params.copy(), max_nfev=polish_nfev or POLISH_NFEV * (n_par + 1),
                      rtol=1e-6, tol=1e-8, should_stop=should_stop)
 
 
 def _summarise(problem: Problem, res, nfev: int, seconds: float) -> EngineResult:
     p = res.params
     if res.covar is None:
+        # lmfit gives no covariance when the evaluation budget ran out: take the Jacobian here
+        res.jac = _jacobian(problem, res)
         _covariance_from_jacobian(res)
     si = problem.si(p)
     stderr: dict[str, float] = {}
@@ -169,6 +212,25 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float) -> EngineResult
                 warns.append(f"{_label(name, si)[0]} is at a bound")
     return EngineResult(params=p, si=si, stderr=stderr, correlations=corr, warnings=warns,
                         nfev=nfev, seconds=seconds, cost=float(np.mean(res.residual ** 2)))
+
+
+def _jacobian(problem: Problem, res) -> np.ndarray | None:
+    """Forward-difference Jacobian of the residual in lmfit's (internal = external) values."""
+    names = list(res.var_names)
+    p = res.params.copy()
+    r0 = problem.residual(p, rtol=1e-6)
+    cols = []
+    for name in names:
+        par = p[name]
+        x = par.value
+        h = 1e-3 * max(1.0, abs(x))
+        if par.max is not None and x + h > par.max:
+            h = -h
+        par.set(value=x + h)
+        cols.append((problem.residual(p, rtol=1e-6) - r0) / h)
+        par.set(value=x)
+    res.residual = r0
+    return np.column_stack(cols) if cols else None
 
 
 def _covariance_from_jacobian(res) -> None:

@@ -66,6 +66,10 @@ class Problem:
                        self.x_scale, self.i_lo, self.i_hi, self.fit_eta, self.effects, self.fit_n)
 
     @property
+    def n_samples(self) -> int:
+        return int(sum(len(b.t) for b in self.blocks))
+
+    @property
     def n_train(self) -> int:
         return int(sum(b.train.sum() for b in self.blocks))
 

@@ -97,11 +97,18 @@ def spencer_from_features(feat: LoopFeatures, *, yield_fraction: float = 0.05,
 
 
 def candidate_starts(feat: LoopFeatures, period_s: float | None = None) -> list[dict[str, float]]:
-    """A small grid of starts over what the loop leaves open (δ, β/γ split, y relaxation)."""
+    """A small grid of starts over what the loop leaves open (δ, β/γ split, y relaxation).
+
+    Measured on the real files: the yield displacement δ decides which local optimum a fit
+    reaches (a too-small δ can win the one-simulation ranking yet end 0.8 points of NRMSE worse),
+    so each start carries `_group` = its δ and the engine fits the best start of every group.
+    """
     starts = []
-    for yf in (0.02, 0.06, 0.15):
+    for group, yf in enumerate((0.02, 0.06, 0.15)):
         for share in (0.5, 0.85):
             for tau in (0.3, 3.0):
-                starts.append(spencer_from_features(feat, yield_fraction=yf, beta_share=share,
-                                                    tau_periods=tau, period_s=period_s))
+                s = spencer_from_features(feat, yield_fraction=yf, beta_share=share,
+                                          tau_periods=tau, period_s=period_s)
+                s["_group"] = group      # the yield displacement picks the basin (see engine)
+                starts.append(s)
     return starts

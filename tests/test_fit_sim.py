@@ -1,0 +1,145 @@
+"""Fitting on simulated data with a known truth: recovery, noise floor, robustness, API."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fits import fitfile, metrics, spencer
+from fits.fitting import FitCancelled, FitResult, fit
+
+pytestmark = pytest.mark.xdist_group("fitting")
+
+TRUTH = spencer.sim_rig_damper()
+
+
+def sine_session(currents=(0.5,), freqs=(1.0, 3.0), amp=0.01, dur=3.0, fs=1000.0, seed=0,
+                 noise_N=2.0):
+    """Consecutive segments (state carries), one per current × frequency, plus noisy channels."""
+    rng = np.random.default_rng(seed)
+    t_all, x_all, v_all, i_all, seg_all = [], [], [], [], []
+    t0, k = 0.0, 0
+    for c in currents:
+        for f in freqs:
+            t = t0 + np.arange(int(dur * fs)) / fs
+            ph = 2 * np.pi * f * (t - t0)
+            t_all.append(t)
+            x_all.append(amp * np.sin(ph))
+            v_all.append(amp * 2 * np.pi * f * np.cos(ph))
+            i_all.append(np.full(len(t), c))
+            seg_all.append(np.full(len(t), k, dtype=np.int32))
+            t0, k = t[-1] + 1 / fs, k + 1
+    t, x, v, i, seg = (np.concatenate(a) for a in (t_all, x_all, v_all, i_all, seg_all))
+    force = spencer.simulate(t, x, v, i, TRUTH).force_N
+    df = pd.DataFrame({"time_s": t, "displacement_m": x + rng.normal(0, 2e-6, len(t)),
+                       "velocity_m_s": v + rng.normal(0, 2e-4, len(t)),
+                       "force_N": force + rng.normal(0, noise_N, len(t)), "current_A": i,
+                       "segment": seg})
+    return df
+
+
+def invariants(p):
+    """Scale-free Spencer combinations (the fit holds A = 1; the truth has A = 301)."""
+    s = p["A"] ** (p["n"] - 1)
+    return {"alpha·A": p["alpha"] * p["A"], "beta·A": p["beta"] * s, "gamma·A": p["gamma"] * s,
+            "c0": p["c0"], "c1": p["c1"], "k1·x0": p["k1"] * p["x0"]}
+
+
+@pytest.fixture(scope="module")
+def one_level():
+    df = sine_session()
+    return df, fit(df, holdout=None, parallel=False)
+
+
+def test_recovers_truth_and_reaches_noise_floor(one_level):
+    df, res = one_level
+    true_force = spencer.simulate(df.time_s, df.displacement_m, df.velocity_m_s, df.current_A,
+                                  TRUTH).force_N
+    floor = metrics.rmse(df.force_N, true_force)
+    assert res.metrics["rmse_N"] <= 1.2 * floor
+    got, true = invariants(res.levels[0].params), invariants(TRUTH.at(0.5).to_dict())
+    for k in true:
+        assert got[k] == pytest.approx(true[k], rel=0.05), k
+    lv = res.levels[0]
+    assert set(lv.stderr) >= {"alpha", "c0", "c1", "beta", "gamma", "k0", "k1", "x0"}
+    assert all(np.isfinite(v) for k, v in lv.stderr.items() if not k.startswith("state"))
+
+
+def test_predict_matches_fitted_simulation(one_level):
+    df, res = one_level
+    pred = res.predict(df)
+    assert metrics.nrmse(df.force_N, pred) <= res.metrics["nrmse"] * 1.05
+
+
+def test_json_round_trip_and_load_damper(one_level, tmp_path):
+    df, res = one_level
+    path = tmp_path / "fit.json"
+    res.to_json(path)
+    data = json.loads(path.read_text())
+    assert data["format"] == "damper-workbench-fit/1"
+    assert {"software_version", "session_id", "mode", "units", "levels", "global", "eta_1_s",
+            "effects", "metrics", "validation"} <= set(data)
+    back = FitResult.from_json(path)
+    assert back.levels[0].params == pytest.approx(res.levels[0].params)
+    model, effects = fitfile.load_damper(path)
+    assert isinstance(model, spencer.CurrentTable) and effects == {}
+    f = spencer.simulate(df.time_s, df.displacement_m, df.velocity_m_s, 0.5, model).force_N
+    assert metrics.nrmse(df.force_N, f) < 0.05
+    assert metrics.nrmse(df.force_N, back.predict(df)) == pytest.approx(
+        metrics.nrmse(df.force_N, res.predict(df)), rel=1e-6)
+
+
+def test_bad_fit_file_is_refused(tmp_path):
+    p = tmp_path / "x.json"
+    p.write_text('{"format": "something-else"}')
+    with pytest.raises(fitfile.FitFileError, match="x.json"):
+        fitfile.load_damper(p)
+
+
+def test_holdout_cycles_validate():
+    df = sine_session(freqs=(2.0,), dur=4.0, seed=3)
+    res = fit(df, parallel=False)
+    assert res.validation["n_samples"] > 0.1 * len(df)
+    assert res.metrics["n_samples"] + res.validation["n_samples"] == len(df)
+    # the held-out cycles are the last ones of the segment
+    assert res.validation_mask[-1] and res.train_mask[0]
+    assert res.validation["nrmse"] < 1.5 * res.metrics["nrmse"] + 0.005
+
+
+def test_nan_rows_do_not_crash():
+    df = sine_session(freqs=(2.0,), dur=2.0, seed=4)
+    df.loc[100:120, "force_N"] = np.nan
+    df.loc[500, "velocity_m_s"] = np.inf
+    res = fit(df, holdout=None, parallel=False)
+    assert math.isfinite(res.metrics["nrmse"]) and res.metrics["nrmse"] < 0.05
+    pred = res.predict(df)
+    assert np.isnan(pred[500]) and np.isfinite(pred[0])
+
+
+def test_cancel_and_progress():
+    df = sine_session(freqs=(2.0,), dur=2.0, seed=5)
+    seen = []
+    calls = {"n": 0}
+
+    def stop():
+        calls["n"] += 1
+        return calls["n"] > 3
+
+    with pytest.raises(FitCancelled):
+        fit(df, progress=lambda f, m: seen.append(f), should_stop=stop, parallel=False)
+    assert seen and 0.0 <= seen[0] <= 1.0
+
+
+def test_global_mode_linear_current_law():
+    df = sine_session(currents=(0.0, 0.5, 1.0), freqs=(2.0,), dur=3.0, seed=6)
+    res = fit(df, mode="global", holdout=None)
+    assert res.global_params is not None
+    assert res.metrics["nrmse"] < 0.02
+    # the truth is linear in current with A = 301 (fit: A = 1): α·A at 0 and 1 A
+    g = res.global_params
+    for u in (0.0, 1.0):
+        assert g.at(u).alpha * g.A == pytest.approx(TRUTH.at(u).alpha * TRUTH.A, rel=0.1)
+    assert [lv.current_A for lv in res.levels] == pytest.approx([0.0, 0.5, 1.0])
