@@ -87,14 +87,34 @@ class DiagnosisData:
         scored = np.zeros(len(t), bool)
         for lo, hi in blocks:
             scored[lo:hi] = t[lo:hi] >= t[lo] + BLOCK_SKIP_S
-        valid = np.zeros(len(t), bool)
-        for s in np.unique(seg):
-            idx = np.flatnonzero((seg == s) & scored)
-            if idx.size:
-                cut = int(round(idx.size * (1.0 - holdout_fraction)))
-                valid[idx[cut:]] = True
+        valid = holdout_mask(t, seg, scored, holdout_fraction)
         train = scored & ~valid
         return cls(t, x, v, cmd, a, f, seg, blocks, scored, train, valid)
+
+
+SHORT_SEGMENT_S = 3.0
+
+
+def holdout_mask(t, seg, scored, fraction: float) -> np.ndarray:
+    """Held-out samples: the last `fraction` of every segment; when segments are short (current
+    steps every second or so, median under SHORT_SEGMENT_S) whole segments instead, every
+    round(1/fraction)-th one, so that held-out data contains the step transients too."""
+    valid = np.zeros(len(t), bool)
+    ids = [s for s in np.unique(seg) if np.any((seg == s) & scored)]
+    lengths = [float(np.ptp(t[seg == s])) for s in ids]
+    if fraction <= 0 or not ids:
+        return valid
+    if len(ids) >= 4 and np.median(lengths) < SHORT_SEGMENT_S:
+        every = max(2, int(round(1.0 / fraction)))
+        for k, s in enumerate(ids):
+            if k % every == every - 1:
+                valid |= (seg == s) & scored
+        return valid
+    for s in ids:
+        idx = np.flatnonzero((seg == s) & scored)
+        cut = int(round(idx.size * (1.0 - fraction)))
+        valid[idx[cut:]] = True
+    return valid
 
 
 def continuous_blocks(t: np.ndarray) -> list[tuple[int, int]]:
@@ -186,11 +206,11 @@ def spencer_free_params(model: DamperModel) -> list[FreeParam]:
     return out
 
 
-def effect_free_params(name: str) -> list[FreeParam]:
+def effect_free_params(name: str, magnitude_only: bool = False) -> list[FreeParam]:
     eff = get_effect(name)
     out = []
     for p in eff.params:
-        if p.name not in eff.fitted:
+        if p.name not in eff.fitted or (magnitude_only and p.name != eff.magnitude):
             continue
         if p.log:
             out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, True))
@@ -255,13 +275,16 @@ def _jacobian(obj: _Objective, q: np.ndarray, r0: np.ndarray, columns: Sequence[
 
 
 def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
-                        ftol: float = 1e-6, frozen: np.ndarray | None = None,
-                        pool: ThreadPoolExecutor | None = None,
+                        ftol: float = 1e-5, frozen: np.ndarray | None = None,
+                        full_every: int = 3, pool: ThreadPoolExecutor | None = None,
                         should_stop: Callable[[], bool] | None = None):
     """Bounded LM (projected steps, Marquardt scaling) on the training residual.
 
-    `frozen` (N × k) supplies fixed Jacobian columns (NaN columns are recomputed every
-    iteration): the candidates' shared Spencer columns. Returns (q, force, rss, J)."""
+    The Jacobian is recomputed by finite differences every `full_every` accepted steps and
+    updated by Broyden's rank-one formula in between (each full Jacobian costs one simulation
+    per parameter). `frozen` (N × k) supplies fixed columns instead (NaN columns are
+    recomputed every step): the candidates' shared Spencer columns. Stops when a step gains
+    less than `ftol` of the cost. Returns (q, force, rss, J)."""
     own_pool = pool is None
     pool = pool or ThreadPoolExecutor(THREADS)
     try:
@@ -280,7 +303,7 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
             live = list(range(k))
         lam = 1e-3
         _jacobian(obj, q, r, live, pool, J)
-        for _ in range(max_iter):
+        for it in range(max_iter):
             if should_stop and should_stop():
                 break
             JTJ = J.T @ J
@@ -304,11 +327,19 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
             if not accepted:
                 break
             gain = (cost - cn) / cost
+            dq = qn - q
+            if frozen is None and (it + 1) % max(full_every, 1) != 0:
+                # Broyden: J += (Δr − J·Δq)·Δqᵀ / |Δq|², then fresh live columns
+                J += np.outer(rn - r - J @ dq, dq) / max(float(dq @ dq), 1e-300)
+                refresh = []
+            else:
+                refresh = live
             q, f, r, cost = qn, fn, rn, cn
             lam = max(lam / 5.0, 1e-9)
             if gain < ftol:
                 break
-            _jacobian(obj, q, r, live, pool, J)
+            if refresh:
+                _jacobian(obj, q, r, refresh, pool, J)
         return q, f, cost, J
     finally:
         if own_pool:
@@ -317,10 +348,13 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
 
 def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[str] = (),
           fit_spencer: bool = True, max_iter: int = 30, frozen_spencer: np.ndarray | None = None,
-          pool=None, should_stop=None) -> RefitResult:
+          magnitude_only: Iterable[str] = (), full_every: int = 3, pool=None,
+          should_stop=None) -> RefitResult:
     """Refit `model`'s Spencer numbers and the named effects' numbers on the training samples.
 
-    Effects named but absent from `model` are added at their defaults (zero magnitude)."""
+    Effects named but absent from `model` are added at their defaults (zero magnitude).
+    Effects in `magnitude_only` free only their magnitude (their shape parameters have no
+    gradient while the magnitude is zero, so a first pass moves the magnitude alone)."""
     tic = time.perf_counter()
     template = model
     for name in effects_to_fit:
@@ -330,7 +364,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[s
     params = spencer_free_params(template) if fit_spencer else []
     n_sp = len(params)
     for name in template.effects:
-        params += effect_free_params(name)
+        params += effect_free_params(name, name in set(magnitude_only))
     obj = _Objective(data, template, params)
     vals = template.flat_values()
     q0 = np.array([p.to_q(vals[p.name]) for p in params])
@@ -338,7 +372,8 @@ def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[s
     if frozen_spencer is not None:
         frozen = np.full((data.n_train, len(params)), np.nan)
         frozen[:, :n_sp] = frozen_spencer[:, :n_sp]
-    q, f, rss, J = levenberg_marquardt(obj, q0, max_iter=max_iter, frozen=frozen, pool=pool,
+    q, f, rss, J = levenberg_marquardt(obj, q0, max_iter=max_iter, frozen=frozen,
+                                       full_every=full_every, pool=pool,
                                        should_stop=should_stop)
     return RefitResult(obj.model(q), f, rss, len(params), J, params, obj.evaluations,
                        time.perf_counter() - tic)
@@ -421,41 +456,66 @@ def is_significant(delta_bic: float, validation_gain: float) -> bool:
 
 def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  effects: Sequence[str] | None = None, candidate_iter: int = 8,
+                 polish_top: int = 3, polish_iter: int = 5,
                  progress: Callable[[float, str], None] | None = None,
                  should_stop=None) -> Ranking:
-    """Fit base + each effect (not already in the base) and rank them on held-out data."""
+    """Fit base + each effect (not already in the base) and rank them on held-out data.
+
+    Stage 1, every candidate: LM with the base's Spencer Jacobian columns frozen, first the
+    effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
+    and the reference: LM with full Jacobians. The reference (no effect) always gets the same
+    stages as the candidates."""
     tic = time.perf_counter()
     say = progress or (lambda f, m: None)
     names = [n for n in (effects or EFFECTS) if n not in base.model.effects]
     n_sp = len(spencer_free_params(base.model))
-    frozen = base.jacobian[:, :n_sp] if base.jacobian is not None else None
     base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
+    half = max(1, candidate_iter // 2)
     with ThreadPoolExecutor(THREADS) as pool:
+        frozen = base.jacobian[:, :n_sp] if base.jacobian is not None else None
         if frozen is None:
-            full = refit(data, base.model, max_iter=1, pool=pool)
-            frozen = full.jacobian[:, :n_sp]
-        say(0.05, "refitting the base (reference)")
-        # the reference gets the same optimiser and effort as the candidates
+            frozen = refit(data, base.model, max_iter=1, pool=pool).jacobian[:, :n_sp]
+        say(0.02, "refitting the base (reference)")
         ref = refit(data, base.model, max_iter=candidate_iter, frozen_spencer=frozen, pool=pool,
                     should_stop=should_stop)
-        ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
-        if ref_score.bic > base_score.bic:
-            ref, ref_score = base, base_score
-        cands = []
+        results: dict[str, RefitResult] = {}
         for i, name in enumerate(names):
-            say(0.1 + 0.9 * i / max(len(names), 1), f"trying {name}")
-            res = refit(data, ref.model, effects_to_fit=[name], max_iter=candidate_iter,
+            say(0.05 + 0.6 * i / max(len(names), 1), f"trying {name}")
+            first = refit(data, ref.model, effects_to_fit=[name], max_iter=half,
+                          frozen_spencer=frozen, magnitude_only=[name], pool=pool,
+                          should_stop=should_stop)
+            res = refit(data, first.model, max_iter=candidate_iter - half,
                         frozen_spencer=frozen, pool=pool, should_stop=should_stop)
-            sc = Score.of(name, data, res.force_N, res.rss_train, res.n_params)
-            gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
-            dbic = sc.bic - ref_score.bic
-            cands.append(Candidate(name, sc, dbic, gain, is_significant(dbic, gain),
-                                   dict(res.model.effects[name]), EFFECTS[name].explanation,
-                                   res.seconds, res.model))
+            res.seconds += first.seconds
+            results[name] = res
+        say(0.7, "polishing the best candidates")
+        order = sorted(results, key=lambda n: _validation_rmse(data, results[n].force_N))
+        # one full Jacobian each, Broyden updates after it
+        ref = refit(data, ref.model, max_iter=polish_iter, full_every=polish_iter + 1,
+                    pool=pool, should_stop=should_stop)
+        for name in order[:polish_top]:
+            res = refit(data, results[name].model, max_iter=polish_iter,
+                        full_every=polish_iter + 1, pool=pool, should_stop=should_stop)
+            res.seconds += results[name].seconds
+            results[name] = res
+    ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
+    cands = []
+    for name, res in results.items():
+        sc = Score.of(name, data, res.force_N, res.rss_train, res.n_params)
+        gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
+        dbic = sc.bic - ref_score.bic
+        cands.append(Candidate(name, sc, dbic, gain, is_significant(dbic, gain),
+                               dict(res.model.effects[name]), EFFECTS[name].explanation,
+                               res.seconds, res.model))
     cands.sort(key=lambda c: (c.score.validation_rmse_N, c.delta_bic))
     sig = [c for c in cands if c.significant]
     verdict = sig[0].effect if sig else None
     return Ranking(base_score, ref_score, cands, verdict, time.perf_counter() - tic)
+
+
+def _validation_rmse(data: DiagnosisData, force: np.ndarray) -> float:
+    e = force[data.valid] - data.force_N[data.valid]
+    return float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
 
 
 # ------------------------------------------------------------------------- starting model

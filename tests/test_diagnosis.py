@@ -1,0 +1,172 @@
+"""Diagnosis building blocks: residual views, sparse hint, hold-out split, verdict rule, the
+refit, the Diagnosis history and the CLI. The simulated-rig verdict sweep is in
+tests/test_diagnosis_sim.py."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fits import diagnosis as D
+from fits.model import DamperModel
+from fits.residuals import residual_views
+from fits.sparse_hint import sparse_hint
+from fits.spencer import sim_rig_damper
+
+pytestmark = pytest.mark.xdist_group("diagnosis")
+
+
+def session_table(effects=None, seconds=2.0, freqs=(1.0, 3.0), currents=(0.0, 1.0), noise=1.0,
+                  seed=0):
+    """A small session from the model itself (continuous record, one segment per step)."""
+    rng = np.random.default_rng(seed)
+    fs, parts, t0, seg = 1000.0, [], 0.0, 0
+    phase = 0.0
+    for c in currents:
+        for f in freqs:
+            t = t0 + np.arange(int(seconds * fs)) / fs
+            w = 2 * np.pi * f
+            ph = phase + w * (t - t0)
+            parts.append(pd.DataFrame({"time_s": t, "displacement_m": 0.01 * np.sin(ph),
+                                       "velocity_m_s": 0.01 * w * np.cos(ph),
+                                       "current_A": np.full(t.shape, c),
+                                       "segment": np.full(t.shape, seg, dtype=np.int32)}))
+            phase = ph[-1] + w / fs
+            t0 = t[-1] + 1 / fs
+            seg += 1
+    s = pd.concat(parts, ignore_index=True)
+    out, _ = DamperModel(sim_rig_damper(), effects or {}).simulate(
+        s.time_s.to_numpy(), s.displacement_m.to_numpy(), s.velocity_m_s.to_numpy(),
+        s.current_A.to_numpy())
+    s["force_N"] = out.force_N + noise * rng.standard_normal(len(s))
+    return s
+
+
+def test_holdout_last_part_of_long_segments_and_whole_short_segments():
+    t = np.arange(20000) / 1000.0
+    seg = (t // 5).astype(int)                       # 4 segments of 5 s
+    scored = np.ones_like(t, bool)
+    v = D.holdout_mask(t, seg, scored, 0.25)
+    for s in range(4):
+        m = seg == s
+        assert v[m].mean() == pytest.approx(0.25, abs=0.01) and v[m][-1] and not v[m][0]
+    seg = (t // 1).astype(int)                       # 20 segments of 1 s: every 4th held out
+    v = D.holdout_mask(t, seg, scored, 0.25)
+    held = sorted({int(s) for s in seg[v]})
+    assert held == [3, 7, 11, 15, 19]
+
+
+def test_verdict_rule_needs_both_bic_and_validation():
+    assert D.is_significant(-50.0, 0.2)
+    assert not D.is_significant(-50.0, 0.01)         # better BIC, no better on held-out data
+    assert not D.is_significant(-5.0, 0.2)
+    assert "ΔBIC" in D.verdict_rule()
+
+
+def test_refit_recovers_an_effect_from_the_true_spencer():
+    s = session_table({"fluid_inertia": {"mass_kg": 20.0}}, noise=0.5)
+    data = D.DiagnosisData.from_samples(s)
+    res = D.refit(data, DamperModel(sim_rig_damper()), effects_to_fit=["fluid_inertia"],
+                  max_iter=15)
+    assert res.model.effects["fluid_inertia"]["mass_kg"] == pytest.approx(20.0, rel=0.05)
+    assert np.sqrt(res.rss_train / data.n_train) < 0.7
+
+
+def test_residual_views_point_at_the_signature():
+    s = session_table(noise=0.0)
+    data = D.DiagnosisData.from_samples(s)
+    model_force = D.simulate_force(DamperModel(sim_rig_damper()), data)
+    for name, extra in (("fluid_inertia", {"mass_kg": 20.0}),
+                        ("channel_skew", {"delay_s": 0.001}),
+                        ("coulomb_friction", {"force_N": 30.0}),
+                        ("asymmetric_damping", {"asymmetry": 0.05})):
+        measured = D.simulate_force(DamperModel(sim_rig_damper(), {name: extra}), data)
+        views = residual_views(data.time_s, data.displacement_m, data.velocity_m_s,
+                               data.acceleration_m_s2, data.command_A, measured, model_force,
+                               mask=data.scored)
+        best = max(views.correlations, key=lambda k: views.correlations[k])
+        assert best == name, (name, views.correlations)
+    assert len(views.xv_maps) == 2 and views.xv_maps[0].mean.shape == (16, 16)
+    assert views.cycles.time_s.size > 10 and views.spectrum_psd.size > 10
+    assert "Residual RMS" in views.where["summary"]
+
+
+def test_cycle_trend_sees_a_drift():
+    s = session_table({"thermal_fade": {"fade_per_kJ": 0.05}}, seconds=6.0, freqs=(4.0,),
+                      currents=(1.0,), noise=0.0)
+    data = D.DiagnosisData.from_samples(s)
+    base = D.simulate_force(DamperModel(sim_rig_damper()), data)
+    views = residual_views(data.time_s, data.displacement_m, data.velocity_m_s,
+                           data.acceleration_m_s2, data.command_A, data.force_N, base)
+    amp = views.cycles.force_amplitude_N / views.cycles.model_amplitude_N
+    assert amp[-1] < amp[1] - 0.01
+
+
+def test_sparse_hint_finds_a_quadratic_damping_term():
+    rng = np.random.default_rng(3)
+    t = np.arange(20000) / 1000.0
+    x = 0.01 * np.sin(2 * np.pi * t)
+    v = 0.01 * 2 * np.pi * np.cos(2 * np.pi * t)
+    a = -0.01 * (2 * np.pi) ** 2 * np.sin(2 * np.pi * t)
+    r = 3000.0 * np.abs(v) * v + rng.normal(0, 1.0, t.size)
+    hint = sparse_hint(r, x, v, a)
+    assert hint.terms[0].name == "|v|·v"
+    assert hint.terms[0].coefficient == pytest.approx(3000.0, rel=0.05)
+    assert hint.explained > 0.9 and "|v|·v" in hint.text
+    noise = sparse_hint(rng.normal(0, 1, t.size), x, v, a)
+    assert noise.explained < 0.05
+
+
+def test_diagnosis_history_and_add(tmp_path):
+    s = session_table({"coulomb_friction": {"force_N": 60.0}}, noise=1.0)
+    diag = D.Diagnosis.start(s, base_model=DamperModel(sim_rig_damper()), base_iter=10)
+    ranking = diag.rank(effects=["coulomb_friction", "fluid_inertia"], polish_top=1)
+    assert ranking.candidates[0].effect == "coulomb_friction"
+    assert ranking.verdict == "coulomb_friction"
+    entry = diag.add("coulomb_friction")
+    assert [h.label for h in diag.history] == ["base", "+coulomb_friction"]
+    assert entry.validation_rmse_N < 0.5 * diag.history[0].validation_rmse_N
+    assert diag.model.effects["coulomb_friction"]["force_N"] == pytest.approx(60.0, rel=0.1)
+    d = diag.to_dict(ranking)
+    assert {"base", "candidates", "verdict", "history"} <= set(d)
+    from fits.report import write_report
+    page = write_report(tmp_path / "rep", diag.views(), d, hint_text=diag.hint().text)
+    assert page.exists() and (tmp_path / "rep" / "history.png").stat().st_size > 1000
+    assert (tmp_path / "rep" / "residual_xv_maps.png").exists()
+
+
+def test_cli_diagnose_json_and_report(tmp_path, capsys):
+    from sessions.store import write_session
+    from workbench.cli import main
+    s = session_table({"fluid_inertia": {"mass_kg": 25.0}}, seconds=2.0, noise=1.0)
+    write_session(tmp_path / "sess", s, {"source": "test"})
+    fit = tmp_path / "fit.json"
+    sp = sim_rig_damper().to_dict()
+    fit.write_text(json.dumps({"format": _fit_format(), "mode": "global",
+                               "global": {k: v for k, v in sp.items()}}))
+    rc = main(["diagnose", str(tmp_path / "sess"), "--fit", str(fit), "--json",
+               "--effects", "fluid_inertia", "gas_spring", "--add", "fluid_inertia",
+               "--report", str(tmp_path / "rep")])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["base"]) >= {"rmse_N", "validation_rmse_N"}
+    assert [c["effect"] for c in out["candidates"]][0] == "fluid_inertia"
+    assert {"effect", "validation_rmse_N", "delta_bic", "significant"} <= set(out["candidates"][0])
+    assert out["verdict"] == "fluid_inertia"
+    assert [h["label"] for h in out["history"]] == ["base", "+fluid_inertia"]
+    assert (tmp_path / "rep" / "index.html").exists()
+
+
+def test_cli_bad_input_is_one_sentence(tmp_path, capsys):
+    from workbench.cli import main
+    assert main(["diagnose", str(tmp_path / "nope")]) == 2
+    assert main(["diagnose", str(tmp_path), "--add", "warp_drive"]) == 2
+    err = capsys.readouterr().err
+    assert "warp_drive" in err and "Traceback" not in err
+
+
+def _fit_format() -> str:
+    from fits.fitfile import FORMAT
+    return FORMAT
