@@ -19,6 +19,7 @@ LEVEL_PARAM_NAMES = ("alpha", "c0", "c1", "k0", "k1", "x0", "beta", "gamma", "A"
 N_PARAMS = len(LEVEL_PARAM_NAMES)
 _ALPHA, _C0, _C1, _K0, _K1, _X0, _BETA, _GAMMA, _A, _N = range(N_PARAMS)
 
+MAX_SUBSTEPS = 400
 _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
 
@@ -94,12 +95,34 @@ def _jacobian(x, v, y, z, p):
 
 
 @njit(cache=True)
+def z_bound(p):
+    """The invariant bound of |z|: (A/(β+γ))^(1/n) for γ ≥ 0 and β+γ > 0, else inf.
+
+    Starting inside, the exact solution never leaves it, so clipping to it only removes the
+    overshoot of a linearly implicit step taken where ∂ż/∂z vanishes (z = 0, n > 1).
+    """
+    bg = p[_BETA] + p[_GAMMA]
+    if p[_GAMMA] >= 0.0 and bg > 0.0 and p[_A] > 0.0:
+        return (p[_A] / bg) ** (1.0 / p[_N])
+    return np.inf
+
+
+@njit(cache=True)
+def _clip(z, bound):
+    if z > bound:
+        return bound
+    if z < -bound:
+        return -bound
+    return z
+
+
+@njit(cache=True)
 def _rhs(tau, t0, h_int, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, p):
     w = (tau - t0) / h_int
     x = x0 + w * (x1 - x0)
     v = v0 + w * (v1 - v0)
     interpolate_into(u0 + w * (u1 - u0), levels, rows, extrap, p)
-    ydot, zdot, _ = derivatives(x, v, y, z, p)
+    ydot, zdot, _ = derivatives(x, v, y, _clip(z, z_bound(p)), p)
     return ydot, zdot, x, v
 
 
@@ -116,10 +139,18 @@ def advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
     if h <= 0.0 or h > span:
         h = span
     h_min = span * 1e-9
+    # Cost cap: below this substep a step is accepted whatever its error estimate. The scheme
+    # is L-stable, so such steps stay bounded; they only lose accuracy at parameter sets so
+    # stiff that a fit would not keep them.
+    h_floor = span / MAX_SUBSTEPS
     atol_y = rtol * 1e-3
     atol_z = rtol * z_scale
     tau = t0
+    steps = 0
     while tau < t1:
+        steps += 1
+        if steps > 50 * MAX_SUBSTEPS:      # last-resort guard; never reached in tests
+            return y, z, h_floor
         if tau + h > t1 or t1 - (tau + h) < 1e-12 * span:
             h = t1 - tau
         f0y, f0z, x, v = _rhs(tau, t0, span, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, p)
@@ -168,14 +199,14 @@ def advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
             if h < h_min:
                 return y, z, h_min
             continue
-        if err <= 1.0 or h <= h_min:
+        if err <= 1.0 or h <= h_floor:
             tau += h
             y = yn
-            z = zn
+            z = _clip(zn, z_bound(p))
         factor = 0.8 * err ** (-1.0 / 3.0) if err > 0.0 else 5.0
         h *= min(5.0, max(0.2, factor))
-        if h < h_min:
-            h = h_min
+        if h < h_floor:
+            h = h_floor
     return y, z, h
 
 

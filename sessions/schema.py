@@ -42,7 +42,7 @@ def validate_samples(samples: pd.DataFrame) -> pd.DataFrame:
         raise SampleTableError(f"sample table lacks column(s) {', '.join(missing)}")
     if len(samples) < 2:
         raise SampleTableError("sample table has fewer than 2 rows")
-    out = samples.astype({c: t for c, t in DTYPES.items() if c in samples.columns}, copy=False)
+    out = samples.astype({c: t for c, t in DTYPES.items() if c in samples.columns})
     numeric = out[[c for c in out.columns if c in DTYPES and c != SEGMENT]].to_numpy()
     if not np.all(np.isfinite(numeric)):
         row = int(np.flatnonzero(~np.isfinite(numeric).all(axis=1))[0])

@@ -1,0 +1,67 @@
+"""Signal conditioning: zero-lag derivatives and current-level detection."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fits import signals
+
+
+def test_savgol_velocity_has_no_phase_lag_and_small_error():
+    fs = 1000.0
+    t = np.arange(0, 4, 1 / fs)
+    w = 2 * np.pi * 3.0
+    rng = np.random.default_rng(1)
+    x = 0.005 * np.sin(w * t) + rng.normal(0, 2e-6, t.size)
+    v, a = signals.velocity_and_acceleration(t, x)
+    inner = slice(100, -100)
+    v_true = 0.005 * w * np.cos(w * t)
+    a_true = -0.005 * w * w * np.sin(w * t)
+    assert np.sqrt(np.mean((v - v_true)[inner] ** 2)) < 0.01 * np.ptp(v_true)
+    assert np.sqrt(np.mean((a - a_true)[inner] ** 2)) < 0.03 * np.ptp(a_true)
+    # Zero phase: the cross-correlation peak sits at lag 0.
+    lags = np.arange(-20, 21)
+    xc = [np.dot(v[inner], np.roll(v_true, k)[inner]) for k in lags]
+    assert lags[int(np.argmax(xc))] == 0
+
+
+def test_nonuniform_time_is_refused():
+    t = np.array([0.0, 0.001, 0.0025, 0.003])
+    with pytest.raises(ValueError):
+        signals.derivative(t, np.zeros(4))
+
+
+def staircase(levels, samples_each, noise, seed=0, uniform=False):
+    rng = np.random.default_rng(seed)
+    clean = np.repeat(levels, samples_each)
+    if uniform:
+        return clean + rng.uniform(-noise, noise, clean.size), clean
+    return clean + rng.normal(0.0, noise, clean.size), clean
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_noisy_steps_give_exactly_the_true_levels(seed):
+    levels = [0.0, 0.25, 0.5, 0.75, 1.0, 0.5, 0.0]
+    cur, _ = staircase(levels, 3000, 0.01, seed)
+    found = signals.detect_levels(cur)
+    assert [round(lv.current_A, 2) for lv in found] == levels
+    for k, lv in enumerate(found):
+        assert abs(lv.start - 3000 * k) <= 15          # step located within 15 samples
+
+
+def test_uniform_noise_never_splits_a_level():
+    cur, _ = staircase([0.4], 20000, 0.01, 3, uniform=True)
+    assert len(signals.detect_levels(cur)) == 1
+
+
+def test_short_glitch_does_not_make_a_level():
+    cur, _ = staircase([0.25], 5000, 0.01, 4)
+    cur[2000:2010] = 1.0
+    found = signals.detect_levels(cur)
+    assert len(found) == 1 and found[0].current_A == pytest.approx(0.25, abs=0.01)
+
+
+def test_segment_index_labels_every_sample():
+    cur, _ = staircase([0.0, 0.5, 1.0], 1000, 0.01, 5)
+    seg = signals.segment_index(signals.detect_levels(cur), cur.size)
+    assert seg[0] == 0 and seg[-1] == 2 and np.all(np.diff(seg) >= 0)
