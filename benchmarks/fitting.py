@@ -153,7 +153,7 @@ def speed() -> dict:
     return {"seconds": dt, "baseline": base}
 
 
-def baseline_one_level(fs, cap_s: float = 300.0) -> dict:
+def baseline_one_level(fs, cap_s: float = 120.0) -> dict:
     """A plain fit: lmfit least_squares over fits.spencer_reference.simulate_scipy, one start."""
     import lmfit
     from fits import initial_guess as ig

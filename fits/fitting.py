@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import math
 import os
+import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Callable, Sequence
@@ -342,12 +345,9 @@ def _starts_for(problem: Problem, extra: dict | None) -> list[dict]:
 
 
 def _decimation(problem: Problem) -> int:
-    b = max(problem.blocks, key=lambda bk: len(bk.t))
-    rec = fd.Record(b.t, b.x, b.v, b.f, b.i, np.zeros(len(b.t), int))
-    n_total = sum(len(bk.t) for bk in problem.blocks)
-    per_cycle = fd.decimation_step(rec, np.arange(len(b.t)), max_samples=10**9)
-    by_size = int(np.ceil(n_total / COARSE_SAMPLES))
-    return max(1, min(per_cycle, by_size))
+    t = np.concatenate([b.t for b in problem.blocks])
+    v = np.concatenate([b.v for b in problem.blocks])
+    return fd.decimation_step(t, v, problem.n_samples, max_samples=COARSE_SAMPLES)
 
 
 def _run_level(problem: Problem, extra: dict | None, progress=None, should_stop=None):
@@ -370,28 +370,44 @@ def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel, fit_n,
         len(problems) > 1 and rec.n >= PARALLEL_MIN_SAMPLES and (os.cpu_count() or 1) > 1)
     engines: list[EngineResult | None] = [None] * len(problems)
     if use_pool:
-        workers = min(len(problems), max(1, min(2, os.cpu_count() or 1)))
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
         try:
-            futures = [pool.submit(_level_job, p, start) for p in problems]
-            done = 0
-            while done < len(futures):
-                done = sum(f.done() for f in futures)
-                if should_stop is not None and should_stop():
-                    for proc in list(getattr(pool, "_processes", {}).values()):
-                        proc.terminate()
-                    raise FitCancelled("fit cancelled")
-                say(0.05 + 0.9 * done / len(futures), f"{done} of {len(futures)} levels fitted")
-                time.sleep(0.05)
-            engines = [f.result() for f in futures]
-        finally:
-            pool.shutdown(wait=False, cancel_futures=True)
-    else:
+            engines = _fit_levels_in_pool(problems, start, say, should_stop)
+        except BrokenProcessPool:
+            # e.g. a caller script without a __main__ guard under "spawn": fit serially
+            use_pool = False
+    if not use_pool:
         for k, p in enumerate(problems):
             def sub(fr, msg, k=k):
                 say((k + fr) / len(problems), f"level {k + 1}/{len(problems)}: {msg}")
             engines[k] = _run_level(p, start, sub, should_stop)
     return _assemble(rec, levels, problems, engines, "per_level", effects)
+
+
+def _pool_context():
+    """fork when this process runs no other threads (fast: no re-import), else spawn (safe
+    beside Qt and other threaded callers)."""
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        return get_context("fork")
+    return get_context("spawn")
+
+
+def _fit_levels_in_pool(problems, start, say, should_stop) -> list[EngineResult]:
+    workers = min(len(problems), max(1, min(2, os.cpu_count() or 1)))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context())
+    try:
+        futures = [pool.submit(_level_job, p, start) for p in problems]
+        done = 0
+        while done < len(futures):
+            done = sum(f.done() for f in futures)
+            if should_stop is not None and should_stop():
+                for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                    proc.terminate()
+                raise FitCancelled("fit cancelled")
+            say(0.05 + 0.9 * done / len(futures), f"{done} of {len(futures)} levels fitted")
+            time.sleep(0.05)
+        return [f.result() for f in futures]
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:

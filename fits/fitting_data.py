@@ -97,21 +97,32 @@ def blocks_of(rec: Record, idx: np.ndarray) -> list[tuple[int, int]]:
     return [(a, b) for a, b in zip(starts, stops) if b - a >= 2]
 
 
-def cycle_starts(v: np.ndarray) -> np.ndarray:
+def cycle_starts(v: np.ndarray, hysteresis: float = 0.1) -> np.ndarray:
     """Sample indices where the velocity turns from negative to positive (one per stroke cycle).
 
-    Crossings closer than a quarter of the median spacing are noise and are dropped.
+    A Schmitt trigger: a cycle is counted when the velocity rises from below −h to above +h
+    (h = `hysteresis` × the robust peak |v|), and it starts at the last sign change before
+    that, so noise near v = 0 never adds a cycle.
     """
-    s = np.sign(v)
-    up = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0)) + 1
-    if len(up) < 3:
-        return up
-    spacing = np.median(np.diff(up))
-    keep = [up[0]]
-    for k in up[1:]:
-        if k - keep[-1] >= 0.25 * spacing:
-            keep.append(k)
-    return np.asarray(keep)
+    v = np.asarray(v, dtype=float)
+    h = hysteresis * float(np.percentile(np.abs(v), 99)) if v.size else 0.0
+    if v.size < 3 or h <= 0:
+        return np.zeros(0, dtype=np.int64)
+    starts = []
+    k, n = 0, v.size
+    while k < n:
+        low = np.flatnonzero(v[k:] < -h)
+        if low.size == 0:
+            break
+        k_low = k + int(low[0])
+        high = np.flatnonzero(v[k_low:] > h)
+        if high.size == 0:
+            break
+        k_high = k_low + int(high[0])
+        neg = np.flatnonzero(v[k_low:k_high] < 0.0)
+        starts.append(k_low + int(neg[-1]) + 1)
+        k = k_high
+    return np.asarray(starts, dtype=np.int64)
 
 
 def period_of(t: np.ndarray, v: np.ndarray) -> float | None:
@@ -173,11 +184,16 @@ def current_varies(rec: Record, idx: np.ndarray | None = None, tol_A: float = 0.
     return False
 
 
-def decimation_step(rec: Record, idx: np.ndarray, samples_per_cycle: int = 60,
+def decimation_step(t: np.ndarray, v: np.ndarray, n_total: int, samples_per_cycle: int = 60,
                     max_samples: int = 3000) -> int:
-    """Keep every k-th sample for the cheap multi-start stage (≥ samples_per_cycle per cycle)."""
-    period = period_of(rec.t[idx], rec.v[idx])
-    dt = float(np.median(np.diff(rec.t[idx])))
-    k_cycle = int(period / dt / samples_per_cycle) if period else 1
-    k_size = int(np.ceil(len(idx) / max_samples))
+    """Keep every k-th sample for the cheap multi-start stage: about `max_samples` samples,
+    but never fewer than `samples_per_cycle` per stroke cycle of the shortest cycle."""
+    up = cycle_starts(v)
+    dt = float(np.median(np.diff(t)))
+    if len(up) >= 2:
+        shortest = float(np.percentile(np.diff(t[up]), 10))
+        k_cycle = int(shortest / dt / samples_per_cycle)
+    else:
+        k_cycle = 1
+    k_size = int(np.ceil(n_total / max_samples))
     return max(1, min(k_cycle, k_size))

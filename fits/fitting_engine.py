@@ -42,8 +42,10 @@ class EngineResult:
 
 POOR_NRMSE = 0.05       # a polished fit worse than this triggers the extra starts
 N_LOCAL = 3             # starts fitted locally on the decimated copy (best of each group first)
-LOCAL_NFEV = 20         # evaluation budget per free parameter, coarse local fits
-POLISH_NFEV = 6         # evaluation budget per free parameter, full-data polish
+LOCAL_NFEV = 12         # evaluation budget per free parameter, coarse local fits
+LOCAL_TOL = 1e-4        # coarse fits stop early; the polish refines
+POLISH_NFEV = 5         # evaluation budget per free parameter, full-data polish
+GOOD_NRMSE = 0.01       # a first local fit this good skips the other start groups
 
 
 def _minimize(problem: Problem, params: lmfit.Parameters, *, max_nfev: int, rtol: float,
@@ -117,12 +119,14 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     nfev = 0
     for j, (_, k, p) in enumerate(ranked[:n_local]):
         n_par = sum(1 for q in p.values() if q.vary)
-        res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4, tol=1e-6,
+        res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4, tol=LOCAL_TOL,
                         should_stop=should_stop)
         nfev += res.nfev
         tried.append((float(np.mean(res.residual ** 2)), k, res.params))
         say(0.1 + 0.5 * (j + 1) / max(1, min(n_local, len(ranked))),
             f"local fit {j + 1} of {min(n_local, len(ranked))}")
+        if math.sqrt(tried[-1][0]) < GOOD_NRMSE:
+            break          # at the noise level already: other basins cannot be much better
     tried.sort(key=lambda r: r[0])
     stages["local"] = {"nfev": nfev, "seconds": time.perf_counter() - t_stage}
     t_stage = time.perf_counter()
@@ -136,8 +140,8 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     if math.sqrt(best_cost) > POOR_NRMSE and len(ranked) > n_local:
         say(0.8, "fit poor: trying the remaining starts")
         for _, k, p in ranked[n_local:]:
-            res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4, tol=1e-6,
-                            should_stop=should_stop)
+            res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4,
+                            tol=LOCAL_TOL, should_stop=should_stop)
             nfev += res.nfev
             if float(np.mean(res.residual ** 2)) < tried[0][0]:
                 cand = _polish(problem, res.params, polish_nfev, should_stop)
