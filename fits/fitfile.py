@@ -33,7 +33,7 @@ class FitFileError(ValueError):
 
 def software_version() -> str:
     try:
-        from workbench import __version__
+        from fits._version import __version__
         return str(__version__)
     except Exception:       # noqa: BLE001 - the version is informative only
         return "unknown"

@@ -43,7 +43,7 @@ class SessionError(ValueError):
 
 def software_version() -> str:
     try:
-        from workbench import __version__
+        from fits._version import __version__
         return __version__
     except Exception:  # the store must stay usable without the application layer
         return "unknown"
