@@ -37,19 +37,25 @@ MAGNITUDES: dict[str, dict[str, float]] = {
 CASES = ("none",) + tuple(MAGNITUDES)
 
 
-def _protocol(steps, name: str):
+#: Shorter records for CI (`short=True`): fewer steps, 500 Hz sampling (the rig and the
+#: diagnosis both run on that grid), about 10 % of the standard protocol's samples.
+SHORT_RATE_HZ = 500.0
+
+
+def _protocol(steps, name: str, rate: float = 1000.0):
     from workbench.protocol import Protocol, Step
-    return Protocol(steps=tuple(Step(**s) for s in steps), name=name, ramp_s=1.0)
+    return Protocol(steps=tuple(Step(**s) for s in steps), name=name, ramp_s=1.0,
+                    sample_rate_Hz=rate)
 
 
 def standard(short: bool = False):
-    """The standard protocol; `short`: 0, 0.5, 1 A × 1, 2, 4 Hz × 3 s (for CI)."""
+    """The standard protocol; `short`: 0, 0.5, 1 A × 1, 4 Hz × 2.5 s at 500 Hz (for CI)."""
     from workbench.protocol import standard_protocol
     if not short:
         return standard_protocol()
-    return _protocol([dict(current_A=c, frequency_Hz=f, amplitude_m=0.01, duration_s=3.0,
-                           settle_s=0.5) for c in (0.0, 0.5, 1.0) for f in (1.0, 2.0, 4.0)],
-                     "standard-short")
+    return _protocol([dict(current_A=c, frequency_Hz=f, amplitude_m=0.01, duration_s=2.5,
+                           settle_s=0.5) for c in (0.0, 0.5, 1.0) for f in (1.0, 4.0)],
+                     "standard-short", SHORT_RATE_HZ)
 
 
 def current_steps(short: bool = False):
@@ -61,17 +67,19 @@ def current_steps(short: bool = False):
         for k, c in enumerate(seq):
             steps.append(dict(current_A=c, frequency_Hz=f, amplitude_m=0.01, duration_s=0.75,
                               settle_s=0.5 if (k == 0 and not steps) else 0.0))
-    return _protocol(steps, "current-steps")
+    return _protocol(steps, "current-steps", SHORT_RATE_HZ if short else 1000.0)
 
 
 def hot_run(short: bool = False):
     """A short characterisation then a long hot run at 1 A, 4 Hz (the damper heats up)."""
-    base = [dict(current_A=c, frequency_Hz=f, amplitude_m=0.01, duration_s=3.0, settle_s=0.5)
+    dur = 2.0 if short else 3.0
+    base = [dict(current_A=c, frequency_Hz=f, amplitude_m=0.01, duration_s=dur, settle_s=0.5)
             for c in (0.0, 0.5, 1.0) for f in (1.0, 4.0)]
     hot = dict(current_A=1.0, frequency_Hz=4.0, amplitude_m=0.01,
-               duration_s=30.0 if short else 60.0, settle_s=0.0)
-    tail = dict(current_A=0.5, frequency_Hz=2.0, amplitude_m=0.01, duration_s=6.0, settle_s=0.0)
-    return _protocol(base + [hot, tail], "hot-run")
+               duration_s=25.0 if short else 60.0, settle_s=0.0)
+    tail = dict(current_A=0.5, frequency_Hz=2.0, amplitude_m=0.01, duration_s=4.0 if short
+                else 6.0, settle_s=0.0)
+    return _protocol(base + [hot, tail], "hot-run", SHORT_RATE_HZ if short else 1000.0)
 
 
 def protocol_for(case: str, short: bool = False):
@@ -114,7 +122,7 @@ def noise_floor(case: str, data) -> float:
     return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
 
 
-def diagnose_case(case: str, seed: int, short: bool = False) -> dict:
+def diagnose_case(case: str, seed: int, short: bool = False, add: bool = True) -> dict:
     from fits.diagnosis import Diagnosis
     samples, _meta = simulated_session(case, seed, short)
     tic = time.perf_counter()
@@ -130,7 +138,7 @@ def diagnose_case(case: str, seed: int, short: bool = False) -> dict:
                            c.significant) for c in ranking.candidates],
            "seconds_base": t_base, "seconds_rank": t_rank}
     after = diag.history[0].validation_rmse_N
-    if ranking.verdict:
+    if ranking.verdict and add:
         after = diag.add(ranking.verdict).validation_rmse_N
     out["after_validation_rmse_N"] = after
     out["after_over_floor"] = after / out["floor_N"]
@@ -142,7 +150,7 @@ def _job(args):
     return diagnose_case(*args)
 
 
-def main(argv=None) -> int:
+def main(argv=()) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.diagnosis", description=__doc__)
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--short", action="store_true", help="the shorter CI records")
@@ -186,4 +194,4 @@ def table(results) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -43,6 +43,8 @@ MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE
 HOLDOUT_FRACTION = 0.25
 BLOCK_SKIP_S = 0.3                  # start of each continuous block not scored (start-up state)
 THREADS = 2
+MAX_LOG_STEP = 1.0                  # largest LM step of a log parameter (a factor e)
+MAX_LIN_STEP = 3.0                  # ... of a linear one, in units of its scale
 
 # ------------------------------------------------------------------------------------- data
 
@@ -68,8 +70,11 @@ class DiagnosisData:
         return int(self.train.sum())
 
     @classmethod
-    def from_samples(cls, samples: pd.DataFrame, *,
-                     holdout_fraction: float = HOLDOUT_FRACTION) -> "DiagnosisData":
+    def from_samples(cls, samples: pd.DataFrame, *, metadata: dict | None = None,
+                     holdout_fraction: float = HOLDOUT_FRACTION,
+                     separate_segments: bool | None = None) -> "DiagnosisData":
+        """`separate_segments`: simulate every segment on its own (each starts at rest), as for
+        imported files that were separate tests; by default when metadata says "import"."""
         from sessions import schema as S
         S.validate_samples(samples)
         t = samples[S.TIME].to_numpy(float)
@@ -79,7 +84,9 @@ class DiagnosisData:
         cmd = cmd.to_numpy(float)
         f = samples[S.FORCE].to_numpy(float)
         seg = samples[S.SEGMENT].to_numpy(int)
-        blocks = continuous_blocks(t)
+        if separate_segments is None:
+            separate_segments = bool(metadata) and metadata.get("source") == "import"
+        blocks = continuous_blocks(t, seg if separate_segments else None)
         a = np.empty_like(v)
         for lo, hi in blocks:
             a[lo:hi] = derivative(t[lo:hi], v[lo:hi], order=1, window_s=0.03) if hi - lo > 8 \
@@ -117,11 +124,15 @@ def holdout_mask(t, seg, scored, fraction: float) -> np.ndarray:
     return valid
 
 
-def continuous_blocks(t: np.ndarray) -> list[tuple[int, int]]:
-    """Index ranges without a time gap (> 1.5 sample intervals): state carries within each."""
+def continuous_blocks(t: np.ndarray, segment: np.ndarray | None = None) -> list[tuple[int, int]]:
+    """Index ranges without a time gap (> 1.5 sample intervals), and, if `segment` is given,
+    without a segment change: the damper state carries within each."""
     dt = np.diff(t)
     step = float(np.median(dt))
-    cuts = np.flatnonzero(dt > 1.5 * step) + 1
+    gap = dt > 1.5 * step
+    if segment is not None:
+        gap |= np.diff(segment) != 0
+    cuts = np.flatnonzero(gap) + 1
     edges = np.r_[0, cuts, len(t)]
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b - a >= 2]
 
@@ -183,13 +194,13 @@ def spencer_free_params(model: DamperModel) -> list[FreeParam]:
     out: list[FreeParam] = []
     s = model.spencer
     if isinstance(s, SpencerParams):
-        for name in ("alpha_a", "c0a", "c1a", "k0", "beta"):
+        # β, γ > 0 keeps z bounded (β + γ ≤ 0 lets it grow without limit and stalls the
+        # integrator), at the price of excluding the rarely fitted γ < 0 loops
+        for name in ("alpha_a", "c0a", "c1a", "k0", "beta", "gamma"):
             out.append(_pos(name, vals[name]))
         for name, ref in (("alpha_b", "alpha_a"), ("c0b", "c0a"), ("c1b", "c1a")):
             sc = max(abs(vals[name]), 0.05 * abs(vals[ref]), 1e-6)
             out.append(FreeParam(name, -1e12, 1e12, False, sc))
-        out.append(FreeParam("gamma", -1e12, 1e12, False, max(abs(vals["gamma"]),
-                                                                  0.1 * vals["beta"], 1e-6)))
         out.append(FreeParam("k1", -1e9, 1e9, False, max(abs(vals["k1"]), 100.0)))
         out.append(FreeParam("x0", -10.0, 10.0, False, max(abs(vals["x0"]), 0.01)))
         if math.isfinite(s.eta):
@@ -197,10 +208,8 @@ def spencer_free_params(model: DamperModel) -> list[FreeParam]:
         return out
     levels = [""] if isinstance(s, SpencerLevel) else [f"_L{k}" for k in range(len(s.levels))]
     for suf in levels:
-        for name in ("alpha", "c0", "c1", "k0", "beta"):
+        for name in ("alpha", "c0", "c1", "k0", "beta", "gamma"):
             out.append(_pos(name + suf, vals[name + suf]))
-        out.append(FreeParam("gamma" + suf, -1e12, 1e12, False,
-                             max(abs(vals["gamma" + suf]), 0.1 * vals["beta" + suf], 1e-6)))
         out.append(FreeParam("k1" + suf, -1e9, 1e9, False, max(abs(vals["k1" + suf]), 100.0)))
         out.append(FreeParam("x0" + suf, -10.0, 10.0, False, max(abs(vals["x0" + suf]), 0.01)))
     return out
@@ -216,7 +225,7 @@ def effect_free_params(name: str, magnitude_only: bool = False) -> list[FreePara
             out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, True))
         else:
             out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, False,
-                                 (p.upper - p.lower) / 200.0))
+                                 (p.upper - p.lower) / 20.0))
     return out
 
 
@@ -292,6 +301,7 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
         lo = np.array([p.q_bounds[0] for p in obj.params])
         hi = np.array([p.q_bounds[1] for p in obj.params])
         q = np.clip(np.asarray(q0, float), lo, hi)
+        caps = np.array([MAX_LOG_STEP if p.log else MAX_LIN_STEP for p in obj.params])
         f = obj.force(q)
         r = obj.residual(f)
         cost = float(r @ r)
@@ -316,6 +326,10 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
                 except np.linalg.LinAlgError:
                     lam *= 10.0
                     continue
+                # trust region: no coordinate moves more than its cap in one step
+                over = float(np.max(np.abs(step) / caps))
+                if over > 1.0:
+                    step = step / over
                 qn = np.clip(q + step, lo, hi)
                 fn = obj.force(qn)
                 rn = obj.residual(fn)
@@ -596,11 +610,13 @@ class Diagnosis:
 
     @classmethod
     def start(cls, samples: pd.DataFrame, *, base_model: DamperModel | None = None,
-              mode: str = "global", holdout_fraction: float = HOLDOUT_FRACTION,
-              base_iter: int = 40, should_stop=None) -> "Diagnosis":
+              metadata: dict | None = None, mode: str = "global",
+              holdout_fraction: float = HOLDOUT_FRACTION, base_iter: int = 40,
+              should_stop=None) -> "Diagnosis":
         """Prepare the data and fit the base (from `base_model`, e.g. a saved fit, or from a
         data-driven guess). The base is always refitted on the diagnosis's own training set."""
-        data = DiagnosisData.from_samples(samples, holdout_fraction=holdout_fraction)
+        data = DiagnosisData.from_samples(samples, metadata=metadata,
+                                          holdout_fraction=holdout_fraction)
         start = base_model or initial_model(data, mode)
         base = refit(data, start, max_iter=base_iter, should_stop=should_stop)
         return cls(data, base)
@@ -642,23 +658,28 @@ class Diagnosis:
         return residual_views(d.time_s, d.displacement_m, d.velocity_m_s, d.acceleration_m_s2,
                               d.command_A, d.force_N, self.current.force_N, mask=d.scored)
 
+    def heat(self) -> np.ndarray:
+        """Heat the current model has stored in the damper at each sample (J)."""
+        d = self.data
+        heat = np.zeros_like(d.force_N)
+        for lo, hi in d.blocks:
+            out, _ = self.model.simulate(d.time_s[lo:hi], d.displacement_m[lo:hi],
+                                         d.velocity_m_s[lo:hi], d.command_A[lo:hi],
+                                         acceleration_m_s2=d.acceleration_m_s2[lo:hi],
+                                         components=False)
+            heat[lo:hi] = out.heat_J
+        return heat
+
     def hint(self):
+        """Sparse regression of the current residual on the term library (fits.sparse_hint)."""
         from fits.sparse_hint import sparse_hint
         d = self.data
         m = d.scored
-        out, _ = self.model.simulate(d.time_s[d.blocks[0][0]:d.blocks[0][1]],
-                                     d.displacement_m[d.blocks[0][0]:d.blocks[0][1]],
-                                     d.velocity_m_s[d.blocks[0][0]:d.blocks[0][1]],
-                                     d.command_A[d.blocks[0][0]:d.blocks[0][1]],
-                                     acceleration_m_s2=d.acceleration_m_s2[
-                                         d.blocks[0][0]:d.blocks[0][1]], components=False)
-        heat = np.zeros_like(d.force_N)
-        heat[d.blocks[0][0]:d.blocks[0][1]] = out.heat_J
         r = d.force_N - self.current.force_N
         return sparse_hint(r[m], d.displacement_m[m], d.velocity_m_s[m],
-                           d.acceleration_m_s2[m], heat_J=heat[m],
+                           d.acceleration_m_s2[m], heat_J=self.heat()[m],
                            model_force=self.current.force_N[m],
-                           dt_s=sample_interval(d.time_s[d.blocks[0][0]:d.blocks[0][1]]))
+                           dt_s=float(np.median(np.diff(d.time_s))))
 
     def to_dict(self, ranking: Ranking | None = None) -> dict:
         ranking = ranking or self.last_ranking

@@ -45,7 +45,7 @@ def run(args) -> int:
     _check_effects(args.add, "--add")
     if args.effects:
         _check_effects(args.effects, "--effects")
-    samples, _meta = open_session_or_fail(args.session)
+    samples, meta = open_session_or_fail(args.session)
     base_model = None
     if args.fit:
         from fits.fitfile import FitFileError, load_damper
@@ -57,7 +57,7 @@ def run(args) -> int:
     say = (lambda m: None) if args.json else (lambda m: print(m, file=sys.stderr))
     say("fitting the base model ...")
     try:
-        diag = Diagnosis.start(samples, base_model=base_model, mode=args.mode)
+        diag = Diagnosis.start(samples, base_model=base_model, metadata=meta, mode=args.mode)
     except ValueError as exc:
         raise UserError(f"{args.session}: {exc}") from None
     say("ranking the catalogue effects ...")

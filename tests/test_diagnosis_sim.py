@@ -1,0 +1,40 @@
+"""The diagnosis on the simulated rig, effect hidden: it sees only the recorded channels.
+
+CI runs 2 seeds per case on the shorter records of `benchmarks.diagnosis` (`short=True`:
+3 currents × 2 frequencies × 2.5 s at 500 Hz; current steps every 0.75 s at 1 and 4 Hz for
+current_lag; a 25 s hot run at 1 A, 4 Hz for thermal_fade), to stay inside the CI time budget.
+The 10-seed sweep on the same protocols is `python -m benchmarks.diagnosis --short`, on the full
+standard protocol `python -m benchmarks.diagnosis`.
+
+Injected magnitudes (benchmarks.diagnosis.MAGNITUDES, each ≤ ~10 % of the force peak-to-peak,
+checked below): fluid_inertia 10 kg · coulomb_friction 40 N · gas_spring 5 kN/m with a 30 mm
+gas column · asymmetric_damping 5 % · free_play 0.3 mm · current_lag 20 ms · thermal_fade
+1 %/kJ · channel_skew 1 ms.
+"""
+from __future__ import annotations
+
+import pytest
+
+from benchmarks.diagnosis import CASES, diagnose_case, effect_size, simulated_session
+
+pytestmark = [pytest.mark.xdist_group("diagnosis"), pytest.mark.slow]
+
+SEEDS = (0, 1)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_verdict_names_the_hidden_effect(case):
+    results = [diagnose_case(case, seed, short=True, add=(seed == SEEDS[0])) for seed in SEEDS]
+    for r in results:
+        expected = None if case == "none" else case
+        assert r["verdict"] == expected, r
+    first = results[0]
+    # with the named effect added, the held-out error falls to the noise floor
+    assert first["after_validation_rmse_N"] < 1.5 * first["floor_N"], first
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c != "none"])
+def test_injected_magnitudes_are_realistic(case):
+    samples, _ = simulated_session(case, 5, short=True)
+    size = effect_size(case, samples)
+    assert 0.005 < size <= 0.12, size
