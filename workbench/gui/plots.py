@@ -1,0 +1,192 @@
+"""pyqtgraph building blocks for the analysis tabs (Fit, Diagnose, Simulator).
+
+    panel = ComparisonPanel("displacement [mm]")      # force vs x: measured and model, residual below
+    panel.set_data(x, measured, model)
+    bars = HistoryChart(); bars.set_history(["base", "+fluid_inertia"], [5.1, 1.2], [5.3, 1.3])
+    export_widget(panel, "out.svg")                    # PNG or SVG by suffix
+
+Every curve is created once and updated with `setData` (cheap redraws); long records are
+thinned to `MAX_POINTS` before plotting (the view is a picture, the numbers come from fits/).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import QVBoxLayout, QWidget
+
+MAX_POINTS = 8000
+MEASURED_PEN = pg.mkPen((40, 40, 40), width=1.2)
+MODEL_PEN = pg.mkPen((214, 39, 40), width=1.4)
+RESIDUAL_PEN = pg.mkPen((31, 119, 180), width=1.0)
+PASSIVE_PEN = pg.mkPen((90, 90, 90), width=1.3)
+MR_PEN = pg.mkPen((214, 39, 40), width=1.5)
+
+pg.setConfigOptions(antialias=True, background="w", foreground="k")
+
+
+def thin(*arrays, max_points: int = MAX_POINTS):
+    """Every k-th sample so that at most `max_points` remain (same k for all arrays)."""
+    n = len(arrays[0])
+    step = max(1, int(np.ceil(n / max_points)))
+    return tuple(np.asarray(a)[::step] for a in arrays)
+
+
+def styled_plot(plot: pg.PlotItem, *, left: str = "", bottom: str = "", title: str = ""):
+    plot.showGrid(x=True, y=True, alpha=0.25)
+    if left:
+        plot.setLabel("left", left)
+    if bottom:
+        plot.setLabel("bottom", bottom)
+    if title:
+        plot.setTitle(title, size="10pt")
+    return plot
+
+
+class ComparisonPanel(QWidget):
+    """Force against one variable, measured vs model, with the residual (measured − model) below."""
+
+    def __init__(self, xlabel: str, parent=None):
+        super().__init__(parent)
+        self.view = pg.GraphicsLayoutWidget()
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.view)
+        self.top = styled_plot(self.view.addPlot(row=0, col=0), left="force [N]")
+        self.bottom = styled_plot(self.view.addPlot(row=1, col=0), left="resid. [N]",
+                                  bottom=xlabel)
+        self.view.ci.layout.setRowStretchFactor(0, 3)
+        self.view.ci.layout.setRowStretchFactor(1, 1)
+        self.bottom.setXLink(self.top)
+        self.top.addLegend(offset=(5, 5))
+        self.measured = self.top.plot([], [], pen=MEASURED_PEN, name="measured")
+        self.model = self.top.plot([], [], pen=MODEL_PEN, name="model")
+        self.residual = self.bottom.plot([], [], pen=RESIDUAL_PEN)
+        self.bottom.addLine(y=0, pen=pg.mkPen((150, 150, 150), style=Qt.DashLine))
+
+    def set_title(self, text: str) -> None:
+        self.top.setTitle(text, size="10pt")
+
+    def set_data(self, x, measured, model, breaks=None) -> None:
+        """`breaks`: True where a new continuous piece starts (no line is drawn into it)."""
+        x, measured, model = (np.asarray(a, float) for a in (x, measured, model))
+        ok = np.isfinite(x) & np.isfinite(measured) & np.isfinite(model)
+        brk = np.zeros(len(x), bool) if breaks is None else np.asarray(breaks, bool)
+        # a break survives thinning: mark every kept sample whose piece differs from the last
+        piece = np.cumsum(brk)[ok]
+        x, measured, model, piece = thin(x[ok], measured[ok], model[ok], piece)
+        if len(piece) > 1:
+            cut = np.flatnonzero(np.diff(piece) != 0) + 1
+            x, measured, model = (np.insert(a, cut, np.nan) for a in (x, measured, model))
+        self.measured.setData(x, measured, connect="finite")
+        self.model.setData(x, model, connect="finite")
+        self.residual.setData(x, measured - model, connect="finite")
+        self.top.enableAutoRange()
+        self.bottom.enableAutoRange()
+
+    def clear(self) -> None:
+        for c in (self.measured, self.model, self.residual):
+            c.setData([], [])
+
+    def curve_lengths(self) -> tuple[int, int, int]:
+        """Points on screen per curve (measured, model, residual); for tests."""
+        out = []
+        for c in (self.measured, self.model, self.residual):
+            y = c.getData()[1]
+            out.append(0 if y is None else int(np.isfinite(y).sum()))
+        return tuple(out)
+
+
+class HistoryChart(pg.PlotWidget):
+    """Error history as bars: training RMSE and validation RMSE per step of added effects."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        styled_plot(self.getPlotItem(), left="RMSE [N]", title="error history")
+        self.getPlotItem().addLegend(offset=(-5, 5))
+        self._bars: list[pg.BarGraphItem] = []
+        self.values: list[float] = []          # validation RMSE per entry, as shown
+
+    def set_history(self, labels, train_rmse, validation_rmse) -> None:
+        plot = self.getPlotItem()
+        for b in self._bars:
+            plot.removeItem(b)
+        if plot.legend is not None:
+            plot.legend.clear()
+        n = len(labels)
+        x = np.arange(n, dtype=float)
+        train = pg.BarGraphItem(x=x - 0.18, height=np.asarray(train_rmse, float), width=0.34,
+                                brush=(160, 160, 160), name="training")
+        valid = pg.BarGraphItem(x=x + 0.18, height=np.asarray(validation_rmse, float),
+                                width=0.34, brush=(31, 119, 180), name="validation")
+        self._bars = [train, valid]
+        for b in self._bars:
+            plot.addItem(b)
+        if plot.legend is not None:
+            plot.legend.addItem(train, "training")
+            plot.legend.addItem(valid, "validation (held out)")
+        plot.getAxis("bottom").setTicks([[(float(i), str(lab)) for i, lab in enumerate(labels)]])
+        plot.setXRange(-0.6, max(n - 0.4, 0.6))
+        top = max([0.0] + [float(v) for v in list(train_rmse) + list(validation_rmse)
+                           if np.isfinite(v)])
+        plot.setYRange(0.0, 1.15 * top if top > 0 else 1.0)
+        self.values = [float(v) for v in validation_rmse]
+
+
+class BarChart(pg.PlotWidget):
+    """Horizontal-label bar chart of one value per name (e.g. candidate validation RMSE)."""
+
+    def __init__(self, left: str = "", title: str = "", parent=None):
+        super().__init__(parent)
+        styled_plot(self.getPlotItem(), left=left, title=title)
+        self._bar: pg.BarGraphItem | None = None
+
+    def set_bars(self, labels, values, highlight: int | None = None) -> None:
+        plot = self.getPlotItem()
+        if self._bar is not None:
+            plot.removeItem(self._bar)
+        values = np.asarray(values, float)
+        brushes = [pg.mkBrush(214, 39, 40) if i == highlight else pg.mkBrush(160, 160, 160)
+                   for i in range(len(values))]
+        self._bar = pg.BarGraphItem(x=np.arange(len(values)), height=values, width=0.6,
+                                    brushes=brushes)
+        plot.addItem(self._bar)
+        plot.getAxis("bottom").setTicks([[(float(i), str(lab)) for i, lab in enumerate(labels)]])
+
+
+class MapImage(pg.PlotWidget):
+    """A 2-D map (e.g. mean residual over the displacement–velocity plane) with a colour bar."""
+
+    def __init__(self, xlabel: str, ylabel: str, parent=None):
+        super().__init__(parent)
+        styled_plot(self.getPlotItem(), left=ylabel, bottom=xlabel)
+        self.image = pg.ImageItem()
+        self.addItem(self.image)
+        self.bar = pg.ColorBarItem(colorMap=pg.colormap.get("CET-D1"), label="residual [N]",
+                                   interactive=False)
+        self.bar.setImageItem(self.image, insert_in=self.getPlotItem())
+
+    def set_map(self, x_edges, y_edges, values) -> None:
+        vals = np.nan_to_num(np.asarray(values, float), nan=0.0)
+        lim = float(np.max(np.abs(vals))) or 1.0
+        self.image.setImage(vals, autoLevels=False)
+        self.bar.setLevels((-lim, lim))
+        x0, x1, y0, y1 = float(x_edges[0]), float(x_edges[-1]), float(y_edges[0]), float(y_edges[-1])
+        from PySide6.QtCore import QRectF
+        self.image.setRect(QRectF(x0, y0, x1 - x0, y1 - y0))
+        self.getPlotItem().autoRange()
+
+
+def export_widget(widget, path) -> Path:
+    """Save a plot widget as PNG (a grab of what is on screen) or SVG (vector, via the scene)."""
+    path = Path(path)
+    if path.suffix.lower() == ".svg":
+        from pyqtgraph.exporters import SVGExporter
+        scene = widget.scene() if hasattr(widget, "scene") else widget.view.scene()
+        SVGExporter(scene).export(str(path))
+    else:
+        if not widget.grab().save(str(path)):
+            raise OSError(f"cannot write {path}")
+    return path
