@@ -7,6 +7,7 @@ set by anyone (e.g. the Diagnose tab) shows here too.
 """
 from __future__ import annotations
 
+import html
 import math
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QFileDialog, QFormLayout,
                                QGroupBox, QHBoxLayout, QHeaderView, QLabel, QListWidget,
                                QListWidgetItem, QProgressBar, QPushButton, QSplitter,
-                               QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+                               QTableWidget, QTableWidgetItem, QTextBrowser, QVBoxLayout, QWidget)
 
 from workbench.gui import workers
 from workbench.gui.plots import ComparisonPanel
@@ -223,17 +224,14 @@ class FitTab(QWidget):
         self.table.setEditTriggers(QAbstractItemView.NoEditTriggers)
         self.table.verticalHeader().setDefaultSectionSize(22)
         self.table.verticalHeader().setVisible(False)
-        self.metrics = QLabel("")
-        self.metrics.setTextInteractionFlags(Qt.TextSelectableByMouse)
-        self.metrics.setAlignment(Qt.AlignTop | Qt.AlignLeft)
-        self.warnings = QLabel("")
-        self.warnings.setWordWrap(True)
-        self.warnings.setAlignment(Qt.AlignTop | Qt.AlignLeft)
-        self.warnings.setStyleSheet("color: #a05000")
+        # metrics and warnings as one read-only HTML view (scrolls when the warnings are many)
+        self.metrics = QTextBrowser()
+        self.metrics.setOpenLinks(False)
+        self._metrics_html = ""
+        self._warnings_html = ""
         side = QGroupBox("Metrics")
         sl = QVBoxLayout(side)
         sl.addWidget(self.metrics)
-        sl.addWidget(self.warnings, 1)
         lower = QWidget()
         ll = QHBoxLayout(lower)
         ll.setContentsMargins(0, 0, 0, 0)
@@ -359,11 +357,15 @@ class FitTab(QWidget):
                     item.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
                 self.table.setItem(i, j, item)
         warns = correlation_warnings(result, k) if result is not None else []
-        self.warnings.setText("\n".join("⚠ " + w for w in warns))
+        self.warnings_list = warns
+        self._warnings_html = "".join(f'<p style="color:#a05000">⚠ {html.escape(w)}</p>'
+                                      for w in warns)
+        self.metrics.setHtml(self._metrics_html + self._warnings_html)
 
     def _fill_metrics(self, result, k: int) -> None:
         if result is None:
-            self.metrics.setText("")
+            self._metrics_html = ""
+            self.metrics.setHtml(self._warnings_html)
             return
         m, v = result.metrics or {}, result.validation or {}
         text = (f"<b>all levels</b><br>RMSE {fmt(m.get('rmse_N'))} N, NRMSE "
@@ -378,7 +380,8 @@ class FitTab(QWidget):
                      f"{fmt(100 * lv.nrmse, 3)} %, R² {fmt(lv.r2, 5)}")
             if lv.validation.get("rmse_N") is not None:
                 text += f"<br>validation RMSE {fmt(lv.validation['rmse_N'])} N"
-        self.metrics.setText(text)
+        self._metrics_html = f"<p>{text}</p>"
+        self.metrics.setHtml(self._metrics_html + self._warnings_html)
 
     # -- jobs -------------------------------------------------------------------------------
     def _start_job(self, fn, *args, on_done, busy: str, **kw):
