@@ -1,14 +1,437 @@
-"""Diagnose tab (skeleton; being filled in)."""
+"""Diagnose tab: where the model misses, which physical effect explains it, add it, iterate.
+
+Runs what `workbench diagnose` runs (fits.diagnosis via workbench/gui/diagnose_model.py), every
+step off the GUI thread. The diagnosis object goes to `state.set_diagnosis`; "Use this model"
+turns the current model into a fit (state.set_fit) and a fit file (state.set_fit_file) so the
+Simulator tab can drive it.
+"""
 from __future__ import annotations
 
-from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
+import html
+import math
+import tempfile
+from pathlib import Path
 
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QFormLayout, QGroupBox,
+                               QHBoxLayout, QHeaderView, QLabel, QProgressBar, QPushButton,
+                               QSplitter, QTableWidget, QTableWidgetItem, QTabWidget,
+                               QTextBrowser, QVBoxLayout, QWidget)
+
+from workbench.gui import diagnose_model as dm
+from workbench.gui import workers
+from workbench.gui.plots import HistoryChart, MapImage, styled_plot, thin
 from workbench.gui.state import AppState
+
+VS_VIEWS = (("time", "time_s", "time_s", "time [s]", 1.0),
+            ("displacement", "displacement_m", "displacement_m", "displacement [mm]", 1e3),
+            ("velocity", "velocity_m_s", "velocity_m_s", "velocity [mm/s]", 1e3),
+            ("acceleration", "acceleration_m_s2", "acceleration_m_s2", "acceleration [m/s²]",
+             1.0))
+CANDIDATE_COLUMNS = ("effect", "valid. RMSE [N]", "ΔBIC", "gain %", "significant")
+
+
+class ResidualVsPlot(pg.PlotWidget):
+    """Residual samples (grey dots) and their binned mean ± spread (blue) against a variable."""
+
+    def __init__(self, xlabel: str, parent=None):
+        super().__init__(parent)
+        styled_plot(self.getPlotItem(), left="residual (measured − model) [N]", bottom=xlabel)
+        self.dots = pg.ScatterPlotItem(size=2, pen=None, brush=pg.mkBrush(120, 120, 120, 90))
+        self.addItem(self.dots)
+        self.mean = self.plot([], [], pen=pg.mkPen((31, 119, 180), width=2.5), name="mean")
+        self.upper = self.plot([], [], pen=pg.mkPen((31, 119, 180), width=1, style=Qt.DashLine))
+        self.lower = self.plot([], [], pen=pg.mkPen((31, 119, 180), width=1, style=Qt.DashLine))
+        self.addLine(y=0, pen=pg.mkPen((150, 150, 150)))
+
+    def set_data(self, x, r, binned, scale: float) -> None:
+        x, r = thin(np.asarray(x) * scale, np.asarray(r), max_points=6000)
+        self.dots.setData(x, r)
+        c = binned.centers * scale
+        ok = binned.count > 0
+        self.mean.setData(c[ok], binned.mean[ok])
+        self.upper.setData(c[ok], (binned.mean + binned.std)[ok])
+        self.lower.setData(c[ok], (binned.mean - binned.std)[ok])
 
 
 class DiagnoseTab(QWidget):
     def __init__(self, state: AppState, parent=None):
         super().__init__(parent)
         self.state = state
-        layout = QVBoxLayout(self)
-        layout.addWidget(QLabel("Diagnose tab: under construction"))
+        self.job = None
+        self.view: dm.DiagnosisView | None = None
+        self._build()
+        state.session_changed.connect(self.on_session)
+        state.fit_changed.connect(self._update_buttons)
+        state.diagnosis_changed.connect(self.on_diagnosis)
+        self.on_session(state.session)
+
+    # -- layout ---------------------------------------------------------------------------
+    def _build(self) -> None:
+        left = QWidget()
+        ll = QVBoxLayout(left)
+        form = QFormLayout()
+        self.mode = QComboBox()
+        self.mode.addItem("global (current law)", "global")
+        self.mode.addItem("per level", "per_level")
+        form.addRow("base model", self.mode)
+        ll.addLayout(form)
+        self.from_fit = QCheckBox("start from the Fit tab's fit")
+        self.from_fit.setChecked(True)
+        ll.addWidget(self.from_fit)
+        self.rerank = QCheckBox("rank again after adding an effect")
+        self.rerank.setChecked(True)
+        ll.addWidget(self.rerank)
+        row = QHBoxLayout()
+        self.run_button = QPushButton("&Diagnose")
+        self.run_button.setShortcut("Ctrl+D")
+        self.run_button.clicked.connect(self.start)
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setEnabled(False)
+        self.cancel_button.clicked.connect(self.cancel)
+        row.addWidget(self.run_button)
+        row.addWidget(self.cancel_button)
+        ll.addLayout(row)
+        self.progress = QProgressBar()
+        self.progress.setRange(0, 1000)
+        ll.addWidget(self.progress)
+        self.message = QLabel("open a session to diagnose")
+        self.message.setWordWrap(True)
+        ll.addWidget(self.message)
+
+        box = QGroupBox("Candidate effects (best first)")
+        bl = QVBoxLayout(box)
+        self.table = QTableWidget(0, len(CANDIDATE_COLUMNS))
+        self.table.setHorizontalHeaderLabels(CANDIDATE_COLUMNS)
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeToContents)
+        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.verticalHeader().setVisible(False)
+        self.table.verticalHeader().setDefaultSectionSize(22)
+        self.table.setSelectionBehavior(QAbstractItemView.SelectRows)
+        self.table.setSelectionMode(QAbstractItemView.SingleSelection)
+        self.table.setEditTriggers(QAbstractItemView.NoEditTriggers)
+        self.table.itemSelectionChanged.connect(self._explain_selected)
+        bl.addWidget(self.table)
+        self.verdict = QLabel("")
+        self.verdict.setWordWrap(True)
+        bl.addWidget(self.verdict)
+        self.explanation = QTextBrowser()
+        self.explanation.setMaximumHeight(150)
+        bl.addWidget(self.explanation)
+        row = QHBoxLayout()
+        self.add_button = QPushButton("&Add effect")
+        self.add_button.setToolTip("refit with the selected effect added")
+        self.add_button.clicked.connect(self.add_selected)
+        self.rank_button = QPushButton("Rank again")
+        self.rank_button.clicked.connect(self.rank_again)
+        row.addWidget(self.add_button)
+        row.addWidget(self.rank_button)
+        bl.addLayout(row)
+        self.use_button = QPushButton("Use this model (to Fit and Simulator)")
+        self.use_button.clicked.connect(self.use_model)
+        bl.addWidget(self.use_button)
+        ll.addWidget(box, 1)
+
+        # right: residual views above, history and where-it-fails below
+        self.views = QTabWidget()
+        self.vs_plots = {}
+        for kind, _b, _raw, label, _s in VS_VIEWS:
+            p = ResidualVsPlot(label)
+            self.vs_plots[kind] = p
+            self.views.addTab(p, f"vs {kind}")
+        mapbox = QWidget()
+        ml = QVBoxLayout(mapbox)
+        top = QHBoxLayout()
+        top.addWidget(QLabel("current level"))
+        self.map_level = QComboBox()
+        self.map_level.currentIndexChanged.connect(self._draw_map)
+        top.addWidget(self.map_level)
+        top.addStretch(1)
+        ml.addLayout(top)
+        self.map = MapImage("displacement [mm]", "velocity [mm/s]")
+        ml.addWidget(self.map)
+        self.views.addTab(mapbox, "(x, v) map")
+        self.cycles = pg.PlotWidget()
+        styled_plot(self.cycles.getPlotItem(), left="residual per cycle [N]", bottom="time [s]")
+        self.cycles.getPlotItem().addLegend()
+        self.cycle_mean = self.cycles.plot([], [], pen=pg.mkPen((31, 119, 180), width=2),
+                                           symbol="o", symbolSize=4, name="mean")
+        self.cycle_rms = self.cycles.plot([], [], pen=pg.mkPen((214, 39, 40), width=2),
+                                          symbol="o", symbolSize=4, name="RMS")
+        self.views.addTab(self.cycles, "per cycle")
+        self.spectrum = pg.PlotWidget()
+        styled_plot(self.spectrum.getPlotItem(), left="PSD [N²/Hz]", bottom="frequency [Hz]")
+        self.spectrum.setLogMode(x=False, y=True)
+        self.spectrum_curve = self.spectrum.plot([], [], pen=pg.mkPen((31, 119, 180), width=1.5))
+        self.views.addTab(self.spectrum, "spectrum")
+
+        self.history = HistoryChart()
+        self.where = QTextBrowser()
+        lower = QWidget()
+        lo = QHBoxLayout(lower)
+        lo.setContentsMargins(0, 0, 0, 0)
+        lo.addWidget(self.history, 3)
+        lo.addWidget(self.where, 2)
+        right = QSplitter(Qt.Vertical)
+        right.addWidget(self.views)
+        right.addWidget(lower)
+        right.setSizes([560, 340])
+
+        outer = QSplitter(Qt.Horizontal)
+        left.setMaximumWidth(520)
+        outer.addWidget(left)
+        outer.addWidget(right)
+        outer.setSizes([470, 1130])
+        layout = QHBoxLayout(self)
+        layout.setContentsMargins(4, 4, 4, 4)
+        layout.addWidget(outer)
+        self._update_buttons()
+
+    # -- state ----------------------------------------------------------------------------
+    def on_session(self, session) -> None:
+        if self.view is not None and session is not None and \
+                getattr(self, "_session_path", None) == getattr(session, "path", None):
+            return
+        self._session_path = getattr(session, "path", None)
+        self.view = None
+        self._clear()
+        self.message.setText("open a session to diagnose" if session is None else
+                             "press Diagnose: base fit, then every catalogue effect is tried")
+        self._update_buttons()
+
+    def on_diagnosis(self, diag) -> None:
+        """Redraw when the diagnosis changes; a diagnosis set from elsewhere gets its views
+        computed off the GUI thread."""
+        if diag is None:
+            self.view = None
+            self._clear()
+        elif self.view is None or self.view.diagnosis is not diag:
+            self._start_job(dm.rank_job, diag, on_done=self._finished,
+                            busy="ranking the effects for this diagnosis")
+            return
+        self._update_buttons()
+
+    def _update_buttons(self, *_):
+        idle = self.job is None
+        has = self.view is not None
+        self.run_button.setEnabled(idle and self.state.session is not None)
+        self.cancel_button.setEnabled(not idle)
+        self.add_button.setEnabled(idle and has and self.selected_effect() is not None)
+        self.rank_button.setEnabled(idle and has)
+        self.use_button.setEnabled(idle and has)
+        self.from_fit.setEnabled(self.state.fit is not None)
+
+    # -- jobs -----------------------------------------------------------------------------
+    def _start_job(self, fn, *args, on_done, busy: str, **kw):
+        self.progress.setValue(0)
+        self.message.setText(busy)
+        self.state.status.emit(f"Diagnose: {busy}")
+        self.job = workers.start(fn, *args, on_done=on_done, on_error=self._failed,
+                                 on_progress=self._progress, on_cancel=self._cancelled, **kw)
+        self._update_buttons()
+
+    def base_model(self):
+        fit = self.state.fit
+        if fit is None or not self.from_fit.isChecked():
+            return None
+        from fits.model import DamperModel
+        return DamperModel(fit.spencer_model(), fit.effects)
+
+    def start(self) -> None:
+        session = self.state.session
+        if session is None:
+            return
+        self._start_job(dm.start_diagnosis, session.samples, session.metadata,
+                        base_model=self.base_model(), mode=self.mode.currentData(),
+                        on_done=self._finished, busy="fitting the base model")
+
+    def add_selected(self) -> None:
+        name = self.selected_effect()
+        if name and self.view is not None:
+            self.add_effect(name)
+
+    def add_effect(self, name: str) -> None:
+        self._start_job(dm.add_effect_job, self.view.diagnosis, name,
+                        rerank=self.rerank.isChecked(), on_done=self._finished,
+                        busy=f"adding {name}")
+
+    def rank_again(self) -> None:
+        if self.view is not None:
+            self._start_job(dm.rank_job, self.view.diagnosis, on_done=self._finished,
+                            busy="ranking the effects")
+
+    def _finished(self, view: dm.DiagnosisView) -> None:
+        self.job = None
+        self.view = view
+        self.progress.setValue(1000)
+        last = view.diagnosis.history[-1]
+        self.message.setText(f"model {last.label}: validation RMSE "
+                             f"{last.validation_rmse_N:.2f} N")
+        self._draw()
+        self._update_buttons()
+        self.state.set_diagnosis(view.diagnosis)
+
+    def _progress(self, fraction: float, message: str) -> None:
+        self.progress.setValue(int(1000 * max(0.0, min(fraction, 1.0))))
+        if message:
+            self.message.setText(message)
+
+    def _failed(self, message: str) -> None:
+        self.job = None
+        self.progress.setValue(0)
+        self.message.setText(f"failed: {message}")
+        self._update_buttons()
+
+    def _cancelled(self) -> None:
+        self.job = None
+        self.progress.setValue(0)
+        self.message.setText("cancelled")
+        self._update_buttons()
+
+    def cancel(self) -> None:
+        if self.job is not None:
+            self.job.cancel()
+            self.message.setText("cancelling…")
+
+    # -- the model to the other tabs ------------------------------------------------------
+    def use_model(self, path=None) -> Path:
+        """Make the current model the app's fit and parameter set (saved as a fit file)."""
+        diag = self.view.diagnosis
+        session = self.state.session
+        sid = str(session.metadata.get("session_id", "")) if session is not None else ""
+        result = dm.fit_result_from_diagnosis(diag, sid)
+        if path is None:
+            folder = Path(self.state.settings.value("diagnose/dir", "") or
+                          tempfile.mkdtemp(prefix="workbench-diagnosis-"))
+            label = "_".join(e for e in diag.model.effects) or "base"
+            path = folder / f"diagnosed-{sid or 'session'}-{label}.json"
+        result.to_json(path)
+        self.state.set_fit(result)
+        self.state.set_fit_file(Path(path))
+        self.message.setText(f"model saved to {path} and sent to Fit and Simulator")
+        return Path(path)
+
+    # -- drawing --------------------------------------------------------------------------
+    def selected_effect(self) -> str | None:
+        rows = self.table.selectionModel().selectedRows() if self.table.selectionModel() else []
+        if not rows:
+            return None
+        item = self.table.item(rows[0].row(), 0)
+        return item.text() if item else None
+
+    def _clear(self) -> None:
+        self.table.setRowCount(0)
+        self.verdict.setText("")
+        self.explanation.clear()
+        self.where.clear()
+        self.history.set_history([], [], [])
+        for p in self.vs_plots.values():
+            p.dots.setData([], [])
+            for c in (p.mean, p.upper, p.lower):
+                c.setData([], [])
+        self.cycle_mean.setData([], [])
+        self.cycle_rms.setData([], [])
+        self.spectrum_curve.setData([], [])
+        self.map_level.clear()
+
+    def _draw(self) -> None:
+        v = self.view
+        diag, ranking, views = v.diagnosis, v.ranking, v.views
+        self._fill_candidates(diag, ranking)
+        hist = diag.history
+        self.history.set_history([h.label for h in hist], [h.rmse_N for h in hist],
+                                 [h.validation_rmse_N for h in hist])
+        for kind, binned_key, raw, _label, scale in VS_VIEWS:
+            self.vs_plots[kind].set_data(getattr(views, raw), views.residual_N,
+                                         views.vs[binned_key], scale)
+        self.map_level.blockSignals(True)
+        self.map_level.clear()
+        for m in views.xv_maps:
+            self.map_level.addItem(f"{round(m.current_A, 2) + 0.0:g} A")
+        self.map_level.blockSignals(False)
+        self._draw_map()
+        cy = views.cycles
+        self.cycle_mean.setData(cy.time_s, cy.mean_N)
+        self.cycle_rms.setData(cy.time_s, cy.rms_N)
+        ok = views.spectrum_freq_Hz > 0
+        self.spectrum_curve.setData(views.spectrum_freq_Hz[ok],
+                                    np.maximum(views.spectrum_psd[ok], 1e-12))
+        where = views.where
+        parts = "".join(f"<tr><td>{html.escape(k)}</td><td align=right>{val:.2f} N</td></tr>"
+                        for k, val in where["loop_parts"].items() if math.isfinite(val))
+        levels = "".join(f"<tr><td>{d['current_A']:.2f} A</td><td align=right>"
+                         f"{d['rmse_N']:.2f} N</td></tr>" for d in where["levels"])
+        self.where.setHtml(f"<p><b>Where it fails</b><br>{html.escape(where['summary'])}</p>"
+                           f"<table>{levels}</table><table>{parts}</table>"
+                           f"<p><b>Sparse hint</b><br>{html.escape(v.hint)}</p>")
+
+    def _draw_map(self, *_):
+        if self.view is None:
+            return
+        maps = self.view.views.xv_maps
+        k = self.map_level.currentIndex()
+        if 0 <= k < len(maps):
+            m = maps[k]
+            self.map.set_map(m.x_edges * 1e3, m.v_edges * 1e3, m.mean)
+
+    def _fill_candidates(self, diag, ranking) -> None:
+        self.table.setRowCount(0)
+        if ranking is None:
+            added = diag.history[-1].label
+            self.verdict.setText(f"{added} added; press “Rank again” to try the remaining "
+                                 "effects")
+            return
+        cands = ranking.candidates
+        self.table.setRowCount(len(cands))
+        verdict_row = None
+        for i, c in enumerate(cands):
+            vals = (c.effect, f"{c.score.validation_rmse_N:.2f}", f"{c.delta_bic:.1f}",
+                    f"{100 * c.validation_gain:.1f}", "yes" if c.significant else "no")
+            for j, text in enumerate(vals):
+                item = QTableWidgetItem(text)
+                if j in (1, 2, 3):
+                    item.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
+                if c.effect == ranking.verdict:
+                    font = item.font()
+                    font.setBold(True)
+                    item.setFont(font)
+                self.table.setItem(i, j, item)
+            if c.effect == ranking.verdict:
+                verdict_row = i
+        ref = ranking.reference.validation_rmse_N
+        if ranking.verdict:
+            self.verdict.setText(f"<b>Verdict: {ranking.verdict}</b> is missing (validation "
+                                 f"RMSE {ref:.2f} N → {cands[verdict_row].score.validation_rmse_N:.2f}"
+                                 f" N).")
+        else:
+            self.verdict.setText(f"<b>Verdict: no missing effect found</b> (reference "
+                                 f"validation RMSE {ref:.2f} N).")
+        self.verdict.setToolTip(ranking_rule())
+        self.table.selectRow(verdict_row if verdict_row is not None else 0)
+        self._explain_selected()
+
+    def verdict_effect(self) -> str | None:
+        r = self.view.ranking if self.view is not None else None
+        return None if r is None else r.verdict
+
+    def _explain_selected(self) -> None:
+        self._update_buttons()
+        name = self.selected_effect()
+        if not name or self.view is None or self.view.ranking is None:
+            return
+        from fits.effects import get_effect
+        eff = get_effect(name)
+        cand = next((c for c in self.view.ranking.candidates if c.effect == name), None)
+        params = ""
+        if cand is not None:
+            params = ", ".join(f"{k} = {val:.4g}" for k, val in cand.values.items())
+        self.explanation.setHtml(f"<p><b>{html.escape(name)}</b>: {html.escape(eff.explanation)}"
+                                 f"</p><p><i>Signature:</i> {html.escape(eff.signature)}</p>"
+                                 f"<p><i>Fitted:</i> {html.escape(params)}</p>")
+
+
+def ranking_rule() -> str:
+    from fits.diagnosis import verdict_rule
+    return verdict_rule()

@@ -106,7 +106,7 @@ class HistoryChart(pg.PlotWidget):
         super().__init__(parent)
         styled_plot(self.getPlotItem(), left="RMSE [N]", title="error history")
         self.getPlotItem().addLegend(offset=(-5, 5))
-        self._bars: list[pg.BarGraphItem] = []
+        self._bars: list = []
         self.values: list[float] = []          # validation RMSE per entry, as shown
 
     def set_history(self, labels, train_rmse, validation_rmse) -> None:
@@ -118,15 +118,18 @@ class HistoryChart(pg.PlotWidget):
         n = len(labels)
         x = np.arange(n, dtype=float)
         train = pg.BarGraphItem(x=x - 0.18, height=np.asarray(train_rmse, float), width=0.34,
-                                brush=(160, 160, 160), name="training")
+                                brush=(160, 160, 160), name="training RMSE")
         valid = pg.BarGraphItem(x=x + 0.18, height=np.asarray(validation_rmse, float),
                                 width=0.34, brush=(31, 119, 180), name="validation")
         self._bars = [train, valid]
         for b in self._bars:
-            plot.addItem(b)
-        if plot.legend is not None:
-            plot.legend.addItem(train, "training")
-            plot.legend.addItem(valid, "validation (held out)")
+            plot.addItem(b)         # named items join the legend by themselves
+        for xi, v in zip(x, validation_rmse):
+            if np.isfinite(v):
+                label = pg.TextItem(f"{v:.2f} N", color=(31, 119, 180), anchor=(0.5, 1.0))
+                label.setPos(xi + 0.18, float(v))
+                plot.addItem(label)
+                self._bars.append(label)
         plot.getAxis("bottom").setTicks([[(float(i), str(lab)) for i, lab in enumerate(labels)]])
         plot.setXRange(-0.6, max(n - 0.4, 0.6))
         top = max([0.0] + [float(v) for v in list(train_rmse) + list(validation_rmse)

@@ -1,0 +1,109 @@
+"""Glue between fits.diagnosis and the GUI (no Qt): the jobs the Diagnose tab runs off the GUI
+thread, and the conversion of a diagnosed model into a parameter set the simulator can load.
+
+The jobs call exactly what `workbench diagnose` calls: Diagnosis.start, .rank, .add, .views.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class DiagnosisView:
+    """What the tab shows: the diagnosis, its latest ranking (None after an add), the residual
+    views of the current model, and the sparse hint text."""
+
+    diagnosis: object
+    ranking: object | None
+    views: object
+    hint: str = ""
+
+
+def _views(diag, context=None) -> tuple[object, str]:
+    if context:
+        context.progress(0.97, "residual views")
+    views = diag.views()
+    try:
+        hint = diag.hint().text
+    except Exception as exc:  # noqa: BLE001 - the hint is advisory; its failure must not hide the rest
+        hint = f"(no hint: {exc})"
+    return views, hint
+
+
+def start_diagnosis(samples, metadata, *, base_model=None, mode: str = "global",
+                    effects=None, context=None) -> DiagnosisView:
+    """Base fit then ranking of the catalogue (as `workbench diagnose SESSION [--fit]`)."""
+    from fits.diagnosis import Diagnosis
+    stop = context.should_stop if context else None
+    if context:
+        context.progress(0.0, "fitting the base model")
+    diag = Diagnosis.start(samples, base_model=base_model, metadata=metadata, mode=mode,
+                           should_stop=stop)
+    ranking = rank_job(diag, effects=effects, context=context, views=False)
+    views, hint = _views(diag, context)
+    return DiagnosisView(diag, ranking, views, hint)
+
+
+def rank_job(diag, *, effects=None, context=None, views: bool = True):
+    """Rank the catalogue against the current model; a DiagnosisView unless views=False."""
+    def progress(fraction, message):
+        if context:
+            context.progress(0.1 + 0.85 * fraction, message)
+    ranking = diag.rank(effects=effects, progress=progress,
+                        should_stop=context.should_stop if context else None)
+    if not views:
+        return ranking
+    v, hint = _views(diag, context)
+    return DiagnosisView(diag, ranking, v, hint)
+
+
+def add_effect_job(diag, effect: str, *, rerank: bool = False, effects=None,
+                   context=None) -> DiagnosisView:
+    """Refit with `effect` added (history grows); optionally rank the rest again."""
+    if context:
+        context.progress(0.02, f"refitting with {effect}")
+    diag.add(effect, should_stop=context.should_stop if context else None)
+    ranking = None
+    if rerank:
+        ranking = rank_job(diag, effects=effects, context=context, views=False)
+    v, hint = _views(diag, context)
+    return DiagnosisView(diag, ranking, v, hint)
+
+
+def fit_result_from_diagnosis(diag, session_id: str = ""):
+    """A fits.fitting.FitResult of the diagnosis's current model (Spencer + added effects), so
+    it can be saved as a fit file (FitResult.to_json) and driven by the simulator."""
+    from fits.fitting import FitResult, LevelFit
+    from fits.spencer import CurrentTable, LEVEL_PARAM_NAMES, SpencerLevel, SpencerParams
+    model = diag.model
+    sp = model.spencer
+    last = diag.history[-1]
+    data = diag.data
+    cur = data.command_A[data.scored]
+    from fits.residuals import current_levels
+    _, reps = current_levels(cur)
+    metrics = {"rmse_N": last.rmse_N, "bic": last.bic, "n_params": last.n_params,
+               "nrmse": last.rmse_N / max(float(np.ptp(data.force_N[data.scored])), 1e-12)}
+    validation = {"rmse_N": last.validation_rmse_N}
+    if isinstance(sp, SpencerParams):
+        levels = [LevelFit(float(c), sp.at(float(c)).to_dict()) for c in reps]
+        return FitResult("global", levels, effects=dict(model.effects), metrics=metrics,
+                         validation=validation, global_params=sp, session_id=session_id,
+                         warnings=["from the diagnosis: " + " → ".join(h.label for h in
+                                                                     diag.history)])
+    if isinstance(sp, SpencerLevel):
+        table = {float(np.median(cur)): sp}
+    else:
+        table = {float(c): SpencerLevel(**dict(zip(LEVEL_PARAM_NAMES, row)))
+                 for c, row in zip(sp.levels, sp.rows)}
+    levels = [LevelFit(c, lv.to_dict()) for c, lv in sorted(table.items())]
+    res = FitResult("per_level", levels, effects=dict(model.effects), metrics=metrics,
+                    validation=validation, session_id=session_id,
+                    warnings=["from the diagnosis: " + " → ".join(h.label for h in diag.history)])
+    if math.isfinite(getattr(model, "eta", math.inf)):
+        res.warnings.append(f"field lag η = {model.eta:g} 1/s of the per-level model is not "
+                            "stored in per-level fit files")
+    return res
