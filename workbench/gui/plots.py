@@ -186,9 +186,24 @@ def export_widget(widget, path) -> Path:
     """Save a plot widget as PNG (a grab of what is on screen) or SVG (vector, via the scene)."""
     path = Path(path)
     if path.suffix.lower() == ".svg":
-        from pyqtgraph.exporters import SVGExporter
-        scene = widget.scene() if hasattr(widget, "scene") else widget.view.scene()
-        SVGExporter(scene).export(str(path))
+        # QSvgGenerator renders the widget's painting as vector paths (pyqtgraph 0.14's
+        # SVGExporter fails on some curve paths)
+        from PySide6.QtCore import QRect, QSize
+        from PySide6.QtGui import QPainter
+        from PySide6.QtSvg import QSvgGenerator
+        gen = QSvgGenerator()
+        gen.setFileName(str(path))
+        size = widget.size()
+        gen.setSize(QSize(size.width(), size.height()))
+        gen.setViewBox(QRect(0, 0, size.width(), size.height()))
+        gen.setTitle("damper workbench plot")
+        painter = QPainter()
+        if not painter.begin(gen):
+            raise OSError(f"cannot write {path}")
+        try:
+            widget.render(painter)
+        finally:
+            painter.end()
     else:
         if not widget.grab().save(str(path)):
             raise OSError(f"cannot write {path}")
