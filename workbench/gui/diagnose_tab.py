@@ -62,6 +62,7 @@ class DiagnoseTab(QWidget):
         self.state = state
         self.job = None
         self.view: dm.DiagnosisView | None = None
+        self.candidate_effects = None     # None: the whole catalogue (as the CLI's default)
         self._build()
         state.session_changed.connect(self.on_session)
         state.fit_changed.connect(self._update_buttons)
@@ -208,7 +209,8 @@ class DiagnoseTab(QWidget):
             self.view = None
             self._clear()
         elif self.view is None or self.view.diagnosis is not diag:
-            self._start_job(dm.rank_job, diag, on_done=self._finished,
+            self._start_job(dm.rank_job, diag, effects=self.candidate_effects,
+                            on_done=self._finished,
                             busy="ranking the effects for this diagnosis")
             return
         self._update_buttons()
@@ -245,7 +247,8 @@ class DiagnoseTab(QWidget):
             return
         self._start_job(dm.start_diagnosis, session.samples, session.metadata,
                         base_model=self.base_model(), mode=self.mode.currentData(),
-                        on_done=self._finished, busy="fitting the base model")
+                        effects=self.candidate_effects, on_done=self._finished,
+                        busy="fitting the base model")
 
     def add_selected(self) -> None:
         name = self.selected_effect()
@@ -254,13 +257,14 @@ class DiagnoseTab(QWidget):
 
     def add_effect(self, name: str) -> None:
         self._start_job(dm.add_effect_job, self.view.diagnosis, name,
-                        rerank=self.rerank.isChecked(), on_done=self._finished,
+                        rerank=self.rerank.isChecked(), effects=self.candidate_effects,
+                        on_done=self._finished,
                         busy=f"adding {name}")
 
     def rank_again(self) -> None:
         if self.view is not None:
-            self._start_job(dm.rank_job, self.view.diagnosis, on_done=self._finished,
-                            busy="ranking the effects")
+            self._start_job(dm.rank_job, self.view.diagnosis, effects=self.candidate_effects,
+                            on_done=self._finished, busy="ranking the effects")
 
     def _finished(self, view: dm.DiagnosisView) -> None:
         self.job = None
