@@ -206,7 +206,11 @@ def baseline_one_level(fs, cap_s: float = 120.0) -> dict:
 
 
 def sim_recovery() -> dict:
-    """Standard protocol, no effect: fitted parameters vs truth, residual vs noise floor."""
+    """Standard protocol, no effect: fitted parameters vs truth, residual vs noise floor.
+
+    A parameter counts as identifiable at a level when its relative standard error (lmfit
+    covariance) is below 2 % and no correlation with another parameter exceeds 0.98; the
+    yield force α·z_s is a known identifiable combination and always counts."""
     from fits import metrics, spencer
     from fits.fitting import fit
     samples, meta = standard_session()
@@ -218,31 +222,45 @@ def sim_recovery() -> dict:
     floor = metrics.rmse(samples["force_N"], floor_pred, mask)
     print("\n### Simulated standard protocol, no effect: recovery and noise floor\n")
     print(f"residual RMS {res.metrics['rmse_N']:.2f} N, noise floor (true model on the noisy "
-          f"channels) {floor:.2f} N, ratio {res.metrics['rmse_N'] / floor:.3f}")
+          f"channels) {floor:.2f} N, ratio {res.metrics['rmse_N'] / floor:.3f}; "
+          f"fit {res.seconds:.1f} s")
     worst = 0.0
-    print("\n| current | " + " | ".join(INVARIANTS) + " |\n|---|" + "---|" * len(INVARIANTS))
+    print("\nerror vs truth (relative standard error); *not identifiable* in italics\n")
+    print("| current | " + " | ".join(INVARIANTS) + " |\n|---|" + "---|" * len(INVARIANTS))
     for lv in res.levels:
         true = invariants(truth.at(lv.current_A).to_dict())
         got = invariants(lv.params)
-        errs = {k: got[k] / true[k] - 1 for k in INVARIANTS}
-        worst = max(worst, max(abs(e) for k, e in errs.items() if k in IDENTIFIABLE))
-        print(f"| {lv.current_A:.2f} A | " + " | ".join(f"{100 * errs[k]:+.2f} %"
-                                                     for k in INVARIANTS) + " |")
-    print(f"\nworst identifiable error {100 * worst:.2f} % (identifiable: "
-          f"{', '.join(IDENTIFIABLE)})")
+        cells = []
+        for k in INVARIANTS:
+            err = got[k] / true[k] - 1
+            raw = SOURCE.get(k)
+            rel = (lv.stderr.get(raw, float("nan")) / abs(lv.params[raw])) if raw else 0.0
+            corr = max((abs(c) for o, c in lv.correlations.get(raw, {}).items()
+                        if not o.startswith("state")), default=0.0) if raw else 0.0
+            ident = rel < 0.02 and corr <= 0.98
+            if ident:
+                worst = max(worst, abs(err))
+                cells.append(f"{100 * err:+.2f} % ({100 * rel:.2f})")
+            else:
+                cells.append(f"*{100 * err:+.1f} % ({100 * rel:.1f})*")
+        print(f"| {lv.current_A:.2f} A | " + " | ".join(cells) + " |")
+    print(f"\nworst error among identifiable parameters {100 * worst:.2f} %")
+    print("(k1·x0 includes the rig's 3 N force-sensor offset, 4.2 % of the true 71.5 N)")
     return {"ratio": res.metrics["rmse_N"] / floor, "worst": worst}
 
 
 #: Scale-free combinations (A fixed at 1 in the fit, the truth has A = 301): α·A, β·A^(n−1) …
-INVARIANTS = ("alpha·A", "beta·A", "gamma·A", "c0", "c1", "k0", "k1", "k1·x0")
-IDENTIFIABLE = ("alpha·A", "beta·A", "gamma·A", "c0", "c1", "k0", "k1·x0")
+INVARIANTS = ("yield α·z_s", "alpha·A", "beta·A", "gamma·A", "c0", "c1", "k0", "k1", "k1·x0")
+SOURCE = {"alpha·A": "alpha", "beta·A": "beta", "gamma·A": "gamma", "c0": "c0", "c1": "c1",
+          "k0": "k0", "k1": "k1", "k1·x0": "x0"}
 
 
 def invariants(p: dict) -> dict:
     scale = p["A"] ** (p["n"] - 1)
-    return {"alpha·A": p["alpha"] * p["A"], "beta·A": p["beta"] * scale,
-            "gamma·A": p["gamma"] * scale, "c0": p["c0"], "c1": p["c1"], "k0": p["k0"],
-            "k1": p["k1"], "k1·x0": p["k1"] * p["x0"]}
+    z_s = (p["A"] / (p["beta"] + p["gamma"])) ** (1 / p["n"])
+    return {"yield α·z_s": p["alpha"] * z_s, "alpha·A": p["alpha"] * p["A"],
+            "beta·A": p["beta"] * scale, "gamma·A": p["gamma"] * scale, "c0": p["c0"],
+            "c1": p["c1"], "k0": p["k0"], "k1": p["k1"], "k1·x0": p["k1"] * p["x0"]}
 
 
 def main(argv: list[str]) -> int:

@@ -45,7 +45,8 @@ N_LOCAL = 3             # starts fitted locally on the decimated copy (best of e
 LOCAL_NFEV = 12         # evaluation budget per free parameter, coarse local fits
 LOCAL_TOL = 1e-4        # coarse fits stop early; the polish refines
 POLISH_NFEV = 5         # evaluation budget per free parameter, full-data polish
-GOOD_NRMSE = 0.01       # a first local fit this good skips the other start groups
+NOISE_STOP = 1.2        # a local fit within this factor of the force noise skips other groups
+REFINE_NFEV = 15        # budget per free parameter to converge the best coarse fit tightly
 
 
 def _minimize(problem: Problem, params: lmfit.Parameters, *, max_nfev: int, rtol: float,
@@ -93,6 +94,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     say = progress or (lambda f, m: None)
     coarse = problem.decimated(decimate)
     n_par = None
+    noise_floor = force_noise(problem) / problem.force_scale
 
     def prepare(start):
         p = coarse.make_params(start)
@@ -125,9 +127,16 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
         tried.append((float(np.mean(res.residual ** 2)), k, res.params))
         say(0.1 + 0.5 * (j + 1) / max(1, min(n_local, len(ranked))),
             f"local fit {j + 1} of {min(n_local, len(ranked))}")
-        if math.sqrt(tried[-1][0]) < GOOD_NRMSE:
+        if math.sqrt(tried[-1][0]) < NOISE_STOP * noise_floor:
             break          # at the noise level already: other basins cannot be much better
     tried.sort(key=lambda r: r[0])
+    # converge the winner on the cheap copy, so the expensive polish only corrects for the
+    # decimation (coarse stops at LOCAL_TOL; stderr from an unconverged fit would mislead)
+    if REFINE_NFEV and coarse is not problem:
+        ref = _minimize(coarse, tried[0][2], max_nfev=REFINE_NFEV * (n_par + 1), rtol=1e-5,
+                        tol=1e-8, should_stop=should_stop)
+        nfev += ref.nfev
+        tried[0] = (float(np.mean(ref.residual ** 2)), tried[0][1], ref.params)
     stages["local"] = {"nfev": nfev, "seconds": time.perf_counter() - t_stage}
     t_stage = time.perf_counter()
     # 3. polish the best on all samples.
@@ -153,6 +162,15 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     out = _summarise(problem, best, nfev, time.perf_counter() - t_start)
     out.stages = stages
     return out
+
+
+def force_noise(problem: Problem) -> float:
+    """Robust white-noise σ of the measured force (N) from second differences (MAD): the
+    smooth signal contributes ~A·ω²·dt², far below sensor noise at kHz rates."""
+    d2 = np.concatenate([np.diff(b.f, 2) for b in problem.blocks if len(b.f) > 3])
+    if d2.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
 def _diversified(ranked, starts):

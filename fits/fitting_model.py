@@ -216,10 +216,11 @@ def simulate_block(model, effects: dict, blk: Block, state0, rtol: float) -> np.
 
 def _simulate_composite(model, effects: dict, blk: Block, state0, rtol: float) -> np.ndarray:
     """DamperModel starts at rest; to start from a given (y0, z0) hand it a carry-over state
-    one sample interval before the block, moving with the block's first velocity."""
+    a negligible instant (1e-6 sample interval) before the block, so the bridging step moves
+    nothing (a full-interval bridge would saturate a stiff z before the first sample)."""
     from fits.model import DamperModel, ModelState, _KernelState
     dm = DamperModel(model, effects=effects, rtol=rtol)
-    dt = float(blk.t[1] - blk.t[0])
+    dt = 1e-6 * float(blk.t[1] - blk.t[0])
     v0 = float(blk.v[0])
     prev = _KernelState(t=float(blk.t[0]) - dt, x=float(blk.x[0]) - v0 * dt, v=v0,
                         command=float(blk.i[0]), field=float(blk.i[0]),

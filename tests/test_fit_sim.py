@@ -44,8 +44,14 @@ def sine_session(currents=(0.5,), freqs=(1.0, 3.0), amp=0.01, dur=3.0, fs=1000.0
 def invariants(p):
     """Scale-free Spencer combinations (the fit holds A = 1; the truth has A = 301)."""
     s = p["A"] ** (p["n"] - 1)
-    return {"alpha·A": p["alpha"] * p["A"], "beta·A": p["beta"] * s, "gamma·A": p["gamma"] * s,
-            "c0": p["c0"], "c1": p["c1"], "k1·x0": p["k1"] * p["x0"]}
+    z_s = (p["A"] / (p["beta"] + p["gamma"])) ** (1 / p["n"])
+    return {"yield": p["alpha"] * z_s, "alpha·A": p["alpha"] * p["A"], "beta·A": p["beta"] * s,
+            "gamma·A": p["gamma"] * s, "c0": p["c0"], "c1": p["c1"], "k0": p["k0"],
+            "k1·x0": p["k1"] * p["x0"]}
+
+
+ALWAYS_IDENTIFIABLE = ("yield", "c0", "c1", "k1·x0")
+SOURCE = {"alpha·A": "alpha", "beta·A": "beta", "gamma·A": "gamma", "k0": "k0"}
 
 
 @pytest.fixture(scope="module")
@@ -60,10 +66,19 @@ def test_recovers_truth_and_reaches_noise_floor(one_level):
                                   TRUTH).force_N
     floor = metrics.rmse(df.force_N, true_force)
     assert res.metrics["rmse_N"] <= 1.2 * floor
-    got, true = invariants(res.levels[0].params), invariants(TRUTH.at(0.5).to_dict())
-    for k in true:
-        assert got[k] == pytest.approx(true[k], rel=0.05), k
     lv = res.levels[0]
+    got, true = invariants(lv.params), invariants(TRUTH.at(0.5).to_dict())
+    for k in ALWAYS_IDENTIFIABLE:
+        assert got[k] == pytest.approx(true[k], rel=0.05), k
+    # the others: within 5 % where the fit says they are identified (relative standard error
+    # < 2 %, no correlation > 0.98); otherwise the fit must show the weakness, not hide it
+    for k, raw in SOURCE.items():
+        rel = lv.stderr[raw] / abs(lv.params[raw])
+        corr = max(abs(c) for o, c in lv.correlations[raw].items() if not o.startswith("state"))
+        if rel < 0.02 and corr <= 0.98:
+            assert got[k] == pytest.approx(true[k], rel=0.05), k
+        else:
+            assert abs(got[k] / true[k] - 1) < 10 * max(rel, 0.005) or corr > 0.98, k
     assert set(lv.stderr) >= {"alpha", "c0", "c1", "beta", "gamma", "k0", "k1", "x0"}
     assert all(np.isfinite(v) for k, v in lv.stderr.items() if not k.startswith("state"))
 
@@ -138,8 +153,28 @@ def test_global_mode_linear_current_law():
     res = fit(df, mode="global", holdout=None)
     assert res.global_params is not None
     assert res.metrics["nrmse"] < 0.02
-    # the truth is linear in current with A = 301 (fit: A = 1): α·A at 0 and 1 A
+    # the truth is linear in current: its identifiable yield force α·z_s and c0 at 0 and 1 A
     g = res.global_params
     for u in (0.0, 1.0):
-        assert g.at(u).alpha * g.A == pytest.approx(TRUTH.at(u).alpha * TRUTH.A, rel=0.1)
+        got, true = invariants(g.at(u).to_dict()), invariants(TRUTH.at(u).to_dict())
+        assert got["yield"] == pytest.approx(true["yield"], rel=0.05)
+        assert got["c0"] == pytest.approx(true["c0"], rel=0.05)
     assert [lv.current_A for lv in res.levels] == pytest.approx([0.0, 0.5, 1.0])
+
+
+def test_effect_fitted_jointly_with_spencer():
+    from fits.model import DamperModel
+    df = sine_session(freqs=(1.0, 3.0), dur=3.0, seed=8)
+    true = DamperModel(TRUTH.at(0.5), {"coulomb_friction": {"force_N": 40.0}})
+    out, _ = true.simulate(df.time_s.to_numpy(), df.displacement_m.to_numpy(),
+                           df.velocity_m_s.to_numpy(), df.current_A.to_numpy(),
+                           components=False)
+    df["force_N"] = out.force_N + np.random.default_rng(9).normal(0, 2.0, len(df))
+    plain = fit(df, holdout=None, parallel=False)
+    res = fit(df, holdout=None, parallel=False, effects=["coulomb_friction"])
+    assert res.effects["coulomb_friction"]["force_N"] == pytest.approx(40.0, rel=0.1)
+    assert res.metrics["rmse_N"] < 0.6 * plain.metrics["rmse_N"]
+    assert res.metrics["n_params"] == plain.metrics["n_params"] + 1
+    assert metrics.rmse(df.force_N, res.predict(df)) < 1.1 * res.metrics["rmse_N"]
+    with pytest.raises(ValueError, match="unknown effect"):
+        fit(df, effects=["no_such_effect"])
