@@ -1,0 +1,164 @@
+"""Rig tab: a short run on the simulated rig end to end (live curves, progress, session in the
+Sessions tab), a force-limit breach (red indicator with the reason, rig safe), tare, the NI
+backend without its driver, the protocol editor's TOML round trip, and the event-loop latency
+during a faster-than-real-time run of the standard protocol."""
+from __future__ import annotations
+
+import time
+
+import pytest
+from PySide6.QtCore import QElapsedTimer, QSettings, QTimer
+
+from workbench.gui import rig_tab as rig_mod
+from workbench.gui.main_window import MainWindow
+from workbench.gui.state import AppState
+from workbench.protocol import Protocol, Step, load_protocol, standard_protocol
+
+pytestmark = pytest.mark.xdist_group("gui")
+
+FORM = {"operator": "ana", "damper_id": "MR-7", "notes": "gui test"}
+
+
+@pytest.fixture
+def window(qtbot, tmp_path):
+    state = AppState(QSettings(str(tmp_path / "settings.ini"), QSettings.IniFormat))
+    state.settings.setValue("folders/sessions", str(tmp_path / "sessions"))
+    w = MainWindow(state)
+    qtbot.addWidget(w)
+    w.show()
+    yield w
+    w.rig_tab.shutdown()
+
+
+def short_protocol(seconds=1.0, **limits):
+    return Protocol(steps=(Step(0.5, 2.0, 0.01, duration_s=seconds, settle_s=0.25),
+                           Step(1.0, 2.0, 0.01, duration_s=seconds, settle_s=0.25)),
+                    name="short", limits=limits)
+
+
+def wait_done(qtbot, rig, timeout_ms=60_000):
+    """Until the run has ended and its session (if any) is open in AppState."""
+    qtbot.waitUntil(lambda: not rig.is_running() and rig._open_job is None, timeout=timeout_ms)
+
+
+def test_run_on_sim_rig_shows_live_data_progress_and_session(qtbot, window):
+    rig = window.rig_tab
+    rig.pace.setCurrentIndex(0)                       # real time: ~2.5 s
+    rig.editor.set_protocol(short_protocol())
+    assert rig.start_acquisition(FORM)
+    assert rig.is_running() and not rig.start_button.isEnabled()
+    seen = []
+    qtbot.waitUntil(lambda: seen.append(rig.progress.value()) or
+                    0 < rig.progress.value() < rig.progress.maximum(), timeout=20_000)
+    qtbot.waitUntil(lambda: min(rig.plot.curve_lengths()) > 0, timeout=5_000)
+    wait_done(qtbot, rig)
+    r = rig.result
+    assert r.status == "complete" and r.samples == 2500
+    assert rig.progress.value() == rig.progress.maximum() == 2500
+    assert all(n > 100 for n in rig.plot.curve_lengths())     # traces and both loops drawn
+    assert rig.plot.frames >= 2
+    assert "complete" in rig.stop_reason.text()
+    s = window.state.session
+    assert s is not None and s.metadata["operator"] == "ana" and s.metadata["damper_id"] == "MR-7"
+    assert s.path.name in window.sessions_tab.session_names()
+    assert window.sessions_tab.selected_path() == s.path
+    assert rig.start_button.isEnabled()
+
+
+def test_force_limit_breach_turns_indicator_red_and_rig_safe(qtbot, window):
+    rig = window.rig_tab
+    rig.pace.setCurrentIndex(1)                       # as fast as possible
+    rig.editor.set_protocol(short_protocol())
+    rig.limit_force.setValue(300.0)                   # the damper reaches ~1 kN at 0.5 A
+    assert rig.start_acquisition(FORM)
+    wait_done(qtbot, rig)
+    r = rig.result
+    assert r.status == "breach" and r.breach.kind == "force"
+    assert "force" in rig.stop_reason.text() and "exceeded the 300 N limit" in rig.stop_reason.text()
+    assert "0 A" in rig.stop_reason.text()
+    assert "#e53935" in rig.indicators["force"].styleSheet()
+    assert all("#e53935" not in lab.styleSheet() for k, lab in rig.indicators.items() if k != "force")
+    assert rig.backend.current_A == 0.0 and not rig.backend.moving     # safe state
+    kinds = [e["kind"] for e in window.state.session.events]
+    assert "limit_force" in kinds
+
+
+def test_tare_zeroes_the_force_channel(qtbot, window):
+    rig = window.rig_tab
+    rig.tare()
+    qtbot.waitUntil(lambda: rig._tare_job is None, timeout=30_000)
+    zero = rig.corrections()["force_N"][1]
+    from drivers.simbackend import SimBackend
+
+    # at rest the simulated load cell reads its +3 N offset plus the accumulator preload
+    at_rest = rig_mod.read_at_rest(SimBackend(1000.0), 0.3)["force_N"]
+    assert abs(at_rest) > 10 and zero == pytest.approx(-at_rest, abs=1.0)
+    # the correction is applied to the recorded data and noted in the channel metadata
+    rig.pace.setCurrentIndex(1)
+    rig.editor.set_protocol(short_protocol(0.5))
+    assert rig.start_acquisition(FORM)
+    wait_done(qtbot, rig)
+    ch = window.state.session.metadata["channels"]["force_N"]
+    assert ch["extra"]["software_zero"] == pytest.approx(zero)
+
+
+def test_nidaq_without_driver_says_so_and_stays_safe(qtbot, window, monkeypatch):
+    rig = window.rig_tab
+    warnings = []
+    monkeypatch.setattr(rig_mod.QMessageBox, "warning", lambda *a: warnings.append(a[2]))
+    rig.set_backend("nidaqmx")
+    msg = rig.backend_message.text()
+    assert "NI-DAQmx driver is not installed" in msg or "nidaqmx Python package" in msg
+    assert not rig.start_acquisition(FORM)          # no rig configuration chosen
+    assert warnings and "rig configuration" in warnings[0]
+    assert not rig.is_running()
+    rig.set_backend("sim")
+    assert rig.backend_message.text() == ""
+
+
+def test_protocol_editor_round_trip(qtbot, window, tmp_path):
+    ed = window.rig_tab.editor
+    ed.set_protocol(standard_protocol())
+    ed.add_step()
+    ed.table.item(15, 0).setText("0.3")
+    ed.table.item(15, 2).setText("5")                 # mm in the table
+    path = tmp_path / "p.toml"
+    ed.save(path)
+    p = load_protocol(path)
+    assert len(p.steps) == 16 and p.steps[15].current_A == 0.3 and p.steps[15].amplitude_m == 0.005
+    ed.set_protocol(short_protocol())
+    ed.load(path)
+    assert ed.protocol() == p
+
+
+def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
+    rig = window.rig_tab
+    rig.pace.setCurrentIndex(1)                       # faster than real time
+    rig.editor.set_protocol(standard_protocol())
+    qtbot.waitUntil(lambda: rig._warm_job is None, timeout=60_000)   # start-up warm-up done
+    qtbot.wait(300)                                                  # window painted
+    gaps = []
+    clock = QElapsedTimer()
+    clock.start()
+    last = [clock.elapsed()]
+
+    def tick():
+        now = clock.elapsed()
+        gaps.append(now - last[0])
+        last[0] = now
+
+    timer = QTimer()
+    timer.setInterval(10)
+    timer.timeout.connect(tick)
+    timer.start()
+    t0 = time.monotonic()
+    assert rig.start_acquisition(FORM)
+    qtbot.waitUntil(lambda: not rig.is_running(), timeout=120_000)
+    timer.stop()
+    wait_done(qtbot, rig)
+    elapsed = time.monotonic() - t0
+    assert rig.result.status == "complete" and rig.result.samples == standard_protocol().n_samples()
+    assert elapsed < standard_protocol().total_s / 5            # well faster than real time
+    assert len(gaps) > 20
+    print(f"max event-loop gap {max(gaps)} ms over {elapsed:.1f} s ({len(gaps)} ticks)")
+    assert max(gaps) < 100
