@@ -124,9 +124,10 @@ def noise_floor(case: str, data) -> float:
 
 def diagnose_case(case: str, seed: int, short: bool = False, add: bool = True) -> dict:
     from fits.diagnosis import Diagnosis
-    samples, _meta = simulated_session(case, seed, short)
+    samples, meta = simulated_session(case, seed, short)
+    meta = {k: v for k, v in meta.items() if k != "simulation"}     # the hidden truth
     tic = time.perf_counter()
-    diag = Diagnosis.start(samples)
+    diag = Diagnosis.start(samples, metadata=meta)
     t_base = time.perf_counter() - tic
     ranking = diag.rank()
     t_rank = time.perf_counter() - tic - t_base

@@ -94,6 +94,11 @@ class DiagnosisData:
         scored = np.zeros(len(t), bool)
         for lo, hi in blocks:
             scored[lo:hi] = t[lo:hi] >= t[lo] + BLOCK_SKIP_S
+        if metadata:
+            # settle intervals (current and amplitude transients of acquired steps) are
+            # simulated but not scored, as in the fit (sessions.store.fit_mask)
+            from sessions.store import fit_mask
+            scored &= fit_mask(samples, metadata)
         valid = holdout_mask(t, seg, scored, holdout_fraction)
         train = scored & ~valid
         return cls(t, x, v, cmd, a, f, seg, blocks, scored, train, valid)
@@ -263,7 +268,8 @@ class _Objective:
 
 
 def _fd_step(p: FreeParam) -> float:
-    return 1e-3
+    # effect magnitudes: a step of 1 % of their scale (free play must clear the LVDT's LSB)
+    return 1e-2 if SEP in p.name else 1e-3
 
 
 def _jacobian(obj: _Objective, q: np.ndarray, r0: np.ndarray, columns: Sequence[int],
@@ -486,18 +492,25 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
     half = max(1, candidate_iter // 2)
     with ThreadPoolExecutor(THREADS) as pool:
-        frozen = base.jacobian[:, :n_sp] if base.jacobian is not None else None
-        if frozen is None:
-            frozen = refit(data, base.model, max_iter=1, pool=pool).jacobian[:, :n_sp]
+        # a fresh finite-difference Jacobian at the base (the base's own may be a Broyden
+        # update, too rough to freeze)
+        frozen = refit(data, base.model, max_iter=0, pool=pool).jacobian[:, :n_sp]
         say(0.02, "refitting the base (reference)")
         ref = refit(data, base.model, max_iter=candidate_iter, frozen_spencer=frozen, pool=pool,
                     should_stop=should_stop)
         results: dict[str, RefitResult] = {}
         for i, name in enumerate(names):
             say(0.05 + 0.6 * i / max(len(names), 1), f"trying {name}")
-            first = refit(data, ref.model, effects_to_fit=[name], max_iter=half,
-                          frozen_spencer=frozen, magnitude_only=[name], pool=pool,
-                          should_stop=should_stop)
+            first = None
+            eff = EFFECTS[name]
+            for mag in (0.0,) + tuple(eff.trial_magnitudes):
+                start = ref.model if mag == 0.0 else ref.model.with_values(
+                    {f"{name}{SEP}{eff.magnitude}": mag})
+                trial = refit(data, start, effects_to_fit=[name], max_iter=half,
+                              frozen_spencer=frozen, magnitude_only=[name], pool=pool,
+                              should_stop=should_stop)
+                if first is None or trial.rss_train < first.rss_train:
+                    first = trial
             res = refit(data, first.model, max_iter=candidate_iter - half,
                         frozen_spencer=frozen, pool=pool, should_stop=should_stop)
             res.seconds += first.seconds
@@ -576,6 +589,21 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
     return DamperModel(sp)
 
 
+def base_from_fitter(samples, metadata, mode: str) -> DamperModel | None:
+    """The fitting engine's fit (fits.fitting: data-driven multi-start), as the base's start;
+    None if it is unavailable or fails (the diagnosis then starts from `initial_model`)."""
+    try:
+        from fits.fitting import fit
+    except ImportError:
+        return None
+    try:
+        res = fit(samples, mode=mode, metadata=metadata, parallel=False)
+    except Exception:           # noqa: BLE001 - any failure falls back to the rough guess
+        return None
+    model = res.damper_model()
+    return model if isinstance(model, DamperModel) else DamperModel(model)
+
+
 def _current_steps_inside_blocks(data: DiagnosisData) -> bool:
     for lo, hi in data.blocks:
         if np.any(np.abs(np.diff(data.command_A[lo:hi])) > 0.05):
@@ -617,7 +645,8 @@ class Diagnosis:
         data-driven guess). The base is always refitted on the diagnosis's own training set."""
         data = DiagnosisData.from_samples(samples, metadata=metadata,
                                           holdout_fraction=holdout_fraction)
-        start = base_model or initial_model(data, mode)
+        start = base_model or base_from_fitter(samples, metadata, mode) or initial_model(data,
+                                                                                          mode)
         base = refit(data, start, max_iter=base_iter, should_stop=should_stop)
         return cls(data, base)
 

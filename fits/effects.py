@@ -75,6 +75,9 @@ class Effect:
     magnitude: ClassVar[str]            # the parameter whose zero makes the effect neutral
     fitted: ClassVar[tuple[str, ...]]   # parameters a fit frees; the others stay at their value
     order: ClassVar[int] = 0            # order among effects of the same kind
+    #: extra starting magnitudes for a fit (besides zero) where the force is far from linear
+    #: in the magnitude, so that a fit from zero alone can stall
+    trial_magnitudes: ClassVar[tuple[float, ...]] = ()
 
     def param(self, name: str) -> EffectParam:
         for p in self.params:
@@ -181,10 +184,9 @@ def _play(x, v, half_gap, start):
         elif d > hi:
             d = hi
         xd[i] = d
-        if (d <= lo and v[i] > 0.0) or (d >= hi and v[i] < 0.0):
-            vd[i] = v[i]
-        else:
-            vd[i] = 0.0
+        # engaged when the rod holds the piston at either end of the gap (decided on the
+        # position alone, so that velocity noise near reversals cannot toggle it)
+        vd[i] = v[i] if (d == lo or d == hi) else 0.0
     return xd, vd, d
 
 
@@ -198,6 +200,7 @@ class FreePlay(Effect):
     params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),)
     magnitude = "gap_m"
     fitted = ("gap_m",)
+    trial_magnitudes = (0.0001, 0.0004)
 
     def transform(self, p, sig: Signals, state):
         x = np.ascontiguousarray(sig.displacement_m, dtype=np.float64)
@@ -219,6 +222,7 @@ class CurrentLag(Effect):
     params = (EffectParam("tau_s", 0.0, 0.0, 0.3, "s"),)
     magnitude = "tau_s"
     fitted = ("tau_s",)
+    trial_magnitudes = (0.01, 0.04)
 
     def transform(self, p, sig: Signals, state):
         tau = p["tau_s"]
