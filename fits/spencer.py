@@ -227,12 +227,16 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
              velocity_m_s: Sequence[float], current: float | Sequence[float],
              params: SpencerParams | SpencerLevel | CurrentTable, *, eta: float | None = None,
              state0: tuple[float, float] | str = "rest", field0: float | None = None,
-             rtol: float = 1e-6) -> SpencerResult:
+             rtol: float = 1e-6, max_step_samples: float = 1.0) -> SpencerResult:
     """Simulate the damper force over a record of any length.
 
     `current` is the coil command per sample (or a constant). `state0` is (y0, z0) in metres or
     "rest" (y0 = x(0), z0 = 0: the damper was at rest before the record). The lag η comes from
     `params` (SpencerParams) unless given; tables and single levels have no lag by default.
+
+    `max_step_samples` = 1 (default) ends every integration step on a sample, so the force is a
+    smooth function of the parameters (what fitting needs). Simulation of smooth, oversampled
+    strokes may let steps span several samples (e.g. 8) for speed, at the same tolerance.
     """
     t = np.ascontiguousarray(time_s, dtype=np.float64)
     x = np.ascontiguousarray(displacement_m, dtype=np.float64)
@@ -259,7 +263,8 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
     else:
         y0, z0 = (float(s) for s in state0)
     force, y, z = _kernel.simulate_table(t, x, v, u, table.levels, table.rows,
-                                         bool(table.extrapolate), y0, z0, float(rtol))
+                                         bool(table.extrapolate), y0, z0, float(rtol),
+                                         float(max_step_samples))
     return SpencerResult(force, y, z, u)
 
 

@@ -15,9 +15,13 @@ from fits.spencer import SpencerLevel
 
 def simulate_scipy(time_s: np.ndarray, displacement: Callable[[float], float],
                    velocity: Callable[[float], float], level: SpencerLevel, *,
-                   method: str = "Radau", rtol: float = 1e-9, atol: float = 1e-12,
-                   y0: float | None = None, z0: float = 0.0) -> np.ndarray:
-    """Force at `time_s` for a constant-field level, inputs given as functions of time."""
+                   method: str = "Radau", rtol: float = 1e-9, atol: float | None = 1e-12,
+                   analytic_jacobian: bool = True, y0: float | None = None,
+                   z0: float = 0.0) -> np.ndarray:
+    """Force at `time_s` for a constant-field level, inputs given as functions of time.
+
+    `atol=None` and `analytic_jacobian=False` give a plain `solve_ivp` call (the speed baseline).
+    """
     p = level
 
     def rates(t, s):
@@ -41,9 +45,10 @@ def simulate_scipy(time_s: np.ndarray, displacement: Callable[[float], float],
 
     t = np.asarray(time_s, dtype=float)
     start = [displacement(t[0]) if y0 is None else y0, z0]
-    kwargs = {"jac": jac} if method in ("Radau", "BDF", "LSODA") else {}
-    sol = solve_ivp(rates, (t[0], t[-1]), start, method=method, t_eval=t, rtol=rtol, atol=atol,
-                    **kwargs)
+    kwargs = {"jac": jac} if analytic_jacobian and method in ("Radau", "BDF", "LSODA") else {}
+    if atol is not None:
+        kwargs["atol"] = atol
+    sol = solve_ivp(rates, (t[0], t[-1]), start, method=method, t_eval=t, rtol=rtol, **kwargs)
     if not sol.success:
         raise RuntimeError(f"solve_ivp failed: {sol.message}")
     y, z = sol.y

@@ -85,8 +85,9 @@ def test_kernel_matches_radau_within_0p2_percent_of_peak(case):
     t, x, v, xf, vf = sine_stroke()
     level = params.at(u)
     ref = simulate_scipy(t, xf, vf, level, method="Radau", rtol=1e-9, atol=1e-12)
-    got = spencer.simulate(t, x, v, u, level).force_N
-    assert np.max(np.abs(got - ref)) <= 0.002 * np.max(np.abs(ref))
+    for mode in ({}, {"rtol": 1e-5, "max_step_samples": 8}):      # fit mode, sim mode
+        got = spencer.simulate(t, x, v, u, level, **mode).force_N
+        assert np.max(np.abs(got - ref)) <= 0.002 * np.max(np.abs(ref)), mode
 
 
 def test_spencer_1997_force_magnitudes_match_the_literature():
@@ -146,5 +147,6 @@ BOUNDED = dict(alpha=st.floats(0, 1e7), c0=st.floats(10, 1e7), c1=st.floats(10, 
 @settings(max_examples=60, deadline=None)
 def test_never_returns_non_finite_inside_bounds(level, amp_m, freq_Hz):
     t, x, v, *_ = sine_stroke(freq_Hz=freq_Hz, amp_m=amp_m, fs_Hz=1000.0, duration_s=0.6)
-    res = spencer.simulate(t, x, v, 0.0, level)
-    assert np.all(np.isfinite(res.force_N)) and np.all(np.isfinite(res.z_m))
+    for steps in (1.0, 8.0):
+        res = spencer.simulate(t, x, v, 0.0, level, max_step_samples=steps)
+        assert np.all(np.isfinite(res.force_N)) and np.all(np.isfinite(res.z_m))
