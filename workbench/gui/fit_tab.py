@@ -295,6 +295,7 @@ class FitTab(QWidget):
         elif session is not None:
             # a loaded fit: simulate it on the open session (off the GUI thread)
             self._samples = session.samples
+            self._pred = self._scored = None      # until the job delivers them
             self._show_result(result)
             self._start_job(predict_on, result, self._samples, session.metadata,
                             on_done=self._predicted, busy="simulating the fit on the session")

@@ -1,0 +1,98 @@
+"""Diagnose tab: the diagnosis runs off the GUI thread and its widgets follow it (ranked
+candidates, verdict, explanation, residual views, error history), "Add effect" refits and the
+history falls, "Use this model" hands a loadable parameter set to the other tabs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pytestqt")
+
+from PySide6.QtCore import QSettings  # noqa: E402
+
+from workbench.gui.state import AppState  # noqa: E402
+
+pytestmark = pytest.mark.xdist_group("gui_analysis")
+
+CANDIDATES = ["coulomb_friction", "fluid_inertia", "gas_spring"]
+
+
+def friction_protocol():
+    from workbench.protocol import Protocol, Step
+    return Protocol(steps=tuple(Step(current_A=c, frequency_Hz=f, amplitude_m=0.01,
+                                     duration_s=2.0, settle_s=0.5)
+                                for c in (0.0, 1.0) for f in (1.0, 4.0)),
+                    name="gui-friction", ramp_s=0.5)
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    from drivers.simrig import simulate_session
+    from sessions.store import write_session
+    samples, meta = simulate_session(friction_protocol(),
+                                     effects={"coulomb_friction": {"force_N": 40.0}}, seed=2)
+    return write_session(tmp_path_factory.mktemp("gui_diag") / "s", samples, meta)
+
+
+@pytest.fixture
+def tab(qtbot, tmp_path):
+    from workbench.gui.diagnose_tab import DiagnoseTab
+    settings = QSettings(str(tmp_path / "s.ini"), QSettings.IniFormat)
+    settings.setValue("diagnose/dir", str(tmp_path))
+    w = DiagnoseTab(AppState(settings))
+    w.candidate_effects = CANDIDATES          # a shorter catalogue keeps the test quick
+    qtbot.addWidget(w)
+    return w
+
+
+def test_diagnose_add_and_use_model(tab, session, qtbot):
+    state = tab.state
+    assert not tab.run_button.isEnabled()
+    state.set_session(session)
+    assert tab.run_button.isEnabled() and not tab.add_button.isEnabled()
+    tab.rerank.setChecked(True)
+    tab.start()
+    assert tab.job is not None and not tab.run_button.isEnabled()
+    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    assert tab.view is not None and state.diagnosis is tab.view.diagnosis
+    # ranked candidates, verdict preselected and explained
+    names = [tab.table.item(i, 0).text() for i in range(tab.table.rowCount())]
+    assert sorted(names) == sorted(CANDIDATES)
+    assert names[0] == "coulomb_friction" and tab.verdict_effect() == "coulomb_friction"
+    assert "coulomb_friction" in tab.verdict.text()
+    assert tab.selected_effect() == "coulomb_friction"
+    assert "seals" in tab.explanation.toPlainText()          # the catalogue's explanation
+    assert tab.table.item(0, 4).text() == "yes"
+    assert float(tab.table.item(0, 2).text()) < -10           # ΔBIC column
+    # residual views drawn from fits.residuals
+    views = tab.view.views
+    assert 1000 < len(tab.vs_plots["velocity"].dots.data) <= min(len(views.residual_N), 6000)
+    x, mean = tab.vs_plots["velocity"].mean.getData()
+    assert len(x) > 10 and np.all(np.isfinite(mean))
+    assert tab.map_level.count() == len(views.xv_maps) == 2
+    assert len(tab.cycle_rms.getData()[0]) == len(views.cycles.time_s) > 5
+    assert "Where it fails" in tab.where.toPlainText()
+    assert len(tab.history.values) == 1
+
+    # add the verdict: the history grows and falls; the re-ranking finds nothing more
+    tab.add_selected()
+    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    before, after = tab.history.values
+    assert after < 0.7 * before
+    assert "+coulomb_friction" in tab.message.text()
+    assert tab.table.rowCount() == len(CANDIDATES) - 1
+    assert tab.verdict_effect() is None and "no missing effect" in tab.verdict.text()
+
+    # the model to the other tabs, as a fit file the simulator loads
+    path = tab.use_model()
+    assert state.fit_file == path and path.is_file()
+    assert "coulomb_friction" in state.fit.effects
+    from fits.fitting import FitResult
+    from workbench.vehicle.control import damper_from_fit
+    loaded = FitResult.from_json(path)
+    assert loaded.effects["coulomb_friction"]["force_N"] == pytest.approx(40.0, rel=0.25)
+    damper = damper_from_fit(path)
+    assert damper.i_max == pytest.approx(1.0, abs=0.01)
+
+    state.set_diagnosis(None)
+    assert tab.view is None and tab.table.rowCount() == 0

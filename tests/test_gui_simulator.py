@@ -1,0 +1,79 @@
+"""Simulator tab: damper choice follows the app's parameter set, runs off the GUI thread, the
+four body panels and both tables follow the run, k1 is used, PNG/SVG export, bad input."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+pytest.importorskip("pytestqt")
+
+from PySide6.QtCore import QSettings  # noqa: E402
+
+from workbench.gui.state import AppState  # noqa: E402
+
+pytestmark = pytest.mark.xdist_group("gui_analysis")
+
+
+@pytest.fixture
+def tab(qtbot, tmp_path):
+    from workbench.gui.simulator_tab import SimulatorTab
+    w = SimulatorTab(AppState(QSettings(str(tmp_path / "s.ini"), QSettings.IniFormat)))
+    qtbot.addWidget(w)
+    return w
+
+
+def run(tab, qtbot):
+    tab.start()
+    assert tab.job is not None
+    qtbot.waitUntil(lambda: tab.job is None, timeout=60_000)
+
+
+def test_preset_run_fills_panels_and_tables_and_exports(tab, qtbot, tmp_path):
+    tab.damper.setCurrentIndex(tab.damper.findData("paper-table2"))
+    tab.k1.setValue(310000.0)
+    run(tab, qtbot)
+    r = tab.run
+    assert r.mr is not None and r.vehicle.k1_N_m == 310000.0
+    for body, (passive, mr) in tab.curves.items():
+        assert len(passive.getData()[0]) > 100 and len(mr.getData()[0]) > 100
+    assert tab.table.rowCount() == 4
+    from workbench.vehicle.comfort import ride_metrics
+    head_peak = ride_metrics(r.mr).bodies["head"].peak_m_s2
+    assert float(tab.table.item(0, 2).text()) == pytest.approx(head_peak, abs=0.01)
+    assert tab.table.item(0, 4).text() == "8.82"            # the paper's passive head peak
+    assert tab.iso.rowCount() == 5
+    assert float(tab.iso.item(0, 1).text()) == pytest.approx(
+        r.passive_metrics.bodies["head"].a_w_m_s2, abs=1e-3)
+    assert tab.iso.item(0, 8).text() == r.mr_metrics.bodies["head"].comfort
+    png, svg = tab.export(tmp_path / "a.png"), tab.export(tmp_path / "a.svg")
+    assert png.stat().st_size > 5000 and svg.read_text()[:200].lstrip().startswith("<?xml")
+
+
+def test_passive_only_and_bad_road(tab, qtbot):
+    tab.damper.setCurrentIndex(tab.damper.findData("passive"))
+    run(tab, qtbot)
+    assert tab.run.mr is None and tab.table.item(0, 2).text() == "–"
+    assert len(tab.curves["pelvis"][1].getData()[0] or []) == 0
+    tab.road.setEditText("bump:height=oops")
+    run(tab, qtbot)
+    assert tab.message.text().startswith("failed:") and "oops" in tab.message.text()
+    assert tab.run_button.isEnabled()
+
+
+def test_parameter_set_from_the_state_drives_the_mr_run(tab, qtbot, tmp_path):
+    from fits.fitting import FitResult, LevelFit
+    from fits.spencer import sim_rig_damper
+    sp = sim_rig_damper()
+    levels = [LevelFit(c, sp.at(c).to_dict()) for c in (0.0, 0.5, 1.0)]
+    path = tmp_path / "fit.json"
+    FitResult("per_level", levels).to_json(path)
+    assert tab.damper_choice()[0] == "sim-rig"
+    tab.state.set_fit_file(path)
+    assert tab.damper_choice() == ("fit file", str(path))
+    assert str(path) in tab.fit_label.text()
+    tab.control.setEditText("skyhook")
+    run(tab, qtbot)
+    assert "fit.json" in tab.run.damper and "skyhook" in tab.run.mr.label
+    red = float(tab.table.item(0, 3).text())
+    assert math.isfinite(red)
