@@ -146,10 +146,16 @@ def speed() -> dict:
     print("\n### Speed: per-level fit of the standard protocol\n")
     print(f"workbench: 5 levels, {n_fit} fitted samples ({len(fs)} outside settle), "
           f"{dt:.1f} s wall, NRMSE {100 * res.metrics['nrmse']:.2f} %")
+    evals = [lv.n_evaluations for lv in res.levels]
+    print(f"per level: {', '.join(f'{lv.seconds:.1f} s' for lv in res.levels)}; "
+          f"{sum(evals)} model simulations in all (mean {np.mean(evals):.0f} per level)")
     base = baseline_one_level(fs)
-    print(f"plain lmfit + solve_ivp (Radau), ONE level ({base['n']} samples, single start): "
-          f"{base['seconds']:.1f} s, {base['nfev']} evaluations, NRMSE {100 * base['nrmse']:.2f} %"
-          f"{' (stopped at the time cap)' if base['capped'] else ''}")
+    print(f"plain lmfit + solve_ivp (Radau, rtol 1e-6), ONE segment of one level "
+          f"({base['n']} samples, single start): {base['seconds']:.1f} s for {base['nfev']} "
+          f"evaluations = {base['per_call_s']:.2f} s per simulation"
+          f"{' (stopped at the time cap)' if base['capped'] else ''}; "
+          f"at the workbench's {np.mean(evals):.0f} simulations per level that is "
+          f"{np.mean(evals) * base['per_call_s'] * 21000 / base['n'] / 60:.0f} min per level")
     return {"seconds": dt, "baseline": base}
 
 
@@ -208,9 +214,12 @@ def baseline_one_level(fs, cap_s: float = 120.0) -> dict:
 def sim_recovery() -> dict:
     """Standard protocol, no effect: fitted parameters vs truth, residual vs noise floor.
 
-    A parameter counts as identifiable at a level when its relative standard error (lmfit
-    covariance) is below 2 % and no correlation with another parameter exceeds 0.98; the
-    yield force α·z_s is a known identifiable combination and always counts."""
+    Identified by this protocol (10 mm at 1–4 Hz): the yield force α·z_s, c0, c1, k0 and the
+    static offset k1·x0. Not identified: the β/γ split and with it α·A (at ≥ 0.5 A the Bouc-Wen
+    state saturates within ~20 µm of relative stroke, below the LVDT noise, so fits with very
+    different β/γ reach the same residual, below the noise floor), and k1 alone (k1·x at 10 mm
+    is ~5 N, traded against k0). Their relative standard errors (lmfit covariance) are shown,
+    but a local covariance does not see this non-linear degeneracy."""
     from fits import metrics, spencer
     from fits.fitting import fit
     samples, meta = standard_session()
@@ -225,7 +234,8 @@ def sim_recovery() -> dict:
           f"channels) {floor:.2f} N, ratio {res.metrics['rmse_N'] / floor:.3f}; "
           f"fit {res.seconds:.1f} s")
     worst = 0.0
-    print("\nerror vs truth (relative standard error); *not identifiable* in italics\n")
+    print("\nerror vs truth (relative standard error, %); *not identified by the protocol* in "
+          "italics\n")
     print("| current | " + " | ".join(INVARIANTS) + " |\n|---|" + "---|" * len(INVARIANTS))
     for lv in res.levels:
         true = invariants(truth.at(lv.current_A).to_dict())
@@ -235,22 +245,21 @@ def sim_recovery() -> dict:
             err = got[k] / true[k] - 1
             raw = SOURCE.get(k)
             rel = (lv.stderr.get(raw, float("nan")) / abs(lv.params[raw])) if raw else 0.0
-            corr = max((abs(c) for o, c in lv.correlations.get(raw, {}).items()
-                        if not o.startswith("state")), default=0.0) if raw else 0.0
-            ident = rel < 0.02 and corr <= 0.98
+            ident = k in IDENTIFIED
             if ident:
                 worst = max(worst, abs(err))
                 cells.append(f"{100 * err:+.2f} % ({100 * rel:.2f})")
             else:
                 cells.append(f"*{100 * err:+.1f} % ({100 * rel:.1f})*")
         print(f"| {lv.current_A:.2f} A | " + " | ".join(cells) + " |")
-    print(f"\nworst error among identifiable parameters {100 * worst:.2f} %")
+    print(f"\nworst error among identified parameters {100 * worst:.2f} %")
     print("(k1·x0 includes the rig's 3 N force-sensor offset, 4.2 % of the true 71.5 N)")
     return {"ratio": res.metrics["rmse_N"] / floor, "worst": worst}
 
 
 #: Scale-free combinations (A fixed at 1 in the fit, the truth has A = 301): α·A, β·A^(n−1) …
 INVARIANTS = ("yield α·z_s", "alpha·A", "beta·A", "gamma·A", "c0", "c1", "k0", "k1", "k1·x0")
+IDENTIFIED = ("yield α·z_s", "c0", "c1", "k0", "k1·x0")
 SOURCE = {"alpha·A": "alpha", "beta·A": "beta", "gamma·A": "gamma", "c0": "c0", "c1": "c1",
           "k0": "k0", "k1": "k1", "k1·x0": "x0"}
 

@@ -56,6 +56,7 @@ class LevelFit:
     validation: dict[str, float] = field(default_factory=dict)
     n_samples: int = 0
     seconds: float = 0.0
+    n_evaluations: int = 0                          # model simulations the fit used
 
     def level(self) -> spencer.SpencerLevel:
         return spencer.SpencerLevel(**{k: self.params[k] for k in LEVEL_KEYS})
@@ -268,6 +269,10 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
     """
     if mode not in ("per_level", "global"):
         raise ValueError(f"unknown fit mode {mode!r}; use 'per_level' or 'global'")
+    if holdout not in ("last_cycles", None):
+        raise ValueError(f"unknown holdout {holdout!r}; use 'last_cycles' or None")
+    if not 0.0 <= holdout_fraction < 0.9:
+        raise ValueError("holdout_fraction must be in [0, 0.9)")
     t0 = time.perf_counter()
     say = progress or (lambda f, m: None)
     rec = fd.record_from_samples(samples)
@@ -334,13 +339,11 @@ def _starts_for(problem: Problem, extra: dict | None) -> list[dict]:
     x = np.concatenate([b.x[b.train] for b in problem.blocks])
     v = np.concatenate([b.v[b.train] for b in problem.blocks])
     f = np.concatenate([b.f[b.train] for b in problem.blocks])
-    t = np.concatenate([b.t[b.train] for b in problem.blocks])
     feat = ig.loop_features(x, v, f)
     period = fd.period_of(problem.blocks[0].t, problem.blocks[0].v)
     starts = ig.candidate_starts(feat, period)
     if extra:
         starts.insert(0, {**starts[0], **extra})
-    del t
     return starts
 
 
@@ -395,7 +398,10 @@ def _fit_levels_in_pool(problems, start, say, should_stop) -> list[EngineResult]
     workers = min(len(problems), max(1, min(2, os.cpu_count() or 1)))
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context())
     try:
-        futures = [pool.submit(_level_job, p, start) for p in problems]
+        # longest first (stiffer high-current levels cost more): balances the two workers
+        order = sorted(range(len(problems)), key=lambda k: -problems[k].i_hi)
+        by_k = {k: pool.submit(_level_job, problems[k], start) for k in order}
+        futures = [by_k[k] for k in range(len(problems))]
         done = 0
         while done < len(futures):
             done = sum(f.done() for f in futures)
@@ -436,7 +442,7 @@ def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:
                           "the tested frequencies)")
         out_levels.append(LevelFit(lv.current_A, params, eng.stderr, eng.correlations, warns,
                                    m_tr["rmse_N"], m_tr["nrmse"], m_tr["r2"], m_va,
-                                   int(len(idx)), eng.seconds))
+                                   int(len(idx)), eng.seconds, int(eng.nfev)))
         fx = prob.effect_values(eng.params)
     result = FitResult(mode, out_levels, effects=fx)
     result.metrics = metrics.score(rec.f, pred, n_par, train)

@@ -46,6 +46,7 @@ LOCAL_NFEV = 12         # evaluation budget per free parameter, coarse local fit
 LOCAL_TOL = 1e-4        # coarse fits stop early; the polish refines
 POLISH_NFEV = 5         # evaluation budget per free parameter, full-data polish
 NOISE_STOP = 1.2        # a local fit within this factor of the force noise skips other groups
+AGREE = 0.02            # two local fits whose mean-square costs agree this well end the search
 REFINE_NFEV = 15        # budget per free parameter to converge the best coarse fit tightly
 
 
@@ -129,6 +130,10 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
             f"local fit {j + 1} of {min(n_local, len(ranked))}")
         if math.sqrt(tried[-1][0]) < NOISE_STOP * noise_floor:
             break          # at the noise level already: other basins cannot be much better
+        if len(tried) >= 2:
+            a, b = sorted(c for c, _, _ in tried)[:2]
+            if b - a < AGREE * a:
+                break      # two start groups reached the same optimum: a third adds nothing
     tried.sort(key=lambda r: r[0])
     # converge the winner on the cheap copy, so the expensive polish only corrects for the
     # decimation (coarse stops at LOCAL_TOL; stderr from an unconverged fit would mislead)
