@@ -13,6 +13,7 @@ Design (why it stays smooth at 3 channels × 10 kS/s):
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,20 @@ from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 REDRAW_HZ = 30.0
+#: Largest share of the GUI thread's time the live plot may spend drawing; on a loaded machine
+#: the frame rate drops instead of the window freezing.
+DRAW_DUTY = 0.35
+
+
+class _TimedView(pg.GraphicsLayoutWidget):
+    """A layout widget that remembers how long its last paint took."""
+
+    paint_s = 0.0
+
+    def paintEvent(self, event):
+        t0 = time.perf_counter()
+        super().paintEvent(event)
+        self.paint_s = time.perf_counter() - t0
 
 
 class RingBuffer:
@@ -132,10 +147,13 @@ class LivePlot(QWidget):
         self.max_loop_points = int(max_loop_points)
         self.buffer = RingBuffer(int(window_s * max_rate_Hz) + 1, 1 + len(keys))
         self._drawn_total = -1
+        self._next_frame_t = 0.0
+        self._interval_s = 1.0 / redraw_Hz
         self.frames = 0                      # redraws that changed the curves
         self.points_drawn = 0                # points handed to setData in the last frame
+        self.last_frame_s = 0.0              # redraw + paint time of the last frame
 
-        self.view = pg.GraphicsLayoutWidget()
+        self.view = _TimedView()
         self.view.setBackground("w")
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -181,7 +199,7 @@ class LivePlot(QWidget):
 
         self.timer = QTimer(self)
         self.timer.setInterval(int(round(1000.0 / redraw_Hz)))
-        self.timer.timeout.connect(self.redraw)
+        self.timer.timeout.connect(self._tick)
         self.timer.start()
 
     # --- data (any thread) -----------------------------------------------------------------------
@@ -238,11 +256,25 @@ class LivePlot(QWidget):
         width = max((p.vb.width() for p in self.trace_plots), default=800)
         return int(max(100, min(width, 4000)))
 
+    def _tick(self) -> None:
+        """Timer: redraw unless the last frame's cost asks for a pause (adaptive frame rate)."""
+        if time.perf_counter() >= self._next_frame_t:
+            self.redraw()
+
     def redraw(self) -> bool:
         """Update the curves if new data arrived; True when something was drawn."""
         total = self.buffer.total
         if total == self._drawn_total:
             return False
+        t_start = time.perf_counter()
+        try:
+            return self._redraw(total)
+        finally:
+            cost = (time.perf_counter() - t_start) + self.view.paint_s
+            self.last_frame_s = cost
+            self._next_frame_t = t_start + max(self._interval_s, cost / DRAW_DUTY)
+
+    def _redraw(self, total: int) -> bool:
         self._drawn_total = total
         # copy only the rows of the visible window (the buffer is sized for the top rate)
         last = None if not self._dt_s else int(self.window_s / self._dt_s) + 2

@@ -28,14 +28,32 @@ def plot_views(widget: QWidget) -> list[pg.GraphicsView]:
 
 
 def export_view(view: pg.GraphicsView, path: str | Path) -> Path:
-    """Write a pyqtgraph view (whole layout) as PNG or SVG, chosen by the file suffix."""
-    from pyqtgraph.exporters import ImageExporter, SVGExporter
+    """Write a pyqtgraph view (its whole layout) as PNG or SVG, chosen by the file suffix.
+
+    SVG goes through Qt's own QSvgGenerator: pyqtgraph 0.14's SVGExporter cannot parse the
+    path data Qt 6.12 writes."""
+    from PySide6.QtCore import QRectF, QSize
+    from PySide6.QtGui import QPainter
+    from pyqtgraph.exporters import ImageExporter
 
     path = Path(path)
-    scene = view.scene()
-    exporter = SVGExporter(scene) if path.suffix.lower() == ".svg" else ImageExporter(scene)
-    if isinstance(exporter, ImageExporter):
-        exporter.parameters()["width"] = max(int(view.width()), 800)
+    if path.suffix.lower() == ".svg":
+        from PySide6.QtSvg import QSvgGenerator
+
+        rect = view.viewport().rect()
+        gen = QSvgGenerator()
+        gen.setFileName(str(path))
+        gen.setSize(QSize(rect.width(), rect.height()))
+        gen.setViewBox(rect)
+        gen.setTitle(path.stem)
+        painter = QPainter(gen)
+        try:
+            view.render(painter, QRectF(rect), rect)
+        finally:
+            painter.end()
+        return path
+    exporter = ImageExporter(view.scene())
+    exporter.parameters()["width"] = max(int(view.width()), 800)
     exporter.export(str(path))
     return path
 
@@ -76,14 +94,14 @@ class MainWindow(QMainWindow):
         bar = self.menuBar()
         file = bar.addMenu("&File")
         self.open_action = self._action(file, "&Open session…", self.open_session_dialog,
-                                        QKeySequence.Open)
+                                        "Ctrl+O")
         self.recent_menu = file.addMenu("Recent sessions")
         self.recent_menu.aboutToShow.connect(self._fill_recent)
         self._action(file, "&Import files…", lambda: self.sessions_tab.import_dialog(), "Ctrl+I")
         file.addSeparator()
         self.export_action = self._action(file, "&Export plot…", self.export_plot_dialog, "Ctrl+E")
         file.addSeparator()
-        self._action(file, "&Quit", self.close, QKeySequence.Quit)
+        self._action(file, "&Quit", self.close, "Ctrl+Q")
         view = bar.addMenu("&View")
         self.tab_actions = []
         for k, name in enumerate(TAB_NAMES):
