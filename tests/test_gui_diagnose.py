@@ -96,3 +96,18 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
 
     state.set_diagnosis(None)
     assert tab.view is None and tab.table.rowCount() == 0
+
+
+def test_add_without_reranking_keeps_the_old_ranking_marked(tab, session, qtbot):
+    tab.state.set_session(session)
+    tab.rerank.setChecked(False)
+    tab.start()
+    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    assert tab.verdict_effect() == "coulomb_friction"
+    tab.add_effect("coulomb_friction")
+    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    assert tab.view.ranking is None and tab.verdict_effect() is None
+    assert tab.table.rowCount() == len(CANDIDATES)          # the ranking that led here
+    assert "+coulomb_friction added" in tab.verdict.text()
+    assert tab.selected_effect() == "coulomb_friction" and not tab.add_button.isEnabled()
+    assert tab.history.values[1] < tab.history.values[0]

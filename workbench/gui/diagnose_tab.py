@@ -63,6 +63,7 @@ class DiagnoseTab(QWidget):
         self.job = None
         self.view: dm.DiagnosisView | None = None
         self.candidate_effects = None     # None: the whole catalogue (as the CLI's default)
+        self._stale = None                # the last ranking, after an add without re-ranking
         self._build()
         state.session_changed.connect(self.on_session)
         state.fit_changed.connect(self._update_buttons)
@@ -220,7 +221,9 @@ class DiagnoseTab(QWidget):
         has = self.view is not None
         self.run_button.setEnabled(idle and self.state.session is not None)
         self.cancel_button.setEnabled(not idle)
-        self.add_button.setEnabled(idle and has and self.selected_effect() is not None)
+        sel = self.selected_effect()
+        self.add_button.setEnabled(idle and has and sel is not None and
+                                   sel not in self.view.diagnosis.model.effects)
         self.rank_button.setEnabled(idle and has)
         self.use_button.setEnabled(idle and has)
         self.from_fit.setEnabled(self.state.fit is not None)
@@ -268,6 +271,12 @@ class DiagnoseTab(QWidget):
 
     def _finished(self, view: dm.DiagnosisView) -> None:
         self.job = None
+        if view.ranking is None and self.view is not None and \
+                self.view.diagnosis is view.diagnosis:
+            # added without re-ranking: keep the ranking that led here on screen, marked stale
+            self._stale = self.view.ranking or self._stale
+        else:
+            self._stale = None
         self.view = view
         self.progress.setValue(1000)
         last = view.diagnosis.history[-1]
@@ -326,6 +335,7 @@ class DiagnoseTab(QWidget):
         return item.text() if item else None
 
     def _clear(self) -> None:
+        self._stale = None
         self.table.setRowCount(0)
         self.verdict.setText("")
         self.explanation.clear()
@@ -382,11 +392,14 @@ class DiagnoseTab(QWidget):
 
     def _fill_candidates(self, diag, ranking) -> None:
         self.table.setRowCount(0)
-        if ranking is None:
+        stale = ranking is None
+        if stale and self._stale is None:
             added = diag.history[-1].label
             self.verdict.setText(f"{added} added; press “Rank again” to try the remaining "
                                  "effects")
             return
+        if stale:
+            ranking = self._stale
         cands = ranking.candidates
         self.table.setRowCount(len(cands))
         verdict_row = None
@@ -405,7 +418,15 @@ class DiagnoseTab(QWidget):
             if c.effect == ranking.verdict:
                 verdict_row = i
         ref = ranking.reference.validation_rmse_N
-        if ranking.verdict:
+        if stale:
+            h0, h1 = diag.history[-2], diag.history[-1]
+            self.verdict.setText(f"<b>{h1.label} added</b>: validation RMSE "
+                                 f"{h0.validation_rmse_N:.2f} → {h1.validation_rmse_N:.2f} N. "
+                                 f"The ranking shown is from before; “Rank again” tries the rest.")
+            for i in range(self.table.rowCount()):
+                for j in range(self.table.columnCount()):
+                    self.table.item(i, j).setForeground(Qt.gray)
+        elif ranking.verdict:
             self.verdict.setText(f"<b>Verdict: {ranking.verdict}</b> is missing (validation "
                                  f"RMSE {ref:.2f} N → {cands[verdict_row].score.validation_rmse_N:.2f}"
                                  f" N).")
@@ -417,17 +438,20 @@ class DiagnoseTab(QWidget):
         self._explain_selected()
 
     def verdict_effect(self) -> str | None:
+        """The current ranking's verdict (None when there is none or no current ranking)."""
         r = self.view.ranking if self.view is not None else None
         return None if r is None else r.verdict
 
     def _explain_selected(self) -> None:
         self._update_buttons()
         name = self.selected_effect()
-        if not name or self.view is None or self.view.ranking is None:
+        ranking = self.view.ranking if self.view is not None else None
+        ranking = ranking or self._stale
+        if not name or ranking is None:
             return
         from fits.effects import get_effect
         eff = get_effect(name)
-        cand = next((c for c in self.view.ranking.candidates if c.effect == name), None)
+        cand = next((c for c in ranking.candidates if c.effect == name), None)
         params = ""
         if cand is not None:
             params = ", ".join(f"{k} = {val:.4g}" for k, val in cand.values.items())

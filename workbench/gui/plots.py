@@ -60,7 +60,7 @@ class ComparisonPanel(QWidget):
         self.view.ci.layout.setRowStretchFactor(0, 3)
         self.view.ci.layout.setRowStretchFactor(1, 1)
         self.bottom.setXLink(self.top)
-        self.top.addLegend(offset=(5, 5))
+        self.top.addLegend(offset=(5, 5), brush=pg.mkBrush(255, 255, 255, 210))
         self.measured = self.top.plot([], [], pen=MEASURED_PEN, name="measured")
         self.model = self.top.plot([], [], pen=MODEL_PEN, name="model")
         self.residual = self.bottom.plot([], [], pen=RESIDUAL_PEN)

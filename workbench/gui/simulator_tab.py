@@ -219,9 +219,17 @@ class SimulatorTab(QWidget):
             t.verticalHeader().setVisible(False)
             t.verticalHeader().setDefaultSectionSize(22)
             t.setEditTriggers(QAbstractItemView.NoEditTriggers)
-        tables = QTabWidget()
-        tables.addTab(self.table, "Table 4-style comparison")
-        tables.addTab(self.iso, "ISO 2631-1 comfort")
+        # both tables at once, each just tall enough for its rows
+        tables = QWidget()
+        tl = QHBoxLayout(tables)
+        tl.setContentsMargins(0, 0, 0, 0)
+        for title, t in (("Table 4-style comparison (peak |a|)", self.table),
+                         ("ISO 2631-1 comfort (Wk-weighted)", self.iso)):
+            box = QGroupBox(title)
+            bl = QVBoxLayout(box)
+            bl.setContentsMargins(2, 2, 2, 2)
+            bl.addWidget(t)
+            tl.addWidget(box, 1 if t is self.table else 2)
         self.iso.setToolTip("Wk-weighted: a_w and MTVV in m/s², VDV in m/s^1.75; comfort from "
                             "a_w (ISO 2631-1 Annex C)")
         self.tables = tables
@@ -235,7 +243,7 @@ class SimulatorTab(QWidget):
         right = QSplitter(Qt.Vertical)
         right.addWidget(self.plots)
         right.addWidget(lower)
-        right.setSizes([640, 260])
+        right.setSizes([620, 280])
         outer = QSplitter(Qt.Horizontal)
         left.setMaximumWidth(460)
         outer.addWidget(left)
