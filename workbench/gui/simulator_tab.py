@@ -214,14 +214,18 @@ class SimulatorTab(QWidget):
             ["body", "a_w passive\nm/s²", "a_w MR\nm/s²", "MTVV passive\nm/s²",
              "MTVV MR\nm/s²", "VDV passive\nm/s^1.75", "VDV MR\nm/s^1.75", "comfort passive",
              "comfort MR"])
-        for t in (self.table, self.iso):
-            t.horizontalHeader().setSectionResizeMode(QHeaderView.Stretch)
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.Stretch)
+        self.iso.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeToContents)
+        self.iso.horizontalHeader().setStretchLastSection(True)
+        for t, rows in ((self.table, 4), (self.iso, 5)):
+            t.setFixedHeight(30 + 22 * rows + (18 if t is self.iso else 0))
             t.verticalHeader().setVisible(False)
             t.verticalHeader().setDefaultSectionSize(22)
+            t.setVerticalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
             t.setEditTriggers(QAbstractItemView.NoEditTriggers)
         # both tables at once, each just tall enough for its rows
         tables = QWidget()
-        tl = QHBoxLayout(tables)
+        tl = QVBoxLayout(tables)
         tl.setContentsMargins(0, 0, 0, 0)
         for title, t in (("Table 4-style comparison (peak |a|)", self.table),
                          ("ISO 2631-1 comfort (Wk-weighted)", self.iso)):
@@ -229,7 +233,7 @@ class SimulatorTab(QWidget):
             bl = QVBoxLayout(box)
             bl.setContentsMargins(2, 2, 2, 2)
             bl.addWidget(t)
-            tl.addWidget(box, 1 if t is self.table else 2)
+            tl.addWidget(box)
         self.iso.setToolTip("Wk-weighted: a_w and MTVV in m/s², VDV in m/s^1.75; comfort from "
                             "a_w (ISO 2631-1 Annex C)")
         self.tables = tables
@@ -243,7 +247,7 @@ class SimulatorTab(QWidget):
         right = QSplitter(Qt.Vertical)
         right.addWidget(self.plots)
         right.addWidget(lower)
-        right.setSizes([620, 280])
+        right.setSizes([540, 360])
         outer = QSplitter(Qt.Horizontal)
         left.setMaximumWidth(460)
         outer.addWidget(left)
