@@ -159,21 +159,26 @@ def main(argv=()) -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--json", help="also write all results to this file")
     args = ap.parse_args(argv)
-    jobs = [(c, s, args.short) for c in args.effects for s in range(args.seeds)]
+    # seed-major order: a sweep stopped early still covers every case
+    jobs = [(c, s, args.short) for s in range(args.seeds) for c in args.effects]
+    results = []
+
+    def record(r):
+        print(f"  {r['case']:20s} seed {r['seed']}: verdict {r['verdict']}, "
+              f"{r['base_validation_rmse_N']:.2f} → {r['after_validation_rmse_N']:.2f} N "
+              f"(floor {r['floor_N']:.2f}), {r['seconds_total']:.0f} s", file=sys.stderr)
+        results.append(r)
+        if args.json:                       # rewritten as results come in (long sweeps)
+            with open(args.json, "w") as fh:
+                json.dump(results, fh, indent=1)
+
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
-            results = list(ex.map(_job, jobs))
+            for r in ex.map(_job, jobs):
+                record(r)
     else:
-        results = []
         for j in jobs:
-            r = _job(j)
-            print(f"  {r['case']:20s} seed {r['seed']}: verdict {r['verdict']}, "
-                  f"{r['base_validation_rmse_N']:.2f} → {r['after_validation_rmse_N']:.2f} N "
-                  f"(floor {r['floor_N']:.2f}), {r['seconds_total']:.0f} s", file=sys.stderr)
-            results.append(r)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=1)
+            record(_job(j))
     print(table(results))
     return 0
 

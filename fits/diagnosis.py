@@ -324,7 +324,7 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
                 break
             JTJ = J.T @ J
             g = J.T @ r
-            d = np.maximum(np.diag(JTJ), 1e-12 * max(np.max(np.diag(JTJ)), 1e-30))
+            d = np.maximum(np.diag(JTJ), 1e-9 * max(np.max(np.diag(JTJ)), 1e-30))
             accepted = False
             for _attempt in range(8):
                 try:
@@ -332,10 +332,9 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
                 except np.linalg.LinAlgError:
                     lam *= 10.0
                     continue
-                # trust region: no coordinate moves more than its cap in one step
-                over = float(np.max(np.abs(step) / caps))
-                if over > 1.0:
-                    step = step / over
+                # no coordinate moves more than its cap in one step (clipped one by one: an
+                # insensitive parameter's wild step must not shrink everyone else's)
+                step = np.clip(step, -caps, caps)
                 qn = np.clip(q + step, lo, hi)
                 fn = obj.force(qn)
                 rn = obj.residual(fn)
@@ -589,19 +588,42 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
     return DamperModel(sp)
 
 
-def base_from_fitter(samples, metadata, mode: str) -> DamperModel | None:
-    """The fitting engine's fit (fits.fitting: data-driven multi-start), as the base's start;
-    None if it is unavailable or fails (the diagnosis then starts from `initial_model`)."""
+def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = ()
+                     ) -> DamperModel | None:
+    """The fitting engine's fit (fits.fitting: data-driven multi-start, optionally with
+    effects), as a start; None if it is unavailable or fails (the diagnosis then starts from
+    `initial_model`)."""
     try:
         from fits.fitting import fit
     except ImportError:
         return None
     try:
-        res = fit(samples, mode=mode, metadata=metadata, parallel=False)
+        res = fit(samples, mode=mode, metadata=metadata, effects=tuple(effects), parallel=False)
     except Exception:           # noqa: BLE001 - any failure falls back to the rough guess
         return None
     model = res.damper_model()
     return model if isinstance(model, DamperModel) else DamperModel(model)
+
+
+def with_field_lag(model: DamperModel, data: DiagnosisData, eta0: float = 200.0) -> DamperModel:
+    """Free Spencer's field lag η (start at `eta0`) when current steps fall inside scored data:
+    without it the lag after each step cannot be fitted, and a lag effect would have to stand
+    in for η as well."""
+    s = model.spencer
+    if isinstance(s, SpencerParams) and not math.isfinite(s.eta) and _current_steps_scored(data):
+        from dataclasses import replace
+        return DamperModel(replace(s, eta=eta0), model.effects, rtol=model.rtol)
+    return model
+
+
+def _current_steps_scored(data: DiagnosisData, window_s: float = 0.1) -> bool:
+    steps = np.flatnonzero(np.abs(np.diff(data.command_A)) > 0.05) + 1
+    for k in steps:
+        after = (data.time_s >= data.time_s[k]) & (data.time_s < data.time_s[k] + window_s)
+        same_block = any(lo < k < hi for lo, hi in data.blocks)
+        if same_block and np.any(data.scored & after):
+            return True
+    return False
 
 
 def _current_steps_inside_blocks(data: DiagnosisData) -> bool:
@@ -630,8 +652,10 @@ class HistoryEntry:
 class Diagnosis:
     """One diagnosis session: a base fit, rankings, effects added one by one, the history."""
 
-    def __init__(self, data: DiagnosisData, base: RefitResult):
+    def __init__(self, data: DiagnosisData, base: RefitResult, *, samples=None, metadata=None,
+                 mode: str = "global"):
         self.data = data
+        self._source = (samples, metadata, mode)     # for fresh multi-start fits in add()
         self.current = base
         self.history: list[HistoryEntry] = [self._entry("base", base)]
         self.last_ranking: Ranking | None = None
@@ -647,8 +671,9 @@ class Diagnosis:
                                           holdout_fraction=holdout_fraction)
         start = base_model or base_from_fitter(samples, metadata, mode) or initial_model(data,
                                                                                           mode)
+        start = with_field_lag(start, data)
         base = refit(data, start, max_iter=base_iter, should_stop=should_stop)
-        return cls(data, base)
+        return cls(data, base, samples=samples, metadata=metadata, mode=mode)
 
     def _entry(self, label: str, res: RefitResult) -> HistoryEntry:
         sc = Score.of(label, self.data, res.force_N, res.rss_train, res.n_params)
@@ -663,8 +688,12 @@ class Diagnosis:
         self.last_ranking = rank_effects(self.data, self.current, effects=effects, **kw)
         return self.last_ranking
 
-    def add(self, effect: str, *, max_iter: int = 25, should_stop=None) -> HistoryEntry:
-        """Refit with `effect` added (warm from the ranking's candidate when there is one)."""
+    def add(self, effect: str, *, max_iter: int = 40, fresh: bool = True,
+            should_stop=None) -> HistoryEntry:
+        """Refit with `effect` added, with full Jacobians, from two starts, keeping the better:
+        the ranking's candidate (warm), and — `fresh` — the fitting engine's multi-start fit
+        with all the model's effects (the base may have bent its Spencer numbers to mimic
+        the missing effect, a valley a local refit does not leave)."""
         get_effect(effect)
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")
@@ -674,7 +703,16 @@ class Diagnosis:
                 if c.effect == effect and c.model is not None:
                     start = c.model
         res = refit(self.data, start, effects_to_fit=[effect], max_iter=max_iter,
-                    should_stop=should_stop)
+                    full_every=1, should_stop=should_stop)
+        samples, metadata, mode = self._source
+        if fresh and samples is not None:
+            other = base_from_fitter(samples, metadata, mode, [*self.model.effects, effect])
+            if other is not None:
+                alt = refit(self.data, with_field_lag(other, self.data),
+                            effects_to_fit=[effect], max_iter=max_iter, full_every=1,
+                            should_stop=should_stop)
+                if alt.rss_train < res.rss_train:
+                    res = alt
         self.current = res
         self.last_ranking = None
         entry = self._entry("+" + effect, res)
