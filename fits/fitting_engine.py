@@ -192,7 +192,7 @@ def _diversified(ranked, starts):
 def _polish(problem, params, polish_nfev, should_stop):
     n_par = sum(1 for q in params.values() if q.vary)
     return _minimize(problem, params.copy(), max_nfev=polish_nfev or POLISH_NFEV * (n_par + 1),
-                     rtol=1e-6, tol=1e-8, should_stop=should_stop)
+                     rtol=1e-5, tol=1e-8, should_stop=should_stop)
 
 
 def _summarise(problem: Problem, res, nfev: int, seconds: float) -> EngineResult:
