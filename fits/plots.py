@@ -5,21 +5,20 @@ displacement and velocity, each with its residual panel beneath (matplotlib, Agg
     paths = save_comparison_plots(samples, predicted, "out/", level=0.5)
 
 `samples` is a sessions.schema table; `predicted` the model force per row (e.g.
-`FitResult.predict(samples)`). The diagnosis report reuses these functions.
+`FitResult.predict(samples)`). The diagnosis report reuses these functions. Rendering is Agg
+(PNG) through matplotlib's Figure, without pyplot.
 """
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Iterable
 
-import matplotlib
+import numpy as np
+# A bare Figure renders with Agg on savefig; no pyplot, so importing this module never switches
+# the backend of a GUI that also uses matplotlib.
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from fits import metrics  # noqa: E402
+from fits import metrics
 
 KINDS = {"time": ("time_s", "time [s]", 1.0), "displacement": ("displacement_m",
                                                                "displacement [mm]", 1e3),
@@ -55,16 +54,15 @@ def comparison_figure(samples, predicted, *, kind: str = "time", level: float | 
     xs, ms, mo = xval[::step], meas[::step], model[::step]
     fig = Figure(figsize=(8.0, 6.0), dpi=100)
     ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    style = "-" if kind == "time" else "-"
-    ax.plot(xs, ms, style, color="0.2", lw=1.0, label="measured")
-    ax.plot(xs, mo, style, color="tab:red", lw=1.0, alpha=0.85, label="model")
+    ax.plot(xs, ms, "-", color="0.2", lw=1.0, label="measured")
+    ax.plot(xs, mo, "-", color="tab:red", lw=1.0, alpha=0.85, label="model")
     ax.set_ylabel("force [N]")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     rm, nr = metrics.rmse(meas, model), metrics.nrmse(meas, model)
     head = title or (f"force vs {kind}" + ("" if level is None else f" at {level:g} A"))
     ax.set_title(f"{head}  (RMSE {rm:.1f} N, NRMSE {100 * nr:.2f} %)", fontsize=10)
-    axr.plot(xs, mo - ms, style, color="tab:blue", lw=0.8)
+    axr.plot(xs, mo - ms, "-", color="tab:blue", lw=0.8)
     axr.axhline(0.0, color="0.5", lw=0.8)
     axr.set_ylabel("residual [N]")
     axr.set_xlabel(label)
@@ -100,6 +98,5 @@ def save_comparison_plots(samples, predicted, out_dir, *, level: float | None = 
             fig = comparison_figure(samples, predicted, kind=kind, level=lv, mask=mask)
             path = out / f"{prefix}force_vs_{kind}_{tag}.png"
             fig.savefig(path)
-            plt.close(fig)
             written.append(path)
     return written
