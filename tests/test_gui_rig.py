@@ -133,7 +133,7 @@ def test_protocol_editor_round_trip(qtbot, window, tmp_path):
 
 def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
     rig = window.rig_tab
-    rig.pace.setCurrentIndex(1)                       # faster than real time
+    rig.pace.setCurrentIndex(rig.pace.findData(20.0))   # 20× faster than real time
     rig.editor.set_protocol(standard_protocol())
     qtbot.waitUntil(lambda: rig._warm_job is None, timeout=60_000)   # start-up warm-up done
     qtbot.wait(300)                                                  # window painted
@@ -159,6 +159,7 @@ def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
     elapsed = time.monotonic() - t0
     assert rig.result.status == "complete" and rig.result.samples == standard_protocol().n_samples()
     assert elapsed < standard_protocol().total_s / 5            # well faster than real time
+    assert rig.plot.frames > 2 * elapsed                         # the plot kept refreshing
     assert len(gaps) > 20
     print(f"max event-loop gap {max(gaps)} ms over {elapsed:.1f} s ({len(gaps)} ticks)")
     assert max(gaps) < 100

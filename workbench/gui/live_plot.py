@@ -21,7 +21,7 @@ import pyqtgraph as pg
 from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
-REDRAW_HZ = 30.0
+REDRAW_HZ = 60.0          # ticks; traces and loops alternate, so each is refreshed at ~30 Hz
 #: Largest share of the GUI thread's time the live plot may spend drawing; on a loaded machine
 #: the frame rate drops instead of the window freezing.
 DRAW_DUTY = 0.35
@@ -146,10 +146,12 @@ class LivePlot(QWidget):
         self.loop_s = float(loop_s)
         self.max_loop_points = int(max_loop_points)
         self.buffer = RingBuffer(int(window_s * max_rate_Hz) + 1, 1 + len(keys))
-        self._drawn_total = -1
+        self._drawn: dict[str, int] = {}
+        self._phase = 0
         self._next_frame_t = 0.0
         self._interval_s = 1.0 / redraw_Hz
-        self.frames = 0                      # redraws that changed the curves
+        self.frames = 0                      # trace refreshes
+        self.loop_frames = 0                 # loop refreshes
         self.points_drawn = 0                # points handed to setData in the last frame
         self.last_frame_s = 0.0              # redraw + paint time of the last frame
 
@@ -193,6 +195,8 @@ class LivePlot(QWidget):
         # did not change keeps its cached picture, which is most of the cost of a frame.
         self._follow = True
         for p in self.trace_plots + self.loop_plots:
+            for side in ("left", "bottom"):
+                p.getAxis(side).enableAutoSIPrefix(False)     # units are in the labels
             p.disableAutoRange()
             p.vb.sigRangeChangedManually.connect(self._user_zoomed)
         self._dt_s = None
@@ -221,7 +225,7 @@ class LivePlot(QWidget):
 
     def clear(self) -> None:
         self.buffer.clear()
-        self._drawn_total = -1
+        self._drawn = {}
         self._follow = True
         for c in self.trace_curves + self.loop_curves:
             c.setData([], [])
@@ -233,7 +237,7 @@ class LivePlot(QWidget):
     def follow(self) -> None:
         """Resume automatic ranges (View → Auto-range, or a new run)."""
         self._follow = True
-        self._drawn_total = -1
+        self._drawn = {}
         self.redraw()
 
     @staticmethod
@@ -257,25 +261,32 @@ class LivePlot(QWidget):
         return int(max(100, min(width, 4000)))
 
     def _tick(self) -> None:
-        """Timer: redraw unless the last frame's cost asks for a pause (adaptive frame rate)."""
-        if time.perf_counter() >= self._next_frame_t:
-            self.redraw()
+        """Timer: traces and loops are refreshed on alternate ticks (each paint is about half a
+        frame), unless the last frame's cost asks for a pause (adaptive frame rate)."""
+        if time.perf_counter() < self._next_frame_t - 0.5 * self._interval_s:
+            return
+        first, second = ("traces", "loops") if self._phase == 0 else ("loops", "traces")
+        self._phase ^= 1
+        if not self.redraw((first,)):
+            self.redraw((second,))
 
-    def redraw(self) -> bool:
-        """Update the curves if new data arrived; True when something was drawn."""
+    def redraw(self, parts=("traces", "loops")) -> bool:
+        """Update the curves of `parts` that have not seen the newest data; True if any did."""
         total = self.buffer.total
-        if total == self._drawn_total:
+        todo = [p for p in parts if self._drawn.get(p) != total]
+        if not todo:
             return False
         t_start = time.perf_counter()
         try:
-            return self._redraw(total)
+            return self._redraw(total, todo)
         finally:
             cost = (time.perf_counter() - t_start) + self.view.paint_s
             self.last_frame_s = cost
             self._next_frame_t = t_start + max(self._interval_s, cost / DRAW_DUTY)
 
-    def _redraw(self, total: int) -> bool:
-        self._drawn_total = total
+    def _redraw(self, total: int, parts) -> bool:
+        for part in parts:
+            self._drawn[part] = total
         # copy only the rows of the visible window (the buffer is sized for the top rate)
         last = None if not self._dt_s else int(self.window_s / self._dt_s) + 2
         snap = self.buffer.snapshot(last)
@@ -285,34 +296,35 @@ class LivePlot(QWidget):
         keep = t >= t[-1] - self.window_s
         t = t[keep]
         cols = snap[:, keep]
-        n_buckets = self._buckets()
         points = 0
         follow = self._follow
-        for ch, curve, p in zip(self.traces, self.trace_curves, self.trace_plots):
-            y_all = cols[self._col[ch.key]] * ch.scale
-            x, y = peak_decimate(t, y_all, n_buckets)
-            curve.setData(x, y)
-            points += len(x)
-            if follow and len(y):
-                self._sticky(p.vb, 1, float(np.nanmin(y)), float(np.nanmax(y)))
-        if follow and self.trace_plots:
-            # time axis snapped to whole seconds: its ticks are redrawn once a second
-            end = float(np.ceil(t[-1]))
-            self.trace_plots[0].vb.setXRange(max(end - self.window_s, min(t[0], end - 1)), end,
-                                             padding=0)
-        loop_keep = t >= t[-1] - self.loop_s
-        n_loop = int(loop_keep.sum())
-        stride = max(1, int(np.ceil(n_loop / self.max_loop_points)))
-        for (cx, cy), curve, p in zip(self.loops, self.loop_curves, self.loop_plots):
-            x = cols[self._col[cx.key]][loop_keep][::stride] * cx.scale
-            y = cols[self._col[cy.key]][loop_keep][::stride] * cy.scale
-            curve.setData(x, y)
-            points += len(x)
-            if follow and len(x):
-                self._sticky(p.vb, 0, float(np.nanmin(x)), float(np.nanmax(x)))
-                self._sticky(p.vb, 1, float(np.nanmin(y)), float(np.nanmax(y)))
+        if "traces" in parts:
+            n_buckets = self._buckets()
+            for ch, curve, p in zip(self.traces, self.trace_curves, self.trace_plots):
+                x, y = peak_decimate(t, cols[self._col[ch.key]] * ch.scale, n_buckets)
+                curve.setData(x, y)
+                points += len(x)
+                if follow and len(y):
+                    self._sticky(p.vb, 1, float(np.nanmin(y)), float(np.nanmax(y)))
+            if follow and self.trace_plots:
+                # time axis snapped to whole seconds: its ticks are redrawn once a second
+                end = float(np.ceil(t[-1]))
+                self.trace_plots[0].vb.setXRange(max(end - self.window_s, min(t[0], end - 1)),
+                                                 end, padding=0)
+            self.frames += 1
+        if "loops" in parts:
+            loop_keep = t >= t[-1] - self.loop_s
+            stride = max(1, int(np.ceil(int(loop_keep.sum()) / self.max_loop_points)))
+            for (cx, cy), curve, p in zip(self.loops, self.loop_curves, self.loop_plots):
+                x = cols[self._col[cx.key]][loop_keep][::stride] * cx.scale
+                y = cols[self._col[cy.key]][loop_keep][::stride] * cy.scale
+                curve.setData(x, y)
+                points += len(x)
+                if follow and len(x):
+                    self._sticky(p.vb, 0, float(np.nanmin(x)), float(np.nanmax(x)))
+                    self._sticky(p.vb, 1, float(np.nanmin(y)), float(np.nanmax(y)))
+            self.loop_frames += 1
         self.points_drawn = points
-        self.frames += 1
         return True
 
     def curve_lengths(self) -> list[int]:

@@ -162,7 +162,13 @@ class MainWindow(QMainWindow):
             self.state.status.emit(f"plot written to {path}")
 
     def _auto_range(self) -> None:
+        from workbench.gui.live_plot import LivePlot
+
+        for live in self.tabs.currentWidget().findChildren(LivePlot):
+            live.follow()
         for view in plot_views(self.tabs.currentWidget()):
+            if isinstance(view.parentWidget(), LivePlot):
+                continue
             for item in view.scene().items():
                 if isinstance(item, pg.ViewBox):
                     item.enableAutoRange()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import re
+import time
 from pathlib import Path
 from typing import Any
 
@@ -117,6 +118,8 @@ class RigTab(QWidget):
         self._channel_cal: dict[str, ChannelCalibration] = {}
         self._tare_job = None
         self._open_job = None
+        self._speed = 0.0
+        self._wall0 = None
         self._effects_visible = False
 
         # --- backend ---------------------------------------------------------------------------
@@ -126,6 +129,7 @@ class RigTab(QWidget):
         self.pace = QComboBox()
         self.pace.addItem("real time", 1.0)
         self.pace.addItem("as fast as possible", 0.0)
+        self.pace.addItem("20× real time", 20.0)
         self.rig_config = QLineEdit(str(self.settings.value("rig/rig_config", "") or ""))
         self.rig_config.setPlaceholderText("rig configuration TOML (see docs/results/rig.md)")
         self.replay_source = QLineEdit(str(self.settings.value("rig/replay_source", "") or ""))
@@ -368,7 +372,7 @@ class RigTab(QWidget):
                     name, params = parse_effect(text)
                     effects[name] = params
             try:
-                return SimBackend(rate, realtime=self.pace.currentData() > 0, effects=effects,
+                return SimBackend(rate, realtime=self.pace.currentData() == 1.0, effects=effects,
                                   seed=self.seed.value())
             except (ValueError, KeyError) as exc:
                 raise UserError(f"simulator effects: {exc}") from None
@@ -475,6 +479,11 @@ class RigTab(QWidget):
                           damper_id=form.get("damper_id", ""), notes=form.get("notes", ""),
                           limits=self.limits())
         acq.subscribe(self._on_worker_event)
+        # a fast simulated run paced by sleeping between blocks: the GUI thread then gets the
+        # interpreter and the CPU between blocks (a free-running one competes for both)
+        speed = self.pace.currentData() if raw.name == "sim" else 0.0
+        self._speed = speed if speed > 1.0 else 0.0
+        self._wall0 = None
         self.backend = raw
         self.result = None
         self._limits_in_use = acq.limits.updated(protocol.limits)
@@ -525,6 +534,13 @@ class RigTab(QWidget):
 
     # worker thread: cheap bookkeeping only
     def _on_worker_event(self, kind: str, payload) -> None:
+        if kind == "block" and self._speed:
+            now = time.monotonic()
+            if self._wall0 is None:
+                self._wall0 = now - float(payload["time_s"][-1]) / self._speed
+            delay = self._wall0 + float(payload["time_s"][-1]) / self._speed - now
+            if delay > 0:
+                time.sleep(delay)
         if kind == "block":
             self.plot.append(payload["time_s"], payload["data"])
             self._progress = (payload["recorded"], payload["total"])

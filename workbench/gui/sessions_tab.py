@@ -244,7 +244,12 @@ class SessionsTab(QWidget):
         self.tree.clear()
         chosen = None
         for path, meta, live in self._rows:
-            status = str(meta.get("status")) + (" (needs recover)" if live else "")
+            status = str(meta.get("status"))
+            run = (meta.get("result") or {}).get("status")
+            if run and run not in (status, "complete"):
+                status += f" ({run})"              # e.g. complete (breach), complete (stopped)
+            if live:
+                status += " (needs recover)"
             item = QTreeWidgetItem([path.name, status, str(meta.get("source") or ""),
                                     str(len(meta.get("segments") or [])),
                                     str(meta.get("operator") or ""),
