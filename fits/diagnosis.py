@@ -688,12 +688,15 @@ class Diagnosis:
         self.last_ranking = rank_effects(self.data, self.current, effects=effects, **kw)
         return self.last_ranking
 
-    def add(self, effect: str, *, max_iter: int = 40, fresh: bool = True,
+    def add(self, effect: str, *, max_iter: int = 40, fresh: bool | None = None,
             should_stop=None) -> HistoryEntry:
         """Refit with `effect` added, with full Jacobians, from two starts, keeping the better:
         the ranking's candidate (warm), and — `fresh` — the fitting engine's multi-start fit
-        with all the model's effects (the base may have bent its Spencer numbers to mimic
-        the missing effect, a valley a local refit does not leave)."""
+        with all the model's effects: the base may have bent its Spencer numbers to mimic
+        the missing effect, a valley a local refit does not leave. By default `fresh` is on
+        for input effects (free play, current lag), where that happens."""
+        if fresh is None:
+            fresh = get_effect(effect).kind == "input"
         get_effect(effect)
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")

@@ -125,7 +125,7 @@ def test_diagnosis_history_and_add(tmp_path):
     ranking = diag.rank(effects=["coulomb_friction", "fluid_inertia"], polish_top=1)
     assert ranking.candidates[0].effect == "coulomb_friction"
     assert ranking.verdict == "coulomb_friction"
-    entry = diag.add("coulomb_friction")
+    entry = diag.add("coulomb_friction", fresh=False, max_iter=15)
     assert [h.label for h in diag.history] == ["base", "+coulomb_friction"]
     assert entry.validation_rmse_N < 0.5 * diag.history[0].validation_rmse_N
     assert diag.model.effects["coulomb_friction"]["force_N"] == pytest.approx(60.0, rel=0.1)
@@ -140,7 +140,7 @@ def test_diagnosis_history_and_add(tmp_path):
 def test_cli_diagnose_json_and_report(tmp_path, capsys):
     from sessions.store import write_session
     from workbench.cli import main
-    s = session_table({"fluid_inertia": {"mass_kg": 25.0}}, seconds=2.0, noise=1.0)
+    s = session_table({"fluid_inertia": {"mass_kg": 25.0}}, seconds=1.0, noise=1.0)
     write_session(tmp_path / "sess", s, {"source": "test"})
     fit = tmp_path / "fit.json"
     sp = sim_rig_damper().to_dict()
