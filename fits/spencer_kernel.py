@@ -24,7 +24,7 @@ _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def interpolate_into(u, levels, rows, extrapolate, out):
     k = levels.shape[0]
     if k == 1:
@@ -52,14 +52,14 @@ def interpolate_into(u, levels, rows, extrapolate, out):
         out[i] = rows[j, i] + w * (rows[j + 1, i] - rows[j, i])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def interpolate_row(u, levels, rows, extrapolate):
     out = np.empty(N_PARAMS)
     interpolate_into(u, levels, rows, extrapolate, out)
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _powers(az, n):
     """(|z|^(n−1), |z|^n) without pow() for the usual n = 2 (and n = 1)."""
     if n == 2.0:
@@ -70,7 +70,7 @@ def _powers(az, n):
     return zn1, zn1 * az
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def derivatives(x, v, y, z, p):
     """Return (ẏ, ż, force) of the Spencer model at one instant for parameter row p."""
     s = p[_C0] + p[_C1]
@@ -82,7 +82,7 @@ def derivatives(x, v, y, z, p):
     return ydot, zdot, force
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rates_and_jacobian(x, v, y, z, p):
     """(ẏ, ż), the 2×2 Jacobian of (ẏ, ż) in (y, z), and ∂ż/∂w with w = ẋ − ẏ."""
     s = p[_C0] + p[_C1]
@@ -102,7 +102,7 @@ def _rates_and_jacobian(x, v, y, z, p):
     return ydot, zdot, j11, j12, j21, j22, dzdot_dw
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def z_bound(p):
     """The invariant bound of |z|: (A/(β+γ))^(1/n) for γ ≥ 0 and β+γ > 0, else inf.
 
@@ -117,7 +117,7 @@ def z_bound(p):
     return np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _clip(z, bound):
     if z > bound:
         return bound
@@ -126,7 +126,7 @@ def _clip(z, bound):
     return z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rosenbrock_step(h, y, z, xa, va, ua, xb, vb, ub, xc, vc, uc, dx, dv, varying, levels,
                      rows, extrap, p, bound):
     """One ode23s step of length h from (y, z) with inputs at the start (a), middle (b) and
@@ -174,19 +174,19 @@ def _rosenbrock_step(h, y, z, xa, va, ua, xb, vb, ub, xc, vc, uc, dx, dv, varyin
     return True, yn, zn, ey, ez, k1y, k1z, k2y, k2z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _error_norm(ey, ez, y, yn, z, zn, rtol, atol_y, atol_z):
     return max(abs(ey) / (atol_y + rtol * max(abs(y), abs(yn))),
                abs(ez) / (atol_z + rtol * max(abs(z), abs(zn))))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _next_h(h, err, h_floor):
     factor = 0.8 * err ** (-1.0 / 3.0) if err > 0.0 else 5.0
     return max(h * min(5.0, max(0.2, factor)), h_floor)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol, z_scale, p):
     """Advance (y, z) from t0 to t1 with inputs linear in between.
 
@@ -240,7 +240,7 @@ def advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
     return y, z, h
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sample_input(tau, t, x, v, u, j):
     """Inputs at time tau, linear between samples; j is a search hint (interval index)."""
     last = t.shape[0] - 2
@@ -254,7 +254,7 @@ def _sample_input(tau, t, x, v, u, j):
             u[j] + w * (u[j + 1] - u[j]), (x[j + 1] - x[j]) / span, (v[j + 1] - v[j]) / span, j)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def z_scale_of(rows):
     """A typical |z| for the error tolerance: the smallest steady-sliding |z| in the table."""
     scale = np.inf
@@ -269,7 +269,7 @@ def z_scale_of(rows):
     return max(scale, 1e-12)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def simulate_table(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samples):
     """Force and states at every sample.
 
@@ -345,7 +345,7 @@ def simulate_table(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samp
     return force, ys, zs
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def first_order_lag(t, command, eta, u0):
     """Exact response of u̇ = −η(u − v) to a command linear between samples."""
     n = t.shape[0]

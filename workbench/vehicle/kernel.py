@@ -34,7 +34,7 @@ _XS, _XU, _VS, _VU = 5, 6, 12, 13
 _C0, _C1, _K0, _K1, _X0 = 1, 2, 3, 4, 5
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _step_linear(phi, g0, g1, x, u0, u1, out):
     n = x.shape[0]
     for i in range(n):
@@ -46,14 +46,14 @@ def _step_linear(phi, g0, g1, x, u0, u1, out):
         out[i] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _damper_force(xr, vr, y, z, p):
     """MR force about static equilibrium: the preload k1·(0 − x0) is carried statically."""
     _, _, f = derivatives(xr, vr, y, z, p)
     return f + p[_K1] * p[_X0]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _command(mode, ctrl, x, y, z, levels, rows, extrap, p):
     """Coil command for the next substep from the state at its start."""
     i_min = ctrl[1]
@@ -96,7 +96,7 @@ def _command(mode, ctrl, x, y, z, levels, rows, extrap, p):
     return i_min + w * (i_max - i_min)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def simulate_passive(phi, g0, g1, a_c, b_c, x0, q, qd, sub):
     """Linear model with the road sampled every substep; outputs every `sub` substeps.
 
@@ -126,7 +126,7 @@ def simulate_passive(phi, g0, g1, a_c, b_c, x0, q, qd, sub):
     return states, acc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _store(states, acc, k, x, a_c, b_c, q, qd, f):
     for i in range(14):
         states[k, i] = x[i]
@@ -138,7 +138,7 @@ def _store(states, acc, k, x, a_c, b_c, q, qd, f):
         acc[k, i] = s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def simulate_mr(phi, g0, g1, a_c, b_c, x0, q, qd, sub, dt, levels, rows, extrap, eta,
                 mode, ctrl, n_iter, rtol):
     """Vehicle with the Spencer MR damper in the suspension link and a semi-active controller.
