@@ -266,6 +266,8 @@ class SessionsTab(QWidget):
         elif self.tree.topLevelItemCount():
             self.tree.setCurrentItem(self.tree.topLevelItem(self.tree.topLevelItemCount() - 1))
         else:
+            self.recover_button.setEnabled(False)
+            self.open_button.setEnabled(False)
             self.details.setHtml(f"<p>No sessions in {html.escape(str(self.folder()))} yet. "
                                  "Run a test on the Rig tab, or import files.</p>")
         self.refreshed.emit()
