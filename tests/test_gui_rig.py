@@ -4,8 +4,10 @@ backend without its driver, the protocol editor's TOML round trip, and the event
 during a faster-than-real-time run of the standard protocol."""
 from __future__ import annotations
 
+import os
 import time
 
+import numpy as np
 import pytest
 from PySide6.QtCore import QElapsedTimer, QSettings, QTimer
 
@@ -142,9 +144,12 @@ def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
     clock.start()
     last = [clock.elapsed()]
 
+    at = []
+
     def tick():
         now = clock.elapsed()
         gaps.append(now - last[0])
+        at.append(now)
         last[0] = now
 
     timer = QTimer()
@@ -152,6 +157,7 @@ def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
     timer.timeout.connect(tick)
     timer.start()
     t0 = time.monotonic()
+    started_ms = clock.elapsed()
     assert rig.start_acquisition(FORM)
     qtbot.waitUntil(lambda: not rig.is_running(), timeout=120_000)
     timer.stop()
@@ -161,5 +167,7 @@ def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
     assert elapsed < standard_protocol().total_s / 5            # well faster than real time
     assert rig.plot.frames > 2 * elapsed                         # the plot kept refreshing
     assert len(gaps) > 20
-    print(f"max event-loop gap {max(gaps)} ms over {elapsed:.1f} s ({len(gaps)} ticks)")
+    worst = int(np.argmax(gaps))
+    print(f"max event-loop gap {max(gaps)} ms at {at[worst] - started_ms} ms after Start, "
+          f"over {elapsed:.1f} s ({len(gaps)} ticks; load {os.getloadavg()[0]:.1f})")
     assert max(gaps) < 100

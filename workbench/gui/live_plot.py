@@ -24,7 +24,7 @@ from PySide6.QtWidgets import QVBoxLayout, QWidget
 REDRAW_HZ = 60.0          # ticks; traces and loops alternate, so each is refreshed at ~30 Hz
 #: Largest share of the GUI thread's time the live plot may spend drawing; on a loaded machine
 #: the frame rate drops instead of the window freezing.
-DRAW_DUTY = 0.35
+DRAW_DUTY = 0.25
 
 
 class _TimedView(pg.GraphicsLayoutWidget):
