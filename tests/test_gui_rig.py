@@ -171,3 +171,30 @@ def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
     print(f"max event-loop gap {max(gaps)} ms at {at[worst] - started_ms} ms after Start, "
           f"over {elapsed:.1f} s ({len(gaps)} ticks; load {os.getloadavg()[0]:.1f})")
     assert max(gaps) < 100
+
+
+def test_pause_resume_then_replay_the_session(qtbot, window):
+    rig = window.rig_tab
+    rig.pace.setCurrentIndex(0)                       # real time, so Pause lands mid-run
+    rig.editor.set_protocol(short_protocol(0.5))
+    assert rig.start_acquisition(FORM)
+    qtbot.waitUntil(lambda: rig.progress.value() > 0, timeout=20_000)
+    rig.toggle_pause()                                # honoured at the next step boundary
+    assert rig.pause_button.text() == "Resume"
+    qtbot.waitUntil(lambda: "paused" in rig.step_label.text(), timeout=20_000)
+    assert rig.backend.current_A == 0.0               # the rig is safe while paused
+    rig.toggle_pause()
+    wait_done(qtbot, rig)
+    recorded = window.state.session
+    assert rig.result.status == "complete"
+    assert {"paused", "resumed"} <= {e["kind"] for e in recorded.events}
+    # play the recording back through the replay backend, as fast as possible
+    rig.set_backend("replay")
+    rig.replay_source.setText(str(recorded.path))
+    rig.pace.setCurrentIndex(1)
+    assert rig.start_acquisition(FORM)
+    wait_done(qtbot, rig)
+    assert rig.result.status in ("complete", "source_ended")
+    replayed = window.state.session
+    assert replayed.path != recorded.path and replayed.metadata["source"] == "replay"
+    assert len(replayed.samples) == len(recorded.samples)
