@@ -13,7 +13,6 @@ import datetime as _dt
 import re
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from PySide6.QtCore import Qt, QTimer, Signal
