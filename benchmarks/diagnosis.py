@@ -154,13 +154,15 @@ def _job(args):
 def main(argv=()) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.diagnosis", description=__doc__)
     ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--short", action="store_true", help="the shorter CI records")
     ap.add_argument("--effects", nargs="+", default=list(CASES))
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--json", help="also write all results to this file")
     args = ap.parse_args(argv)
     # seed-major order: a sweep stopped early still covers every case
-    jobs = [(c, s, args.short) for s in range(args.seeds) for c in args.effects]
+    jobs = [(c, s, args.short) for s in range(args.first_seed, args.first_seed + args.seeds)
+            for c in args.effects]
     results = []
 
     def record(r):

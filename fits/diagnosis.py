@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
@@ -35,8 +35,8 @@ import pandas as pd
 
 from fits.effects import EFFECTS, get_effect
 from fits.model import SEP, DamperModel
-from fits.signals import derivative, sample_interval
-from fits.spencer import LEVEL_PARAM_NAMES, CurrentTable, SpencerLevel, SpencerParams
+from fits.signals import derivative
+from fits.spencer import CurrentTable, SpencerLevel, SpencerParams
 
 BIC_THRESHOLD = -10.0
 MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE

@@ -14,7 +14,7 @@ These feed the CLI report (fits.report) and the GUI alike.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import welch
