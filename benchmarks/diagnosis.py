@@ -22,8 +22,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-#: Injected magnitudes. Each changes the force by at most about 10 % of the session's
-#: peak-to-peak (the standard protocol's is ≈ 3.1 kN); `effect_size` measures it.
+#: Injected magnitudes, as fractions of the force peak-to-peak (≈ 3.1 kN), RMS / 99th percentile
+#: / max of the change (short records, `effect_size`): fluid inertia 1.0/2.1/2.1 %, Coulomb
+#: 1.3/1.3/1.3 %, gas spring 1.3/2.6/2.6 %, asymmetry 1.3/2.6/2.6 %, free play 3.4/18/33 %,
+#: current lag 1.6/8.9/16 %, thermal fade 0.5/1.3/1.8 %, skew 0.8/5.3/6.3 %. Free play and
+#: current lag exceed 10 % only for a few ms after reversals / current steps, where the force
+#: swings through its whole range and the effect delays that swing.
 MAGNITUDES: dict[str, dict[str, float]] = {
     "fluid_inertia": {"mass_kg": 10.0},              # ≈ 63 N at 4 Hz ± 10 mm
     "coulomb_friction": {"force_N": 40.0},           # ± 40 N, current independent
@@ -104,15 +108,18 @@ def true_model(case: str):
     return DamperModel(sim_rig_damper(), effects)
 
 
-def effect_size(case: str, samples) -> float:
-    """Largest change the effect makes to the force, over the session's force peak-to-peak."""
+def effect_size(case: str, samples) -> dict[str, float]:
+    """How much the effect changes the force, over the session's force peak-to-peak: RMS,
+    99th percentile and maximum of |with − without| on the scored samples."""
     if case == "none":
-        return 0.0
+        return {"rms": 0.0, "p99": 0.0, "max": 0.0}
     from fits.diagnosis import DiagnosisData, simulate_force
     data = DiagnosisData.from_samples(samples)
-    with_, without = simulate_force(true_model(case), data), simulate_force(true_model("none"),
-                                                                            data)
-    return float(np.max(np.abs(with_ - without)[data.scored]) / np.ptp(data.force_N[data.scored]))
+    diff = np.abs(simulate_force(true_model(case), data)
+                  - simulate_force(true_model("none"), data))[data.scored]
+    ptp = float(np.ptp(data.force_N[data.scored]))
+    return {"rms": float(np.sqrt(np.mean(diff ** 2))) / ptp,
+            "p99": float(np.percentile(diff, 99)) / ptp, "max": float(diff.max()) / ptp}
 
 
 def noise_floor(case: str, data) -> float:

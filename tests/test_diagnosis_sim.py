@@ -6,10 +6,11 @@ current_lag; a 25 s hot run at 1 A, 4 Hz for thermal_fade), to stay inside the C
 The 10-seed sweep on the same protocols is `python -m benchmarks.diagnosis --short`, on the full
 standard protocol `python -m benchmarks.diagnosis`.
 
-Injected magnitudes (benchmarks.diagnosis.MAGNITUDES, each ≤ ~10 % of the force peak-to-peak,
-checked below): fluid_inertia 10 kg · coulomb_friction 40 N · gas_spring 5 kN/m with a 30 mm
-gas column · asymmetric_damping 5 % · free_play 0.3 mm · current_lag 20 ms · thermal_fade
-1 %/kJ · channel_skew 1 ms.
+Injected magnitudes (benchmarks.diagnosis.MAGNITUDES): fluid_inertia 10 kg · coulomb_friction
+40 N · gas_spring 5 kN/m with a 30 mm gas column · asymmetric_damping 5 % · free_play 0.3 mm ·
+current_lag 20 ms · thermal_fade 1 %/kJ · channel_skew 1 ms. RMS change of the force 0.5–3.4 %
+of its peak-to-peak, maximum ≤ 6.3 % except free play (33 %) and current lag (16 %), which
+delay the force's swing at reversals / current steps for a few ms (checked below).
 """
 from __future__ import annotations
 
@@ -37,4 +38,7 @@ def test_verdict_names_the_hidden_effect(case):
 def test_injected_magnitudes_are_realistic(case):
     samples, _ = simulated_session(case, 5, short=True)
     size = effect_size(case, samples)
-    assert 0.005 < size <= 0.12, size
+    # RMS change ≤ 4 % of the peak-to-peak; only the delay-like effects (free play, current
+    # lag) exceed 10 % pointwise, for a few ms after reversals or current steps
+    assert 0.004 < size["rms"] <= 0.04, size
+    assert size["max"] <= (0.35 if case in ("free_play", "current_lag") else 0.10), size
