@@ -51,7 +51,11 @@ def comparison_figure(samples, predicted, *, kind: str = "time", level: float | 
     meas = samples["force_N"].to_numpy()[rows]
     model = pred[rows]
     step = max(1, len(xval) // max_points)
-    xs, ms, mo = xval[::step], meas[::step], model[::step]
+    # Break the lines where rows are not contiguous (other levels, settle intervals), so that
+    # no straight line joins the end of one segment to the start of the next.
+    index = np.flatnonzero(rows)[::step]
+    gaps = np.flatnonzero(np.diff(index) > step) + 1
+    xs, ms, mo = (np.insert(a[::step].astype(float), gaps, np.nan) for a in (xval, meas, model))
     fig = Figure(figsize=(8.0, 6.0), dpi=100)
     ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     ax.plot(xs, ms, "-", color="0.2", lw=1.0, label="measured")
@@ -60,7 +64,7 @@ def comparison_figure(samples, predicted, *, kind: str = "time", level: float | 
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     rm, nr = metrics.rmse(meas, model), metrics.nrmse(meas, model)
-    head = title or (f"force vs {kind}" + ("" if level is None else f" at {level:g} A"))
+    head = title or (f"force vs {kind}" + ("" if level is None else f" at {level:.3g} A"))
     ax.set_title(f"{head}  (RMSE {rm:.1f} N, NRMSE {100 * nr:.2f} %)", fontsize=10)
     axr.plot(xs, mo - ms, "-", color="tab:blue", lw=0.8)
     axr.axhline(0.0, color="0.5", lw=0.8)
@@ -93,7 +97,7 @@ def save_comparison_plots(samples, predicted, out_dir, *, level: float | None = 
     levels = [level] if level is not None else levels_of(samples)
     written = []
     for lv in levels:
-        tag = f"{lv:g}A".replace(".", "p")
+        tag = f"{round(lv, 3) + 0.0:g}A".replace(".", "p")   # + 0.0: no "-0"
         for kind in kinds:
             fig = comparison_figure(samples, predicted, kind=kind, level=lv, mask=mask)
             path = out / f"{prefix}force_vs_{kind}_{tag}.png"

@@ -1,66 +1,72 @@
-"""`workbench demo --out DIR`: the headless pipeline on the simulated rig, end to end."""
+"""`workbench demo --out DIR`: the whole headless pipeline on the simulated rig.
+
+It runs the same sub-commands a user would: acquire the standard protocol on the simulated rig
+with a hidden physical effect, fit the Spencer model per level, write the comparison plots,
+diagnose the residual, and drive the fitted damper through the ride-comfort simulator.
+"""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
+import json
+import shutil
 from pathlib import Path
-
-import numpy as np
 
 from workbench.errors import UserError
 
+DEFAULT_EFFECT = "coulomb_friction:force_N=60"
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="run the headless demo pipeline and write its plots")
-    p.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder")
-    p.add_argument("--preset", default="sim-rig", help="damper preset (sim-rig, spencer1997, paper-table2)")
+    p = sub.add_parser("demo", help="run the headless pipeline (acquire, fit, diagnose, ride) on the simulated rig")
+    p.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder (replaced)")
+    p.add_argument("--effect", default=DEFAULT_EFFECT,
+                   help=f"hidden effect the simulated rig injects (default {DEFAULT_EFFECT}; 'none' for none)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--skip-diagnosis", action="store_true", help="stop after fitting and plotting")
     p.set_defaults(func=run)
 
 
-def spencer_loops(preset_name: str, currents, freq_Hz=2.5, amp_m=0.015, fs_Hz=2000.0, cycles=4):
-    """Force over the last cycle of a sine stroke at each current (the damper starts at rest)."""
-    from fits import spencer
+def _step(title: str, argv: list[str], capture: Path | None = None) -> None:
+    from workbench.cli import main
 
-    params = spencer.preset(preset_name)
-    t = np.arange(0.0, cycles / freq_Hz, 1.0 / fs_Hz)
-    w = 2 * np.pi * freq_Hz
-    x, v = amp_m * np.sin(w * t), amp_m * w * np.cos(w * t)
-    last = t >= (cycles - 1) / freq_Hz
-    loops = {}
-    for u in currents:
-        force = spencer.simulate(t, x, v, u, params, field0=u).force_N
-        loops[u] = (t[last] - t[last][0], x[last], v[last], force[last])
-    return params, loops
+    print(f"== {title}: workbench {' '.join(argv)}", flush=True)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out) if capture else contextlib.nullcontext():
+        code = main(argv)
+    if capture:
+        capture.write_text(out.getvalue())
+    if code != 0:
+        raise UserError(f"demo step '{title}' failed with exit code {code}")
 
 
 def run(args: argparse.Namespace) -> int:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output folder {args.out}: {exc.strerror}") from None
-    try:
-        from fits import spencer
-        currents = [0.0, 0.5, 1.0] if spencer.preset(args.preset).command_unit == "A" else [0.0, 1.0, 2.25]
-        params, loops = spencer_loops(args.preset, currents)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    unit = params.command_unit
-    panels = [("force_time", "time [s]", 0, 1.0), ("force_displacement", "displacement [mm]", 1, 1e3),
-              ("force_velocity", "velocity [mm/s]", 2, 1e3)]
-    for name, xlabel, col, scale in panels:
-        fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
-        for u, loop in loops.items():
-            ax.plot(loop[col] * scale, loop[3] / 1e3, label=f"{u:g} {unit}")
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel("force [kN]")
-        ax.set_title(f"Spencer model ({args.preset}), 2.5 Hz ± 15 mm")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(args.out / f"{name}.png")
-        plt.close(fig)
-        print(args.out / f"{name}.png")
+    out: Path = args.out
+    if out.exists():
+        if not out.is_dir() or (any(out.iterdir()) and not (out / "demo.json").exists()):
+            raise UserError(f"{out} exists and is not an earlier demo output; choose another --out")
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    session, fit = out / "session", out / "fit.json"
+    acquire = ["acquire", "--backend", "sim", "--out", str(session), "--seed", str(args.seed),
+               "--operator", "demo", "--damper-id", "sim-rig", "--notes", "workbench demo",
+               "--no-progress"]
+    if args.effect.lower() != "none":
+        acquire += ["--effect", args.effect]
+    _step("acquire the standard protocol (hidden effect)", acquire)
+    _step("fit per level", ["fit", str(session), "--per-level", "--out", str(fit), "--json"],
+          capture=out / "fit-summary.json")
+    _step("comparison plots", ["plot", str(session), "--fit", str(fit), "--out", str(out / "plots")])
+    summary = {"session": str(session), "fit": str(fit), "hidden_effect": args.effect}
+    if not args.skip_diagnosis:
+        _step("diagnose", ["diagnose", str(session), "--fit", str(fit), "--json", "--report",
+                           str(out / "diagnosis")], capture=out / "diagnosis.json")
+        summary["verdict"] = json.loads((out / "diagnosis.json").read_text()).get("verdict")
+    _step("ride comfort with the fitted damper",
+          ["simulate", "--damper", str(fit), "--road", "bump:height=0.1,length=1,speed=10",
+           "--json", "--out", str(out / "ride")], capture=out / "ride.json")
+    (out / "demo.json").write_text(json.dumps(summary, indent=2))
+    print(f"demo finished: {out}" + (f" (diagnosis verdict: {summary['verdict']})"
+                                      if "verdict" in summary else ""))
     return 0
