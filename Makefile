@@ -1,5 +1,6 @@
 # The two set-up commands of the README. Each creates .venv, installs the package and the Debian
 # libraries Qt needs (the machine is root), then runs. Everything else is a helper target.
+# `make run` opens the window on the simulated rig; without a DISPLAY it uses a virtual screen.
 SHELL := /bin/bash
 PY ?= python3.11
 VENV := .venv
