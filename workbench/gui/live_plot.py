@@ -204,7 +204,15 @@ class LivePlot(QWidget):
         self.timer = QTimer(self)
         self.timer.setInterval(int(round(1000.0 / redraw_Hz)))
         self.timer.timeout.connect(self._tick)
+
+    # the redraw timer runs only while the plot is on screen (another tab, a closed window)
+    def showEvent(self, event):
+        super().showEvent(event)
         self.timer.start()
+
+    def hideEvent(self, event):
+        super().hideEvent(event)
+        self.timer.stop()
 
     # --- data (any thread) -----------------------------------------------------------------------
     def append(self, time_s: np.ndarray, data) -> None:
