@@ -194,7 +194,7 @@ def main(argv=()) -> int:
 
 def table(results) -> str:
     lines = ["| injected effect | correct verdicts | validation RMSE before → after [N] "
-             "| after / floor (worst) | diagnosis time [s] (median) |",
+             "| after / floor (worst) | wall time per session [s] (median, loaded shared machine) |",
              "|---|---|---|---|---|"]
     for case in dict.fromkeys(r["case"] for r in results):
         rs = [r for r in results if r["case"] == case]
