@@ -10,6 +10,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Imported here, at window start-up, not first in a worker thread: module imports hold the GIL
+# and a first import of fits.diagnosis (scipy.signal, numba) froze the GUI for ~0.3-1 s.
+import fits.diagnosis  # noqa: E402,F401
+import fits.residuals  # noqa: E402,F401
+import fits.sparse_hint  # noqa: E402,F401
+
 
 @dataclass
 class DiagnosisView:

@@ -18,6 +18,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QFileDia
                                QListWidgetItem, QProgressBar, QPushButton, QSplitter,
                                QTableWidget, QTableWidgetItem, QTextBrowser, QVBoxLayout, QWidget)
 
+import fits.fitting  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
 from workbench.gui import workers
 from workbench.gui.plots import ComparisonPanel
 from workbench.gui.state import AppState

@@ -20,6 +20,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QDoubleSpinBox, QFi
                                QProgressBar, QPushButton, QSplitter, QTableWidget,
                                QTableWidgetItem, QTabWidget, QVBoxLayout, QWidget)
 
+import workbench.vehicle  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
 from workbench.gui import workers
 from workbench.gui.plots import MR_PEN, PASSIVE_PEN, export_widget, styled_plot, thin
 from workbench.gui.state import AppState
