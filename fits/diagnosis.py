@@ -477,8 +477,13 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  effects: Sequence[str] | None = None, candidate_iter: int = 8,
                  polish_top: int = 3, polish_iter: int = 5,
                  progress: Callable[[float, str], None] | None = None,
+                 fresh_start: Callable[[list[str]], DamperModel | None] | None = None,
                  should_stop=None) -> Ranking:
     """Fit base + each effect (not already in the base) and rank them on held-out data.
+
+    `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
+    effects); it is tried for an input effect whose polished fit the data want (ΔBIC below
+    the threshold) but which misses the validation gain: the sign of a stalled local fit.
 
     Stage 1, every candidate: LM with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
@@ -519,12 +524,33 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         # one full Jacobian each, Broyden updates after it
         ref = refit(data, ref.model, max_iter=polish_iter, full_every=polish_iter + 1,
                     pool=pool, should_stop=should_stop)
-        for name in order[:polish_top]:
-            res = refit(data, results[name].model, max_iter=polish_iter,
+        # input effects (free play, current lag) are far from linear in their magnitude and
+        # often look poor after stage 1: they are always polished
+        polish = order[:polish_top] + [n for n in order[polish_top:]
+                                       if EFFECTS[n].kind == "input"]
+        for name in polish:
+            n_iter = polish_iter if EFFECTS[name].kind != "input" else 3 * polish_iter
+            res = refit(data, results[name].model, max_iter=n_iter,
                         full_every=polish_iter + 1, pool=pool, should_stop=should_stop)
             res.seconds += results[name].seconds
             results[name] = res
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
+    if fresh_start is not None:
+        for name in [n for n in results if EFFECTS[n].kind == "input"]:
+            sc = Score.of(name, data, results[name].force_N, results[name].rss_train,
+                          results[name].n_params)
+            dbic = sc.bic - ref_score.bic
+            gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
+            if dbic < BIC_THRESHOLD and not is_significant(dbic, gain):
+                say(0.9, f"refitting {name} from a fresh start")
+                other = fresh_start([*base.model.effects, name])
+                if other is not None:
+                    alt = refit(data, with_field_lag(other, data), effects_to_fit=[name],
+                                max_iter=3 * polish_iter, full_every=1,
+                                should_stop=should_stop)
+                    if alt.rss_train < results[name].rss_train:
+                        alt.seconds += results[name].seconds
+                        results[name] = alt
     cands = []
     for name, res in results.items():
         sc = Score.of(name, data, res.force_N, res.rss_train, res.n_params)
@@ -685,6 +711,9 @@ class Diagnosis:
         return self.current.model
 
     def rank(self, effects: Sequence[str] | None = None, **kw) -> Ranking:
+        samples, metadata, mode = self._source
+        if samples is not None and "fresh_start" not in kw:
+            kw["fresh_start"] = lambda names: base_from_fitter(samples, metadata, mode, names)
         self.last_ranking = rank_effects(self.data, self.current, effects=effects, **kw)
         return self.last_ranking
 
