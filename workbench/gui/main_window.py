@@ -2,6 +2,7 @@
 status bar, remembered geometry. Tabs talk only through `AppState`."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pyqtgraph as pg
@@ -16,6 +17,8 @@ from workbench.gui.rig_tab import RigTab
 from workbench.gui.sessions_tab import SessionsTab
 from workbench.gui.simulator_tab import SimulatorTab
 from workbench.gui.state import AppState
+
+GUI_SWITCH_INTERVAL_S = 0.001
 
 TAB_NAMES = ("Rig", "Sessions", "Fit", "Diagnose", "Simulator")
 
@@ -61,6 +64,10 @@ def export_view(view: pg.GraphicsView, path: str | Path) -> Path:
 class MainWindow(QMainWindow):
     def __init__(self, state: AppState | None = None, *, backend: str = "sim", parent=None):
         super().__init__(parent)
+        # Worker threads (acquisition, fits) run Python between compiled calls; a short GIL
+        # switch interval hands the GIL back to the GUI thread within a few ms (default 5 ms,
+        # and a waiting thread may lose several rounds on a busy machine).
+        sys.setswitchinterval(GUI_SWITCH_INTERVAL_S)
         self.state = state or AppState()
         self.settings = self.state.settings
         self.setWindowTitle("MR damper workbench")
