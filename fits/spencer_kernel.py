@@ -332,8 +332,11 @@ def simulate_table(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samp
                 c2 = th * (th - 2.0 * _D) / (1.0 - 2.0 * _D)
                 yi = y + h * (c1 * k1y + c2 * k2y)
                 zi = z + h * (c1 * k1z + c2 * k2z)
-                interpolate_into(u[i_out], levels, rows, extrap, p)
-                zi = _clip(zi, z_bound(p))
+                if levels.shape[0] > 1:          # one row: p already holds it
+                    interpolate_into(u[i_out], levels, rows, extrap, p)
+                    zi = _clip(zi, z_bound(p))
+                else:
+                    zi = _clip(zi, bound)
                 _, _, force[i_out] = derivatives(x[i_out], v[i_out], yi, zi, p)
                 ys[i_out] = yi
                 zs[i_out] = zi
