@@ -19,13 +19,14 @@ SETTLE_S = 3.0
 
 
 @dataclass(frozen=True)
-class HalfSineBump:
-    """q = h·sin(π·s/L) over the bump's length L, crossed at speed V."""
+class _Bump:
+    """A bump of height h and length L crossed at speed V; subclasses give its shape."""
 
     height_m: float = 0.1
     length_m: float = 1.0
     speed_m_s: float = 10.0
     start_s: float = 0.5
+    shape_name = ""
 
     def __post_init__(self):
         _positive(self, "length_m", "speed_m_s")
@@ -38,50 +39,42 @@ class HalfSineBump:
     def duration_s(self) -> float:
         return self.start_s + self.passage_s + SETTLE_S
 
+    def _shape(self, phase):
+        """(q/h, d(q/h)/d(phase)) for phase = s/L in [0, 1]."""
+        raise NotImplementedError
+
     def sample(self, t):
-        t = np.asarray(t, dtype=float)
-        s = (t - self.start_s) * self.speed_m_s
+        s = (np.asarray(t, dtype=float) - self.start_s) * self.speed_m_s
         inside = (s >= 0) & (s <= self.length_m)
-        arg = np.pi * s / self.length_m
-        q = np.where(inside, self.height_m * np.sin(arg), 0.0)
-        qd = np.where(inside, self.height_m * np.pi * self.speed_m_s / self.length_m
-                      * np.cos(arg), 0.0)
+        shape, slope = self._shape(s / self.length_m)
+        q = np.where(inside, self.height_m * shape, 0.0)
+        qd = np.where(inside, self.height_m * slope * self.speed_m_s / self.length_m, 0.0)
         return q, qd
 
     def describe(self) -> str:
-        return (f"half-sine bump {self.height_m:g} m high, {self.length_m:g} m long "
+        return (f"{self.shape_name} bump {self.height_m:g} m high, {self.length_m:g} m long "
                 f"at {self.speed_m_s:g} m/s")
 
 
 @dataclass(frozen=True)
-class HaversineBump:
+class HalfSineBump(_Bump):
+    """q = h·sin(π·s/L) over the bump's length L, crossed at speed V."""
+
+    shape_name = "half-sine"
+
+    def _shape(self, phase):
+        return np.sin(np.pi * phase), np.pi * np.cos(np.pi * phase)
+
+
+@dataclass(frozen=True)
+class HaversineBump(_Bump):
     """q = h/2·(1 − cos(2π·s/L)): a bump with zero slope at both ends."""
 
-    height_m: float = 0.1
-    length_m: float = 1.0
-    speed_m_s: float = 10.0
-    start_s: float = 0.5
+    shape_name = "haversine"
 
-    def __post_init__(self):
-        _positive(self, "length_m", "speed_m_s")
-
-    @property
-    def duration_s(self) -> float:
-        return self.start_s + self.length_m / self.speed_m_s + SETTLE_S
-
-    def sample(self, t):
-        t = np.asarray(t, dtype=float)
-        s = (t - self.start_s) * self.speed_m_s
-        inside = (s >= 0) & (s <= self.length_m)
-        arg = 2 * np.pi * s / self.length_m
-        q = np.where(inside, 0.5 * self.height_m * (1 - np.cos(arg)), 0.0)
-        qd = np.where(inside, 0.5 * self.height_m * 2 * np.pi * self.speed_m_s / self.length_m
-                      * np.sin(arg), 0.0)
-        return q, qd
-
-    def describe(self) -> str:
-        return (f"haversine bump {self.height_m:g} m high, {self.length_m:g} m long "
-                f"at {self.speed_m_s:g} m/s")
+    def _shape(self, phase):
+        arg = 2 * np.pi * phase
+        return 0.5 * (1 - np.cos(arg)), np.pi * np.sin(arg)
 
 
 @dataclass(frozen=True)
