@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from fits.effects import EFFECTS, get_effect
+from fits.fitting import fit
 from fits.model import SEP, DamperModel
 from fits.signals import derivative
 from fits.spencer import CurrentTable, SpencerLevel, SpencerParams
@@ -617,12 +618,7 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
 def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = ()
                      ) -> DamperModel | None:
     """The fitting engine's fit (fits.fitting: data-driven multi-start, optionally with
-    effects), as a start; None if it is unavailable or fails (the diagnosis then starts from
-    `initial_model`)."""
-    try:
-        from fits.fitting import fit
-    except ImportError:
-        return None
+    effects), as a start; None if it fails (the diagnosis then starts from `initial_model`)."""
     try:
         res = fit(samples, mode=mode, metadata=metadata, effects=tuple(effects), parallel=False)
     except Exception:           # noqa: BLE001 - any failure falls back to the rough guess

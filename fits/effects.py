@@ -169,7 +169,7 @@ class GasSpring(Effect):
 # ---------------------------------------------------------------------------------- input kind
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _play(x, v, half_gap, start):
     """Backlash (play operator): the piston follows the rod only at either end of the gap."""
     n = x.shape[0]
