@@ -17,6 +17,7 @@ from workbench.gui.rig_tab import RigTab
 from workbench.gui.sessions_tab import SessionsTab
 from workbench.gui.simulator_tab import SimulatorTab
 from workbench.gui.state import AppState
+from workbench.warmup import warm_up
 
 GUI_SWITCH_INTERVAL_S = 0.001
 
@@ -68,6 +69,7 @@ class MainWindow(QMainWindow):
         # switch interval hands the GIL back to the GUI thread within a few ms (default 5 ms,
         # and a waiting thread may lose several rounds on a busy machine).
         sys.setswitchinterval(GUI_SWITCH_INTERVAL_S)
+        warm_up()            # compiled kernels load here, not later in a thread while shown
         self.state = state or AppState()
         self.settings = self.state.settings
         self.setWindowTitle("MR damper workbench")

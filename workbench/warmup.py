@@ -1,0 +1,46 @@
+"""Load every compiled kernel and heavy module once per process, before a window is shown.
+
+Loading numba's cached machine code holds Python's GIL for a few hundred milliseconds; done
+in a worker thread while the window is up, that freezes the window just as much. So the GUI
+calls this before it shows anything (the CLI never needs it).
+"""
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+HEAVY_MODULES = ("fits.plots", "fits.fitting", "fits.diagnosis", "fits.sparse_hint",
+                 "workbench.vehicle")
+_done = False
+
+
+def warm_up() -> None:
+    global _done
+    if _done:
+        return
+    for name in HEAVY_MODULES:
+        importlib.import_module(name)
+    from drivers.simbackend import SimBackend
+    from fits.effects import EFFECTS
+    from fits.model import DamperModel
+    from fits.spencer import sim_rig_damper
+
+    SimBackend(1000.0).configure()
+    t = np.arange(0.0, 0.05, 1e-3)
+    x, v = 0.01 * np.sin(6.0 * t), 0.06 * np.cos(6.0 * t)
+    current = np.where(t < 0.025, 0.0, 0.5)
+    all_effects = {name: {p.name: p.default for p in effect.params}
+                   for name, effect in EFFECTS.items()}
+    for effects in ({}, all_effects):
+        DamperModel(sim_rig_damper(), effects).simulate(t, x, v, current)
+    from workbench.vehicle.roads import HalfSineBump
+    from workbench.vehicle.simulator import simulate
+    from workbench.vehicle.model import VehicleParams
+    from workbench.vehicle.control import damper_from_preset, parse_control
+
+    bump = HalfSineBump(start_s=0.0)
+    simulate(VehicleParams(), bump, duration_s=0.05)
+    simulate(VehicleParams(), bump, damper=damper_from_preset("sim-rig"),
+             control=parse_control("skyhook"), duration_s=0.05)
+    _done = True
