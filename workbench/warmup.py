@@ -6,12 +6,13 @@ calls this before it shows anything (the CLI never needs it).
 """
 from __future__ import annotations
 
+import gc
 import importlib
 
 import numpy as np
 
-HEAVY_MODULES = ("fits.plots", "fits.fitting", "fits.diagnosis", "fits.sparse_hint",
-                 "workbench.vehicle")
+HEAVY_MODULES = ("scipy.stats", "fits.plots", "fits.fitting", "fits.diagnosis",
+                 "fits.sparse_hint", "fits.report", "workbench.vehicle")
 _done = False
 
 
@@ -43,4 +44,8 @@ def warm_up() -> None:
     simulate(VehicleParams(), bump, duration_s=0.05)
     simulate(VehicleParams(), bump, damper=damper_from_preset("sim-rig"),
              control=parse_control("skyhook"), duration_s=0.05)
+    # Everything loaded so far lives as long as the process: keep it out of the cyclic
+    # collector, whose full passes over it would otherwise pause every thread.
+    gc.collect()
+    gc.freeze()
     _done = True
