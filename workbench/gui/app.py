@@ -34,21 +34,6 @@ def screenshot_tabs(window, folder: str | Path) -> list[Path]:
     return out
 
 
-PRELOAD = ("fits.plots", "fits.fitting", "fits.diagnosis", "workbench.vehicle")
-
-
-def preload_modules() -> None:
-    """Import the heavy modules the Fit/Diagnose/Simulator tabs use (matplotlib, lmfit, ...)
-    off the GUI thread at start-up, so opening the first session does not pause the window."""
-    import importlib
-
-    for name in PRELOAD:
-        try:
-            importlib.import_module(name)
-        except Exception:          # a missing optional module only costs the pause it saves
-            pass
-
-
 def main(argv=None, *, session: str | None = None, backend: str = "sim",
          screenshot_dir: str | None = None, settle_ms: int = 1500) -> int:
     """Run the GUI. With `screenshot_dir`, grab every tab after `settle_ms` and quit."""
@@ -60,10 +45,7 @@ def main(argv=None, *, session: str | None = None, backend: str = "sim",
     app = make_app(argv)
     state = AppState()
     window = MainWindow(state, backend=backend)
-    window.show()
-    from workbench.gui import workers
-
-    workers.start(preload_modules)
+    window.show()          # MainWindow has already loaded the heavy modules (workbench.warmup)
     if session:
         window.open_session(session)
     if screenshot_dir:
