@@ -150,3 +150,15 @@ def test_never_returns_non_finite_inside_bounds(level, amp_m, freq_Hz):
     for steps in (1.0, 8.0):
         res = spencer.simulate(t, x, v, 0.0, level, max_step_samples=steps)
         assert np.all(np.isfinite(res.force_N)) and np.all(np.isfinite(res.z_m))
+
+
+def test_z_stays_inside_its_invariant_bound_when_linearisation_at_zero_is_blind():
+    # n > 1: ∂ż/∂z vanishes at z = 0, so an unguarded linearly implicit step from rest
+    # overshoots (this set reached |z| ≈ 40 m and then stalled the integrator).
+    level = SpencerLevel(alpha=80004.5, c0=1e7, c1=1.1035e7, k0=1.448e6, k1=9.28e4,
+                         x0=-0.087, beta=5.4999e10, gamma=5.9548e11, A=8811.18, n=1.5477)
+    t, x, v, *_ = sine_stroke(freq_Hz=3.86, amp_m=0.05, fs_Hz=1000.0, duration_s=0.2)
+    for steps in (1.0, 8.0):
+        res = spencer.simulate(t, x, v, 0.0, level, max_step_samples=steps)
+        assert np.max(np.abs(res.z_m)) <= spencer.steady_z(level) * (1 + 1e-9)
+        assert np.all(np.isfinite(res.force_N))
