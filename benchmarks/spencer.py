@@ -3,7 +3,9 @@
 Prints samples/s of each, measured here in the same run, their ratio on a 50,000-sample record
 (2.5 Hz ± 15 mm at 2 kHz) after JIT warm-up, and the cold first call (fresh interpreter, on-disk
 numba cache). Two kernel modes: "fit" (the default: every step ends on a sample, rtol 1e-6, a
-smooth objective for fitting) and "sim" (steps may span 8 samples, rtol 1e-5). Best of 5 runs,
+smooth objective for fitting) and "sim" (`spencer.SIMULATION_MODE`: steps may span samples).
+Each line also gives the force error against Radau (rtol 1e-9) on the first 10 s, so that the
+ratio is read at the accuracy it comes with. Best of 5 kernel runs and of 3 LSODA runs,
 because this machine is shared.
 """
 from __future__ import annotations
@@ -27,7 +29,8 @@ print(time.perf_counter() - t0)
 """
 
 
-MODES = {"fit": {}, "sim": {"rtol": 1e-5, "max_step_samples": 8}}
+MODES = {"fit": {}, "sim": spencer.SIMULATION_MODE}
+REFERENCE_SAMPLES = 20_000        # 10 s at 2 kHz: the accuracy record of tests/test_spencer.py
 
 
 def _stroke(n=50_000, fs=2000.0, f=2.5, amp=0.015):
@@ -47,11 +50,22 @@ def main() -> None:
                              ("spencer1997 2.25 V", spencer.spencer_1997(), 2.25),
                              ("paper Table 2", spencer.paper_table2(), 0.4)]:
         level = params.at(u)
-        t0 = time.perf_counter()
-        slow = simulate_scipy(t, xf, vf, level, method="LSODA", rtol=1e-6, atol=None,
-                              analytic_jacobian=False)
-        scipy_s = time.perf_counter() - t0
-        print(f"{label}: LSODA {len(t) / scipy_s:10,.0f} samples/s")
+        ref = simulate_scipy(t[:REFERENCE_SAMPLES], xf, vf, level, method="Radau", rtol=1e-9,
+                             atol=1e-12)
+        peak = np.max(np.abs(ref))
+
+        def error(force):
+            return 100 * np.max(np.abs(force[:REFERENCE_SAMPLES] - ref)) / peak
+
+        scipy_times = []
+        for _ in range(3):             # best of 3 for the baseline too
+            t0 = time.perf_counter()
+            slow = simulate_scipy(t, xf, vf, level, method="LSODA", rtol=1e-6, atol=None,
+                                  analytic_jacobian=False)
+            scipy_times.append(time.perf_counter() - t0)
+        scipy_s = min(scipy_times)
+        print(f"{label}: LSODA {len(t) / scipy_s:12,.0f} samples/s "
+              f"| error vs Radau {error(slow):.4f} % of peak")
         for mode, kwargs in MODES.items():
             spencer.simulate(t[:100], x[:100], v[:100], u, level, **kwargs)       # warm-up
             times = []
@@ -60,10 +74,8 @@ def main() -> None:
                 fast = spencer.simulate(t, x, v, u, level, **kwargs).force_N
                 times.append(time.perf_counter() - t0)
             kernel_s = min(times)
-            diff = np.max(np.abs(fast - slow)) / np.max(np.abs(slow))
             print(f"    kernel {mode:3s} {len(t) / kernel_s:12,.0f} samples/s | ratio "
-                  f"{scipy_s / kernel_s:6.0f}x | max diff to LSODA {100 * diff:.3f} % of peak")
-
+                  f"{scipy_s / kernel_s:6.0f}x | error vs Radau {error(fast):.4f} % of peak")
 
 if __name__ == "__main__":
     main()

@@ -30,10 +30,13 @@ from typing import Mapping
 import numpy as np
 from numba import njit
 
+from fits import jit_cache
 from fits import spencer_kernel as _k
 from fits.effects import EFFECTS, KINDS, Effect, Signals, get_effect
 from fits.signals import derivative
 from fits.spencer import LEVEL_PARAM_NAMES, CurrentTable, SpencerLevel, SpencerParams
+
+jit_cache.drop_if_changed(__file__, _k)      # _spencer_loop inlines the kernel's `advance`
 
 SEP = "__"
 _SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)

@@ -223,6 +223,12 @@ def field_from_command(time_s: np.ndarray, command: np.ndarray, eta: float,
                                    command[0] if u0 is None else float(u0))
 
 
+# Settings for plain simulation of smooth, oversampled strokes (not for fitting): steps may span
+# many samples and the tolerance is looser, yet on a 2.5 Hz ± 15 mm stroke at 2 kHz the force
+# stays within 2e-4 of peak of Radau at rtol 1e-9 (tests/test_spencer.py).
+SIMULATION_MODE = {"rtol": 1e-4, "max_step_samples": 64.0}
+
+
 def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
              velocity_m_s: Sequence[float], current: float | Sequence[float],
              params: SpencerParams | SpencerLevel | CurrentTable, *, eta: float | None = None,
@@ -236,16 +242,20 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
 
     `max_step_samples` = 1 (default) ends every integration step on a sample, so the force is a
     smooth function of the parameters (what fitting needs). Simulation of smooth, oversampled
-    strokes may let steps span several samples (e.g. 8) for speed, at the same tolerance.
+    strokes may let steps span many samples for speed: `**SIMULATION_MODE`.
     """
     t = np.ascontiguousarray(time_s, dtype=np.float64)
     x = np.ascontiguousarray(displacement_m, dtype=np.float64)
     v = np.ascontiguousarray(velocity_m_s, dtype=np.float64)
     if not (t.shape == x.shape == v.shape) or t.ndim != 1 or len(t) < 2:
         raise ValueError("time, displacement and velocity must be 1-D arrays of equal length ≥ 2")
-    if np.any(np.diff(t) <= 0):
+    if not np.all(t[1:] > t[:-1]):
         raise ValueError("time must be strictly increasing")
-    cmd = np.broadcast_to(np.asarray(current, dtype=np.float64), t.shape)
+    if np.ndim(current) == 0:
+        cmd = np.full(t.shape, float(current))
+    else:
+        cmd = np.ascontiguousarray(np.broadcast_to(np.asarray(current, dtype=np.float64),
+                                                   t.shape))
     if isinstance(params, SpencerParams):
         table = params.table()
         lag = params.eta if eta is None else eta
@@ -255,7 +265,8 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
     else:
         table = params
         lag = float("inf") if eta is None else eta
-    u = field_from_command(t, np.ascontiguousarray(cmd), lag, field0)
+    u = cmd if (np.ndim(current) == 0 and not np.isfinite(lag)) else field_from_command(
+        t, cmd, lag, field0)
     if isinstance(state0, str):
         if state0 != "rest":
             raise ValueError(f"unknown initial state {state0!r}")

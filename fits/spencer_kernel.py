@@ -22,6 +22,7 @@ _ALPHA, _C0, _C1, _K0, _K1, _X0, _BETA, _GAMMA, _A, _N = range(N_PARAMS)
 MAX_SUBSTEPS = 400
 _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
+_INV_1M2D = 1.0 / (1.0 - 2.0 * _D)      # of the continuous extension
 
 
 @njit(cache=True, nogil=True)
@@ -83,26 +84,6 @@ def derivatives(x, v, y, z, p):
 
 
 @njit(cache=True, nogil=True)
-def _rates_and_jacobian(x, v, y, z, p):
-    """(ẏ, ż), the 2×2 Jacobian of (ẏ, ż) in (y, z), and ∂ż/∂w with w = ẋ − ẏ."""
-    s = p[_C0] + p[_C1]
-    ydot = (p[_ALPHA] * z + p[_C0] * v + p[_K0] * (x - y)) / s
-    w = v - ydot
-    n = p[_N]
-    zn1, zn = _powers(abs(z), n)
-    zdot = -p[_GAMMA] * abs(w) * z * zn1 - p[_BETA] * w * zn + p[_A] * w
-    sgn_w = 1.0 if w > 0 else (-1.0 if w < 0 else 0.0)
-    sgn_z = 1.0 if z > 0 else (-1.0 if z < 0 else 0.0)
-    dzdot_dw = -p[_GAMMA] * sgn_w * z * zn1 - p[_BETA] * zn + p[_A]
-    dzdot_dz_explicit = -n * zn1 * (p[_GAMMA] * abs(w) + p[_BETA] * w * sgn_z)
-    j11 = -p[_K0] / s
-    j12 = p[_ALPHA] / s
-    j21 = dzdot_dw * (p[_K0] / s)
-    j22 = dzdot_dz_explicit - dzdot_dw * (p[_ALPHA] / s)
-    return ydot, zdot, j11, j12, j21, j22, dzdot_dw
-
-
-@njit(cache=True, nogil=True)
 def z_bound(p):
     """The invariant bound of |z|: (A/(β+γ))^(1/n) for γ ≥ 0 and β+γ > 0, else inf.
 
@@ -126,52 +107,126 @@ def _clip(z, bound):
     return z
 
 
-@njit(cache=True, nogil=True)
-def _rosenbrock_step(h, y, z, xa, va, ua, xb, vb, ub, xc, vc, uc, dx, dv, varying, levels,
-                     rows, extrap, p, bound):
-    """One ode23s step of length h from (y, z) with inputs at the start (a), middle (b) and
-    end (c) of the step and input slopes dx, dv at the start.
+# The rates with their divisions done once per parameter row (a step then only multiplies):
+# (α/s, c0/s, k0/s, γ, β, A, n, |z| bound, c1, k1, x0) with s = c0 + c1.
+_AY, _CY, _KY, _GAM, _BET, _AA, _NN, _BOUND, _FC1, _FK1, _FX0 = range(11)
 
-    Returns (ok, yn, zn, error vector ey, ez, k1y, k1z, k2y, k2z); ok is False when W is
-    singular. `p` holds the start's parameters on entry (and the end's when `varying`).
+
+@njit(cache=True, nogil=True)
+def _coefficients(p):
+    inv_s = 1.0 / (p[_C0] + p[_C1])
+    return (p[_ALPHA] * inv_s, p[_C0] * inv_s, p[_K0] * inv_s, p[_GAMMA], p[_BETA], p[_A],
+            p[_N], z_bound(p), p[_C1], p[_K1], p[_X0])
+
+
+@njit(cache=True, nogil=True)
+def _coefficients_at(u, levels, rows, extrap, p):
+    interpolate_into(u, levels, rows, extrap, p)
+    return _coefficients(p)
+
+
+@njit(cache=True, nogil=True)
+def _rates(x, v, y, z, c):
+    ydot = c[_AY] * z + c[_CY] * v + c[_KY] * (x - y)
+    w = v - ydot
+    zn1, zn = _powers(abs(z), c[_NN])
+    return ydot, -c[_GAM] * abs(w) * z * zn1 - c[_BET] * w * zn + c[_AA] * w
+
+
+@njit(cache=True, nogil=True)
+def _force(x, v, y, z, c):
+    ydot = c[_AY] * z + c[_CY] * v + c[_KY] * (x - y)
+    return c[_FC1] * ydot + c[_FK1] * (x - c[_FX0])
+
+
+@njit(cache=True, nogil=True)
+def _rosenbrock_step(h, y, z, xa, va, xb, vb, xc, vc, dx, dv, ca, cb, cc):
+    """One ode23s step of length h from (y, z): inputs at the start (a), middle (b) and end (c)
+    of the step, input slopes dx, dv, and the rate coefficients at those three instants.
+
+    Returns (ok, yn, zn, error vector ey, ez, k1y, k1z, k2y, k2z, w_start, w_end) with
+    w = ẋ − ẏ; ok is False when W is singular.
     """
-    f0y, f0z, j11, j12, j21, j22, dzdot_dw = _rates_and_jacobian(xa, va, y, z, p)
-    s = p[_C0] + p[_C1]
-    # ∂f/∂t through the inputs (the slow drift of parameters with the field is left out).
-    ty = (p[_K0] * dx + p[_C0] * dv) / s
+    # rates and the analytic 2×2 Jacobian in (y, z) at the start
+    ydot = ca[_AY] * z + ca[_CY] * va + ca[_KY] * (xa - y)
+    w = va - ydot
+    n = ca[_NN]
+    zn1, zn = _powers(abs(z), n)
+    f0y = ydot
+    f0z = -ca[_GAM] * abs(w) * z * zn1 - ca[_BET] * w * zn + ca[_AA] * w
+    sgn_w = 1.0 if w > 0 else (-1.0 if w < 0 else 0.0)
+    sgn_z = 1.0 if z > 0 else (-1.0 if z < 0 else 0.0)
+    dzdot_dw = -ca[_GAM] * sgn_w * z * zn1 - ca[_BET] * zn + ca[_AA]
+    j21 = dzdot_dw * ca[_KY]
+    j22 = -n * zn1 * (ca[_GAM] * abs(w) + ca[_BET] * w * sgn_z) - dzdot_dw * ca[_AY]
+    # ∂f/∂t through the inputs (the slow drift of parameters with the field is left out)
+    ty = ca[_KY] * dx + ca[_CY] * dv
     tz = dzdot_dw * (dv - ty)
-    # W = I − h·d·J, solved by Cramer's rule.
+    # W = I − h·d·J, solved by Cramer's rule
     hd = h * _D
-    a11 = 1.0 - hd * j11
-    a12 = -hd * j12
+    a11 = 1.0 + hd * ca[_KY]
+    a12 = -hd * ca[_AY]
     a21 = -hd * j21
     a22 = 1.0 - hd * j22
     det = a11 * a22 - a12 * a21
     if not (abs(det) > 1e-300) or not math.isfinite(det):
-        return False, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return False, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, w, w
+    inv = 1.0 / det
+    bound = ca[_BOUND]
     r1 = f0y + hd * ty
     r2 = f0z + hd * tz
-    k1y = (a22 * r1 - a12 * r2) / det
-    k1z = (a11 * r2 - a21 * r1) / det
-    if varying:
-        interpolate_into(ub, levels, rows, extrap, p)
-    f1y, f1z, _ = derivatives(xb, vb, y + 0.5 * h * k1y, _clip(z + 0.5 * h * k1z, bound), p)
+    k1y = (a22 * r1 - a12 * r2) * inv
+    k1z = (a11 * r2 - a21 * r1) * inv
+    f1y, f1z = _rates(xb, vb, y + 0.5 * h * k1y, _clip(z + 0.5 * h * k1z, bound), cb)
     r1 = f1y - k1y
     r2 = f1z - k1z
-    k2y = (a22 * r1 - a12 * r2) / det + k1y
-    k2z = (a11 * r2 - a21 * r1) / det + k1z
+    k2y = (a22 * r1 - a12 * r2) * inv + k1y
+    k2z = (a11 * r2 - a21 * r1) * inv + k1z
     yn = y + h * k2y
     zn = z + h * k2z
-    if varying:
-        interpolate_into(uc, levels, rows, extrap, p)
-    f2y, f2z, _ = derivatives(xc, vc, yn, _clip(zn, bound), p)
+    f2y, f2z = _rates(xc, vc, yn, _clip(zn, bound), cc)
     r1 = f2y - _E32 * (k2y - f1y) - 2.0 * (k1y - f0y) + hd * ty
     r2 = f2z - _E32 * (k2z - f1z) - 2.0 * (k1z - f0z) + hd * tz
-    k3y = (a22 * r1 - a12 * r2) / det
-    k3z = (a11 * r2 - a21 * r1) / det
+    k3y = (a22 * r1 - a12 * r2) * inv
+    k3z = (a11 * r2 - a21 * r1) * inv
     ey = h / 6.0 * (k1y - 2.0 * k2y + k3y)
     ez = h / 6.0 * (k1z - 2.0 * k2z + k3z)
-    return True, yn, zn, ey, ez, k1y, k1z, k2y, k2z
+    return True, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w, vc - f2y
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _step_between(h, y, z, xa, va, ua, xb, vb, ub, xc, vc, uc, dx, dv, varying, c, levels, rows,
+                  extrap, p):
+    """`_rosenbrock_step` with the coefficients `c` throughout or, when `varying`, at the field
+    levels ua, ub, uc; also returns the start's |z| bound. (The coefficient tuples are never
+    reassigned, so LLVM keeps them in registers.)"""
+    if varying:
+        ca = _coefficients_at(ua, levels, rows, extrap, p)
+        ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1 = _rosenbrock_step(
+            h, y, z, xa, va, xb, vb, xc, vc, dx, dv, ca,
+            _coefficients_at(ub, levels, rows, extrap, p),
+            _coefficients_at(uc, levels, rows, extrap, p))
+        return ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1, ca[_BOUND]
+    ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1 = _rosenbrock_step(
+        h, y, z, xa, va, xb, vb, xc, vc, dx, dv, c, c, c)
+    return ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1, c[_BOUND]
+
+
+@njit(cache=True, nogil=True)
+def _kink_step(h, w_start, w_end, h_floor):
+    """A shorter step ending just past the zero of w = ẋ − ẏ inside this step, or 0.
+
+    |w| has a kink there (ż switches branch), which the error estimate does not see reliably
+    on steps spanning several samples; ending a step on it lets the next Jacobian take the new
+    branch. Steps of at most one sample (`advance`) do without: their error is as small
+    without the cut (3e-6 of peak), and the cut, moving with the parameters, would make the
+    force a rougher function of them (the free-play refit ended at 12.8 instead of 7.1 N)."""
+    if w_start * w_end >= 0.0:
+        return 0.0
+    theta = w_start / (w_start - w_end)
+    if theta > 0.99 or theta * h <= h_floor:
+        return 0.0
+    return theta * h * 1.001
 
 
 @njit(cache=True, nogil=True)
@@ -182,8 +237,14 @@ def _error_norm(ey, ez, y, yn, z, zn, rtol, atol_y, atol_z):
 
 @njit(cache=True, nogil=True)
 def _next_h(h, err, h_floor):
-    factor = 0.8 * err ** (-1.0 / 3.0) if err > 0.0 else 5.0
-    return max(h * min(5.0, max(0.2, factor)), h_floor)
+    # 0.8·err^(−1/3) clamped to [0.2, 5]; pow() only where the clamp does not decide
+    if err <= 0.004096:
+        factor = 5.0
+    elif err >= 64.0:
+        factor = 0.2
+    else:
+        factor = 0.8 / np.cbrt(err)
+    return max(h * factor, h_floor)
 
 
 @njit(cache=True, nogil=True)
@@ -195,6 +256,16 @@ def advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
     finite, positive parameters: a failed step is retried smaller, and at the smallest step the
     state is held.
     """
+    c = _coefficients_at(u0, levels, rows, extrap, p)
+    varying = levels.shape[0] > 1 and u1 != u0     # parameters move only with the field
+    return _advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
+                    z_scale, p, c, varying)
+
+
+@njit(cache=True, nogil=True)
+def _advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol, z_scale, p,
+             c, varying):
+    """`advance` with the coefficients `c` at u0 given (used throughout when not `varying`)."""
     span = t1 - t0
     if h <= 0.0 or h > span:
         h = span
@@ -205,27 +276,27 @@ def advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
     h_floor = span / MAX_SUBSTEPS
     atol_y = rtol * 1e-3
     atol_z = rtol * z_scale
-    dx = (x1 - x0) / span
-    dv = (v1 - v0) / span
-    varying = levels.shape[0] > 1 and u1 != u0     # parameters move only with the field
+    inv_span = 1.0 / span
+    dx = (x1 - x0) * inv_span
+    dv = (v1 - v0) * inv_span
     tau = t0
     steps = 0
     while tau < t1:
         steps += 1
         if steps > 50 * MAX_SUBSTEPS:      # last-resort guard; never reached in tests
             return y, z, h_floor
-        if tau + h > t1 or t1 - (tau + h) < 1e-12 * span:
+        last = tau + h > t1 or t1 - (tau + h) < 1e-12 * span
+        if last:
             h = t1 - tau
-        wa = (tau - t0) / span
-        wb = (tau + 0.5 * h - t0) / span
-        wc = (tau + h - t0) / span
-        interpolate_into(u0 + wa * (u1 - u0), levels, rows, extrap, p)
-        bound = z_bound(p)
-        ok, yn, zn, ey, ez, _, _, _, _ = _rosenbrock_step(
-            h, y, z, x0 + wa * (x1 - x0), v0 + wa * (v1 - v0), u0 + wa * (u1 - u0),
-            x0 + wb * (x1 - x0), v0 + wb * (v1 - v0), u0 + wb * (u1 - u0),
-            x0 + wc * (x1 - x0), v0 + wc * (v1 - v0), u0 + wc * (u1 - u0),
-            dx, dv, varying, levels, rows, extrap, p, bound)
+        wa = (tau - t0) * inv_span
+        wb = (tau + 0.5 * h - t0) * inv_span
+        wc = (tau + h - t0) * inv_span
+        xa, va = x0 + wa * (x1 - x0), v0 + wa * (v1 - v0)
+        xb, vb = x0 + wb * (x1 - x0), v0 + wb * (v1 - v0)
+        xc, vc = x0 + wc * (x1 - x0), v0 + wc * (v1 - v0)
+        ok, yn, zn, ey, ez, _, _, _, _, _, _, bound = _step_between(
+            h, y, z, xa, va, u0 + wa * (u1 - u0), xb, vb, u0 + wb * (u1 - u0), xc, vc,
+            u0 + wc * (u1 - u0), dx, dv, varying, c, levels, rows, extrap, p)
         err = _error_norm(ey, ez, y, yn, z, zn, rtol, atol_y, atol_z) if ok else np.inf
         if not math.isfinite(err) or not math.isfinite(yn) or not math.isfinite(zn):
             h *= 0.25
@@ -233,7 +304,7 @@ def advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
                 return y, z, h_min
             continue
         if err <= 1.0 or h <= h_floor:
-            tau += h
+            tau = t1 if last else tau + h     # t0 + (t1 − t0) may round below t1
             y = yn
             z = _clip(zn, bound)
         h = _next_h(h, err, h_floor)
@@ -248,10 +319,28 @@ def _sample_input(tau, t, x, v, u, j):
         j += 1
     while j > 0 and t[j] > tau:
         j -= 1
-    span = t[j + 1] - t[j]
-    w = (tau - t[j]) / span
+    inv_span = 1.0 / (t[j + 1] - t[j])
+    w = (tau - t[j]) * inv_span
     return (x[j] + w * (x[j + 1] - x[j]), v[j] + w * (v[j + 1] - v[j]),
-            u[j] + w * (u[j + 1] - u[j]), (x[j + 1] - x[j]) / span, (v[j + 1] - v[j]) / span, j)
+            u[j] + w * (u[j + 1] - u[j]), (x[j + 1] - x[j]) * inv_span,
+            (v[j + 1] - v[j]) * inv_span, (u[j + 1] - u[j]) * inv_span, j)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _write_extension(i0, i1, t, x, v, tau, h, y, z, k1y, k1z, k2y, k2z, c, force, ys, zs):
+    """Force and states at samples i0..i1−1 inside a step from tau, from the continuous
+    extension of ode23s (Shampine & Reichelt 1997); a branch-free loop LLVM can vectorise."""
+    inv_h = 1.0 / h
+    bound = c[_BOUND]
+    for i in range(i0, i1):
+        th = (t[i] - tau) * inv_h
+        c1 = th * (1.0 - th) * _INV_1M2D
+        c2 = th * (th - 2.0 * _D) * _INV_1M2D
+        yi = y + h * (c1 * k1y + c2 * k2y)
+        zi = min(max(z + h * (c1 * k1z + c2 * k2z), -bound), bound)
+        force[i] = _force(x[i], v[i], yi, zi, c)
+        ys[i] = yi
+        zs[i] = zi
 
 
 @njit(cache=True, nogil=True)
@@ -282,13 +371,50 @@ def simulate_table(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samp
     ys = np.empty(n)
     zs = np.empty(n)
     p = np.empty(N_PARAMS)
+    if max_step_samples <= 1.0:
+        _simulate_on_samples(t, x, v, u, levels, rows, extrap, y0, z0, rtol, force, ys, zs, p)
+    else:
+        _simulate_spanning(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samples,
+                           force, ys, zs, p)
+    return force, ys, zs
+
+
+@njit(cache=True, nogil=True)
+def _simulate_on_samples(t, x, v, u, levels, rows, extrap, y0, z0, rtol, force, ys, zs, p):
+    n = t.shape[0]
+    z_scale = z_scale_of(rows)
+    y = y0
+    z = z0
+    c = _coefficients_at(u[0], levels, rows, extrap, p)     # the coefficients at u[i − 1]
+    force[0] = _force(x[0], v[0], y, z, c)
+    ys[0] = y
+    zs[0] = z
+    h = 0.0
+    many = levels.shape[0] > 1
+    for i in range(1, n):
+        varying = many and u[i] != u[i - 1]
+        y, z, h = _advance(t[i - 1], t[i], x[i - 1], x[i], v[i - 1], v[i], u[i - 1], u[i],
+                           levels, rows, extrap, y, z, h, rtol, z_scale, p, c, varying)
+        if varying:
+            c = _coefficients_at(u[i], levels, rows, extrap, p)
+        force[i] = _force(x[i], v[i], y, z, c)
+        ys[i] = y
+        zs[i] = z
+
+
+@njit(cache=True, nogil=True)
+def _simulate_spanning(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samples,
+                       force, ys, zs, p):
+    n = t.shape[0]
     z_scale = z_scale_of(rows)
     atol_y = rtol * 1e-3
     atol_z = rtol * z_scale
+    many = levels.shape[0] > 1
     y = y0
     z = z0
-    interpolate_into(u[0], levels, rows, extrap, p)
-    _, _, force[0] = derivatives(x[0], v[0], y, z, p)
+    c = _coefficients_at(u[0], levels, rows, extrap, p)
+    u_c = u[0]                          # the field level `c` belongs to
+    force[0] = _force(x[0], v[0], y, z, c)
     ys[0] = y
     zs[0] = z
     tau = t[0]
@@ -298,21 +424,23 @@ def simulate_table(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samp
     steps = 0
     while i_out < n:
         dt_local = t[min(j + 1, n - 1)] - t[j]
-        if max_step_samples <= 1.0:
-            h = min(h, t[i_out] - tau)
-        else:
-            h = min(h, max_step_samples * dt_local, t[n - 1] - tau)
+        h = min(h, max_step_samples * dt_local, t[n - 1] - tau)
         h_floor = dt_local / MAX_SUBSTEPS
         h_min = dt_local * 1e-9
-        xa, va, ua, dx, dv, j = _sample_input(tau, t, x, v, u, j)
-        xb, vb, ub, _, _, jb = _sample_input(tau + 0.5 * h, t, x, v, u, j)
-        xc, vc, uc, _, _, jc = _sample_input(tau + h, t, x, v, u, jb)
-        varying = levels.shape[0] > 1 and not (ua == ub == uc)
-        interpolate_into(ua, levels, rows, extrap, p)
-        bound = z_bound(p)
-        ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z = _rosenbrock_step(
-            h, y, z, xa, va, ua, xb, vb, ub, xc, vc, uc, dx, dv, varying, levels, rows, extrap,
-            p, bound)
+        xa, va, ua, dx, dv, du, j = _sample_input(tau, t, x, v, u, j)
+        if tau + h <= t[j + 1]:          # inside one interval: the inputs are linear
+            xb, vb, ub = xa + 0.5 * h * dx, va + 0.5 * h * dv, ua + 0.5 * h * du
+            xc, vc, uc = xa + h * dx, va + h * dv, ua + h * du
+        else:
+            xb, vb, ub, _, _, _, jb = _sample_input(tau + 0.5 * h, t, x, v, u, j)
+            xc, vc, uc, _, _, _, _ = _sample_input(tau + h, t, x, v, u, jb)
+        ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1, bound = _step_between(
+            h, y, z, xa, va, ua, xb, vb, ub, xc, vc, uc, dx, dv,
+            many and not (ua == ub == uc == u_c), c, levels, rows, extrap, p)
+        h_kink = _kink_step(h, w0, w1, h_floor)
+        if h_kink > 0.0:
+            h = h_kink
+            continue
         err = _error_norm(ey, ez, y, yn, z, zn, rtol, atol_y, atol_z) if ok else np.inf
         steps += 1
         bad = not math.isfinite(err) or not math.isfinite(yn) or not math.isfinite(zn)
@@ -325,27 +453,25 @@ def simulate_table(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samp
             err = 0.0
         if err <= 1.0 or h <= h_floor or bad:
             end = tau + h
-            while i_out < n and t[i_out] <= end + 1e-9 * dt_local:   # round-off tolerance
-                # Continuous extension of ode23s (Shampine & Reichelt 1997).
-                th = (t[i_out] - tau) / h
-                c1 = th * (1.0 - th) / (1.0 - 2.0 * _D)
-                c2 = th * (th - 2.0 * _D) / (1.0 - 2.0 * _D)
-                yi = y + h * (c1 * k1y + c2 * k2y)
-                zi = z + h * (c1 * k1z + c2 * k2z)
-                if levels.shape[0] > 1:          # one row: p already holds it
-                    interpolate_into(u[i_out], levels, rows, extrap, p)
-                    zi = _clip(zi, z_bound(p))
-                else:
-                    zi = _clip(zi, bound)
-                _, _, force[i_out] = derivatives(x[i_out], v[i_out], yi, zi, p)
-                ys[i_out] = yi
-                zs[i_out] = zi
-                i_out += 1
+            i_end = i_out
+            while i_end < n and t[i_end] <= end + 1e-9 * dt_local:    # round-off tolerance
+                i_end += 1
+            while i_out < i_end:         # runs of one field level (one run for one level)
+                run_end = i_end
+                if many:
+                    if u[i_out] != u_c:
+                        u_c = u[i_out]
+                        c = _coefficients_at(u_c, levels, rows, extrap, p)
+                    run_end = i_out + 1
+                    while run_end < i_end and u[run_end] == u_c:
+                        run_end += 1
+                _write_extension(i_out, run_end, t, x, v, tau, h, y, z, k1y, k1z, k2y, k2z, c,
+                                 force, ys, zs)
+                i_out = run_end
             tau = t[i_out - 1] if t[i_out - 1] > end else end
             y = yn
             z = _clip(zn, bound)
         h = _next_h(h, err, h_floor)
-    return force, ys, zs
 
 
 @njit(cache=True, nogil=True)

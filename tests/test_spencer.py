@@ -85,9 +85,12 @@ def test_kernel_matches_radau_within_0p2_percent_of_peak(case):
     t, x, v, xf, vf = sine_stroke()
     level = params.at(u)
     ref = simulate_scipy(t, xf, vf, level, method="Radau", rtol=1e-9, atol=1e-12)
-    for mode in ({}, {"rtol": 1e-5, "max_step_samples": 8}):      # fit mode, sim mode
+    for mode in ({}, spencer.SIMULATION_MODE):      # fit mode, simulation mode
         got = spencer.simulate(t, x, v, u, level, **mode).force_N
-        assert np.max(np.abs(got - ref)) <= 0.002 * np.max(np.abs(ref)), mode
+        err = np.max(np.abs(got - ref)) / np.max(np.abs(ref))
+        assert err <= 0.002, mode                     # the limit
+        # our own, tighter claim; steps that skip the kink of |ẋ − ẏ| at reversals give 1.7e-3
+        assert err <= 5e-4, mode
 
 
 def test_spencer_1997_force_magnitudes_match_the_literature():

@@ -23,7 +23,10 @@ import math
 import numpy as np
 from numba import njit
 
+from fits import jit_cache, spencer_kernel
 from fits.spencer_kernel import N_PARAMS, advance, derivatives, interpolate_into, z_scale_of
+
+jit_cache.drop_if_changed(__file__, spencer_kernel)    # the kernels here inline `advance`
 
 # Controller codes (see control.py for the laws in words).
 CONSTANT, SKYHOOK_ONOFF, SKYHOOK, GROUNDHOOK_ONOFF, GROUNDHOOK, HYBRID = range(6)
