@@ -66,7 +66,7 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
     assert float(tab.table.item(0, 2).text()) < -10           # ΔBIC column
     # residual views drawn from fits.residuals
     views = tab.view.views
-    assert 1000 < len(tab.vs_plots["velocity"].dots.data) <= min(len(views.residual_N), 6000)
+    assert 1000 < tab.vs_plots["velocity"].dots.point_count() <= min(len(views.residual_N), 6000)
     x, mean = tab.vs_plots["velocity"].mean.getData()
     assert len(x) > 10 and np.all(np.isfinite(mean))
     assert tab.map_level.count() == len(views.xv_maps) == 2
@@ -111,3 +111,24 @@ def test_add_without_reranking_keeps_the_old_ranking_marked(tab, session, qtbot)
     assert "+coulomb_friction added" in tab.verdict.text()
     assert tab.selected_effect() == "coulomb_friction" and not tab.add_button.isEnabled()
     assert tab.history.values[1] < tab.history.values[0]
+
+
+def test_point_cloud_draws_its_dots(qtbot):
+    import pyqtgraph as pg
+    from workbench.gui.plots import PointCloud
+    w = pg.PlotWidget()
+    w.setBackground("w")
+    qtbot.addWidget(w)
+    w.resize(300, 200)
+    cloud = PointCloud(color=(0, 0, 0, 255))
+    w.addItem(cloud)
+    rng = np.random.default_rng(0)
+    cloud.setData(rng.uniform(0, 1, 400), rng.uniform(0, 1, 400))
+    w.getPlotItem().hideAxis("left")
+    w.getPlotItem().hideAxis("bottom")
+    w.show()
+    qtbot.waitExposed(w)
+    img = w.grab().toImage()
+    dark = sum(img.pixelColor(i, j).value() < 128 for i in range(0, img.width(), 2)
+               for j in range(0, img.height(), 2))
+    assert dark > 100            # 400 dots of 3 px: exactly zero-length segments draw nothing

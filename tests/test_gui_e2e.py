@@ -20,7 +20,8 @@ import pytest
 
 pytest.importorskip("pytestqt")
 
-from PySide6.QtCore import QElapsedTimer, QSettings, QTimer  # noqa: E402
+from gui_freeze_monitor import FreezeMonitor  # noqa: E402
+from PySide6.QtCore import QSettings  # noqa: E402
 
 from workbench.gui.state import AppState  # noqa: E402
 
@@ -35,35 +36,6 @@ def short_protocol():
                                      duration_s=3.0, settle_s=0.5)
                                 for c in (0.0, 1.0) for f in (1.0, 4.0)),
                     name="e2e-short", ramp_s=0.5)
-
-
-class FreezeMonitor:
-    """A 10 ms GUI-thread timer; the longest gap between its ticks is the longest freeze."""
-
-    def __init__(self):
-        self.clock = QElapsedTimer()
-        self.timer = QTimer()
-        self.timer.setInterval(10)
-        self.timer.timeout.connect(self._tick)
-        self.last = 0
-        self.worst_ms = 0
-        self.gaps: list[tuple[float, int]] = []       # (time s, gap ms) of gaps over 100 ms
-
-    def _tick(self):
-        now = self.clock.elapsed()
-        gap = now - self.last
-        self.worst_ms = max(self.worst_ms, gap)
-        if gap > 100:
-            self.gaps.append((now / 1e3, gap))
-        self.last = now
-
-    def start(self):
-        self.clock.start()
-        self.last = 0
-        self.timer.start()
-
-    def stop(self):
-        self.timer.stop()
 
 
 def _window(state):
@@ -162,8 +134,7 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path):
     monitor.stop()
     elapsed = time.perf_counter() - tic
     print(f"\ne2e: acquired in {t_acquired:.1f} s, total {elapsed:.1f} s, history "
-          f"{before:.2f} → {after:.2f} N, longest GUI-thread gap {monitor.worst_ms} ms; marks {marks}; gaps {monitor.gaps}")
-    # Every job runs off the GUI thread: a job on it would block for its whole length (fit ≥ 3 s,
-    # diagnosis ≥ 20 s). Shorter gaps remain while worker threads hold the GIL (compiled
-    # kernels without nogil, first-call compilation); docs/results/gui-analysis.md lists them.
-    assert monitor.worst_ms < 2000
+          f"{before:.2f} → {after:.2f} N; marks {marks}; {monitor.summary()}")
+    # Fits and diagnosis run in the job process, the acquisition in a thread that holds the GIL
+    # only briefly: the window never stalls over 100 ms (net of the OS's run-queue wait).
+    assert monitor.worst_freeze_ms < 100, monitor.summary()

@@ -22,7 +22,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QFormLay
 
 from workbench.gui import diagnose_model as dm
 from workbench.gui import workers
-from workbench.gui.plots import HistoryChart, MapImage, styled_plot, thin
+from workbench.gui.plots import HistoryChart, MapImage, PointCloud, styled_plot, thin
 from workbench.gui.state import AppState
 
 VS_VIEWS = (("time", "time_s", "time_s", "time [s]", 1.0),
@@ -39,7 +39,7 @@ class ResidualVsPlot(pg.PlotWidget):
     def __init__(self, xlabel: str, parent=None):
         super().__init__(parent)
         styled_plot(self.getPlotItem(), left="residual (measured − model) [N]", bottom=xlabel)
-        self.dots = pg.ScatterPlotItem(size=2, pen=None, brush=pg.mkBrush(120, 120, 120, 90))
+        self.dots = PointCloud()
         self.addItem(self.dots)
         self.mean = self.plot([], [], pen=pg.mkPen((31, 119, 180), width=2.5), name="mean")
         self.upper = self.plot([], [], pen=pg.mkPen((31, 119, 180), width=1, style=Qt.DashLine))
@@ -64,6 +64,7 @@ class DiagnoseTab(QWidget):
         self.view: dm.DiagnosisView | None = None
         self.candidate_effects = None     # None: the whole catalogue (as the CLI's default)
         self._stale = None                # the last ranking, after an add without re-ranking
+        self._adding = False              # the running job adds an effect
         self._build()
         state.session_changed.connect(self.on_session)
         state.fit_changed.connect(self._update_buttons)
@@ -234,7 +235,8 @@ class DiagnoseTab(QWidget):
         self.message.setText(busy)
         self.state.status.emit(f"Diagnose: {busy}")
         self.job = workers.start(fn, *args, on_done=on_done, on_error=self._failed,
-                                 on_progress=self._progress, on_cancel=self._cancelled, **kw)
+                                 on_progress=self._progress, on_cancel=self._cancelled,
+                                 in_process=True, **kw)
         self._update_buttons()
 
     def base_model(self):
@@ -259,6 +261,7 @@ class DiagnoseTab(QWidget):
             self.add_effect(name)
 
     def add_effect(self, name: str) -> None:
+        self._adding = True
         self._start_job(dm.add_effect_job, self.view.diagnosis, name,
                         rerank=self.rerank.isChecked(), effects=self.candidate_effects,
                         on_done=self._finished,
@@ -271,8 +274,8 @@ class DiagnoseTab(QWidget):
 
     def _finished(self, view: dm.DiagnosisView) -> None:
         self.job = None
-        if view.ranking is None and self.view is not None and \
-                self.view.diagnosis is view.diagnosis:
+        adding, self._adding = self._adding, False
+        if view.ranking is None and self.view is not None and adding:
             # added without re-ranking: keep the ranking that led here on screen, marked stale
             self._stale = self.view.ranking or self._stale
         else:
@@ -293,12 +296,14 @@ class DiagnoseTab(QWidget):
 
     def _failed(self, message: str) -> None:
         self.job = None
+        self._adding = False
         self.progress.setValue(0)
         self.message.setText(f"failed: {message}")
         self._update_buttons()
 
     def _cancelled(self) -> None:
         self.job = None
+        self._adding = False
         self.progress.setValue(0)
         self.message.setText("cancelled")
         self._update_buttons()

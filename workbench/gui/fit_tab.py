@@ -393,7 +393,8 @@ class FitTab(QWidget):
         self.message.setText(busy)
         self.state.status.emit(busy)
         self.job = workers.start(fn, *args, on_done=on_done, on_error=self._failed,
-                                 on_progress=self._progress, on_cancel=self._cancelled, **kw)
+                                 on_progress=self._progress, on_cancel=self._cancelled,
+                                 in_process=True, **kw)
 
     def start_fit(self) -> None:
         session = self.state.session

@@ -10,6 +10,7 @@ from PySide6.QtCore import QByteArray
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import (QFileDialog, QMainWindow, QMessageBox, QTabWidget, QWidget)
 
+from workbench.gui import workers
 from workbench.gui.dialogs import AboutDialog
 from workbench.gui.diagnose_tab import DiagnoseTab
 from workbench.gui.fit_tab import FitTab
@@ -70,6 +71,7 @@ class MainWindow(QMainWindow):
         # and a waiting thread may lose several rounds on a busy machine).
         sys.setswitchinterval(GUI_SWITCH_INTERVAL_S)
         warm_up()            # compiled kernels load here, not later in a thread while shown
+        workers.job_process()     # spawns and warms up the fits' process in the background
         self.state = state or AppState()
         self.settings = self.state.settings
         self.setWindowTitle("MR damper workbench")

@@ -34,6 +34,29 @@ def thin(*arrays, max_points: int = MAX_POINTS):
     return tuple(np.asarray(a)[::step] for a in arrays)
 
 
+class PointCloud(pg.PlotCurveItem):
+    """Many same-looking dots, drawn as zero-length line segments (square caps).
+
+    pyqtgraph's ScatterPlotItem builds per-spot records in Python: 6,000 dots cost about 15 ms
+    per `setData`, and the Diagnose tab draws four such clouds at once (a 70 ms freeze). A
+    curve of point pairs costs 0.1 ms."""
+
+    def __init__(self, color=(120, 120, 120, 110), size_px: float = 3.0):
+        pen = pg.mkPen(color, width=size_px)
+        pen.setCapStyle(Qt.SquareCap)
+        super().__init__(pen=pen, connect="pairs", antialias=False)   # square dots: no need
+
+    def point_count(self) -> int:
+        return 0 if self.xData is None else len(self.xData) // 2
+
+    def setData(self, x=(), y=(), **style):       # noqa: N802 - pyqtgraph's name
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        xx = np.repeat(x, 2)
+        if len(x):      # a tiny length: Qt draws nothing for an exactly zero-length segment
+            xx[1::2] += 1e-6 * max(float(np.ptp(x)), 1e-12)
+        super().setData(xx, np.repeat(y, 2), **dict(style, connect="pairs"))
+
+
 def styled_plot(plot: pg.PlotItem, *, left: str = "", bottom: str = "", title: str = ""):
     plot.showGrid(x=True, y=True, alpha=0.25)
     if left:
