@@ -615,12 +615,13 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
     return DamperModel(sp)
 
 
-def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = ()
-                     ) -> DamperModel | None:
+def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = (), *,
+                     progress=None) -> DamperModel | None:
     """The fitting engine's fit (fits.fitting: data-driven multi-start, optionally with
     effects), as a start; None if it fails (the diagnosis then starts from `initial_model`)."""
     try:
-        res = fit(samples, mode=mode, metadata=metadata, effects=tuple(effects), parallel=False)
+        res = fit(samples, mode=mode, metadata=metadata, effects=tuple(effects), parallel=False,
+                  progress=progress)
     except Exception:           # noqa: BLE001 - any failure falls back to the rough guess
         return None
     model = res.damper_model()
@@ -686,15 +687,23 @@ class Diagnosis:
     def start(cls, samples: pd.DataFrame, *, base_model: DamperModel | None = None,
               metadata: dict | None = None, mode: str = "global",
               holdout_fraction: float = HOLDOUT_FRACTION, base_iter: int = 40,
-              should_stop=None) -> "Diagnosis":
+              should_stop=None, progress=None) -> "Diagnosis":
         """Prepare the data and fit the base (from `base_model`, e.g. a saved fit, or from a
-        data-driven guess). The base is always refitted on the diagnosis's own training set."""
+        data-driven guess). The base is always refitted on the diagnosis's own training set.
+        `progress(fraction, message)` hears the fitting engine's stages (to 0.8) and the
+        refit."""
+        say = progress or (lambda fraction, message: None)
         data = DiagnosisData.from_samples(samples, metadata=metadata,
                                           holdout_fraction=holdout_fraction)
-        start = base_model or base_from_fitter(samples, metadata, mode) or initial_model(data,
-                                                                                          mode)
-        start = with_field_lag(start, data)
-        base = refit(data, start, max_iter=base_iter, should_stop=should_stop)
+        start = base_model
+        if start is None:
+            say(0.0, "base model: multi-start fit")
+            start = base_from_fitter(samples, metadata, mode, progress=lambda f, m: say(
+                0.8 * f, f"base model: {m}")) or initial_model(data, mode)
+        say(0.8, "base model: refit on the training cycles")
+        base = refit(data, with_field_lag(start, data), max_iter=base_iter,
+                     should_stop=should_stop)
+        say(1.0, "base model ready")
         return cls(data, base, samples=samples, metadata=metadata, mode=mode)
 
     def _entry(self, label: str, res: RefitResult) -> HistoryEntry:

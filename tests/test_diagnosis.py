@@ -137,6 +137,15 @@ def test_diagnosis_history_and_add(tmp_path):
     assert (tmp_path / "rep" / "residual_xv_maps.png").exists()
 
 
+def test_base_fit_reports_progress():
+    s = session_table(seconds=1.5, freqs=(2.0,), currents=(0.0, 1.0))
+    heard = []
+    D.Diagnosis.start(s, base_iter=5, progress=lambda f, m: heard.append((f, m)))
+    fractions = [f for f, _ in heard]
+    assert len(heard) >= 4 and fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert any("multi-start" in m for _, m in heard) and any("refit" in m for _, m in heard)
+
+
 def test_cli_diagnose_json_and_report(tmp_path, capsys):
     from sessions.store import write_session
     from workbench.cli import main

@@ -39,25 +39,34 @@ def _views(diag, context=None) -> tuple[object, str]:
     return views, hint
 
 
+BASE_SHARE = 0.6        # of the progress bar for the base fit (about 21 of 33 s on a session)
+
+
 def start_diagnosis(samples, metadata, *, base_model=None, mode: str = "global",
                     effects=None, context=None) -> DiagnosisView:
     """Base fit then ranking of the catalogue (as `workbench diagnose SESSION [--fit]`)."""
     from fits.diagnosis import Diagnosis
+
+    def base_progress(fraction, message):
+        if context:
+            context.progress(BASE_SHARE * fraction, message)
+
     stop = context.should_stop if context else None
-    if context:
-        context.progress(0.0, "fitting the base model")
     diag = Diagnosis.start(samples, base_model=base_model, metadata=metadata, mode=mode,
-                           should_stop=stop)
-    ranking = rank_job(diag, effects=effects, context=context, views=False)
+                           should_stop=stop, progress=base_progress)
+    ranking = rank_job(diag, effects=effects, context=context, views=False,
+                       share=(BASE_SHARE, 0.95))
     views, hint = _views(diag, context)
     return DiagnosisView(diag, ranking, views, hint)
 
 
-def rank_job(diag, *, effects=None, context=None, views: bool = True):
-    """Rank the catalogue against the current model; a DiagnosisView unless views=False."""
+def rank_job(diag, *, effects=None, context=None, views: bool = True,
+             share: tuple[float, float] = (0.1, 0.95)):
+    """Rank the catalogue against the current model; a DiagnosisView unless views=False.
+    `share` is the part of the progress bar the ranking fills."""
     def progress(fraction, message):
         if context:
-            context.progress(0.1 + 0.85 * fraction, message)
+            context.progress(share[0] + (share[1] - share[0]) * fraction, message)
     ranking = diag.rank(effects=effects, progress=progress,
                         should_stop=context.should_stop if context else None)
     if not views:
