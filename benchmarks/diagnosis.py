@@ -193,20 +193,27 @@ def main(argv=()) -> int:
 
 
 def table(results) -> str:
+    """Markdown table per case. "own floor" is the case's noise floor (the true model on the
+    same channels); "no-effect floor" the floor of the effect-free session of the same seed."""
+    none_floor = {r["seed"]: r["floor_N"] for r in results if r["case"] == "none"}
     lines = ["| injected effect | correct verdicts | validation RMSE before → after [N] "
-             "| after / floor (worst) | wall time per session [s] (median, loaded shared machine) |",
-             "|---|---|---|---|---|"]
+             "| after / own floor (worst) | after / no-effect floor (worst) "
+             "| wall time per session [s] (median) |",
+             "|---|---|---|---|---|---|"]
     for case in dict.fromkeys(r["case"] for r in results):
         rs = [r for r in results if r["case"] == case]
         ok = sum(r["correct"] for r in rs)
         before = np.median([r["base_validation_rmse_N"] for r in rs])
         after = np.median([r["after_validation_rmse_N"] for r in rs])
         worst = max(r["after_over_floor"] for r in rs)
+        vs_none = [r["after_validation_rmse_N"] / none_floor[r["seed"]] for r in rs
+                   if r["seed"] in none_floor]
         secs = np.median([r["seconds_total"] for r in rs])
         lines.append(f"| {case} | {ok}/{len(rs)} | {before:.2f} → {after:.2f} | {worst:.2f} "
-                     f"| {secs:.0f} |")
+                     f"| {max(vs_none):.2f} | {secs:.0f} |" if vs_none else
+                     f"| {case} | {ok}/{len(rs)} | {before:.2f} → {after:.2f} | {worst:.2f} "
+                     f"| – | {secs:.0f} |")
     return "\n".join(lines)
-
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))

@@ -27,7 +27,14 @@ def warm_up() -> None:
     from fits.model import DamperModel
     from fits.spencer import sim_rig_damper
 
-    SimBackend(1000.0).configure()
+    for rig_effects in (None, {"coulomb_friction": {"force_N": 1.0}}):   # the read path too
+        rig = SimBackend(1000.0, effects=rig_effects)
+        rig.configure()
+        rig.set_current(0.5)
+        rig.set_motion(2.0, 0.005, 0.05)
+        rig.start()
+        rig.read(100)
+        rig.safe_state()
     t = np.arange(0.0, 0.05, 1e-3)
     x, v = 0.01 * np.sin(6.0 * t), 0.06 * np.cos(6.0 * t)
     current = np.where(t < 0.025, 0.0, 0.5)

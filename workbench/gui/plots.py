@@ -41,7 +41,9 @@ class PointCloud(pg.PlotCurveItem):
     per `setData`, and the Diagnose tab draws four such clouds at once (a 70 ms freeze). A
     curve of point pairs costs 0.1 ms."""
 
-    def __init__(self, color=(120, 120, 120, 110), size_px: float = 3.0):
+    def __init__(self, color=(160, 160, 160), size_px: float = 3.0):
+        # opaque and without antialiasing: pyqtgraph then draws the pairs with one drawLines
+        # call; a translucent pen goes through QPainterPath stroking (80 ms for 6,000 dots)
         pen = pg.mkPen(color, width=size_px)
         pen.setCapStyle(Qt.SquareCap)
         super().__init__(pen=pen, connect="pairs", antialias=False)   # square dots: no need
