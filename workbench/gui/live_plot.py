@@ -23,8 +23,10 @@ from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 REDRAW_HZ = 60.0          # ticks; traces and loops alternate, so each is refreshed at ~30 Hz
 #: Largest share of the GUI thread's time the live plot may spend drawing; on a loaded machine
-#: the frame rate drops instead of the window freezing.
-DRAW_DUTY = 0.25
+#: the frame rate drops instead of the window freezing. At 0.45 a half-frame of ~6.5 ms (3 ×
+#: 10 kS/s) still allows the 60 ticks/s, i.e. ~30 frames/s for traces and for loops (at 0.25:
+#: 18 frames/s).
+DRAW_DUTY = 0.45
 
 
 class _TimedView(pg.GraphicsLayoutWidget):
