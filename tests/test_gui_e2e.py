@@ -137,6 +137,6 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path):
           f"{before:.2f} → {after:.2f} N; marks {marks}; {monitor.summary()}")
     # Fits and diagnosis run in the job process, the acquisition in a thread that holds the GIL
     # only briefly: the window never stalls over 100 ms (net of the OS's run-queue wait). At
-    # the "as fast as possible" pace on a fully loaded machine the acquisition thread, holding
-    # the GIL while the OS preempts it, can still stall the window ~160 ms at the start.
+    # the "as fast as possible" pace the acquisition thread, holding the GIL while the OS
+    # preempts it, stalled the window 164 ms (net) at the start once, in a full 2-worker run.
     assert monitor.worst_freeze_ms < 100, monitor.summary()
