@@ -71,7 +71,7 @@ class MainWindow(QMainWindow):
         # and a waiting thread may lose several rounds on a busy machine).
         sys.setswitchinterval(GUI_SWITCH_INTERVAL_S)
         warm_up()            # compiled kernels load here, not later in a thread while shown
-        workers.job_process()     # spawns and warms up the fits' process in the background
+        workers.job_process()     # spawns the fits' and diagnosis's process; it warms up alone
         self.state = state or AppState()
         self.settings = self.state.settings
         self.setWindowTitle("MR damper workbench")

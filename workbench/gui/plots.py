@@ -35,18 +35,18 @@ def thin(*arrays, max_points: int = MAX_POINTS):
 
 
 class PointCloud(pg.PlotCurveItem):
-    """Many same-looking dots, drawn as zero-length line segments (square caps).
+    """Many same-looking dots, each drawn as a very short, wide line segment (square caps).
 
     pyqtgraph's ScatterPlotItem builds per-spot records in Python: 6,000 dots cost about 15 ms
-    per `setData`, and the Diagnose tab draws four such clouds at once (a 70 ms freeze). A
-    curve of point pairs costs 0.1 ms."""
+    per `setData`, and the Diagnose tab fills four such clouds at once (a 70 ms freeze). A
+    curve of point pairs costs 0.2 ms."""
 
     def __init__(self, color=(160, 160, 160), size_px: float = 3.0):
         # opaque and without antialiasing: pyqtgraph then draws the pairs with one drawLines
         # call; a translucent pen goes through QPainterPath stroking (80 ms for 6,000 dots)
         pen = pg.mkPen(color, width=size_px)
         pen.setCapStyle(Qt.SquareCap)
-        super().__init__(pen=pen, connect="pairs", antialias=False)   # square dots: no need
+        super().__init__(pen=pen, connect="pairs", antialias=False)
 
     def point_count(self) -> int:
         return 0 if self.xData is None else len(self.xData) // 2
