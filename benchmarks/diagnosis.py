@@ -208,11 +208,10 @@ def table(results) -> str:
         worst = max(r["after_over_floor"] for r in rs)
         vs_none = [r["after_validation_rmse_N"] / none_floor[r["seed"]] for r in rs
                    if r["seed"] in none_floor]
+        vs_none_text = f"{max(vs_none):.2f}" if vs_none else "–"
         secs = np.median([r["seconds_total"] for r in rs])
         lines.append(f"| {case} | {ok}/{len(rs)} | {before:.2f} → {after:.2f} | {worst:.2f} "
-                     f"| {max(vs_none):.2f} | {secs:.0f} |" if vs_none else
-                     f"| {case} | {ok}/{len(rs)} | {before:.2f} → {after:.2f} | {worst:.2f} "
-                     f"| – | {secs:.0f} |")
+                     f"| {vs_none_text} | {secs:.0f} |")
     return "\n".join(lines)
 
 if __name__ == "__main__":

@@ -251,7 +251,8 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
         raise ValueError("time, displacement and velocity must be 1-D arrays of equal length ≥ 2")
     if not np.all(t[1:] > t[:-1]):
         raise ValueError("time must be strictly increasing")
-    if np.ndim(current) == 0:
+    constant = np.ndim(current) == 0
+    if constant:
         cmd = np.full(t.shape, float(current))
     else:
         cmd = np.ascontiguousarray(np.broadcast_to(np.asarray(current, dtype=np.float64),
@@ -265,8 +266,8 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
     else:
         table = params
         lag = float("inf") if eta is None else eta
-    u = cmd if (np.ndim(current) == 0 and not np.isfinite(lag)) else field_from_command(
-        t, cmd, lag, field0)
+    # a constant command without lag is its own field (cmd is a fresh array, not the caller's)
+    u = cmd if constant and not np.isfinite(lag) else field_from_command(t, cmd, lag, field0)
     if isinstance(state0, str):
         if state0 != "rest":
             raise ValueError(f"unknown initial state {state0!r}")

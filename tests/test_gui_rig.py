@@ -7,9 +7,9 @@ from __future__ import annotations
 import os
 import time
 
-import numpy as np
 import pytest
-from PySide6.QtCore import QElapsedTimer, QSettings, QTimer
+from gui_freeze_monitor import FreezeMonitor
+from PySide6.QtCore import QSettings
 
 from workbench.gui import rig_tab as rig_mod
 from workbench.gui.main_window import MainWindow
@@ -139,38 +139,20 @@ def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
     rig.editor.set_protocol(standard_protocol())
     qtbot.waitUntil(lambda: rig._warm_job is None, timeout=60_000)   # start-up warm-up done
     qtbot.wait(300)                                                  # window painted
-    gaps = []
-    clock = QElapsedTimer()
-    clock.start()
-    last = [clock.elapsed()]
-
-    at = []
-
-    def tick():
-        now = clock.elapsed()
-        gaps.append(now - last[0])
-        at.append(now)
-        last[0] = now
-
-    timer = QTimer()
-    timer.setInterval(10)
-    timer.timeout.connect(tick)
-    timer.start()
+    monitor = FreezeMonitor()
+    monitor.start()
     t0 = time.monotonic()
-    started_ms = clock.elapsed()
     assert rig.start_acquisition(FORM)
     qtbot.waitUntil(lambda: not rig.is_running(), timeout=120_000)
-    timer.stop()
+    monitor.stop()
     wait_done(qtbot, rig)
     elapsed = time.monotonic() - t0
     assert rig.result.status == "complete" and rig.result.samples == standard_protocol().n_samples()
     assert elapsed < standard_protocol().total_s / 5            # well faster than real time
     assert rig.plot.frames > 2 * elapsed                         # the plot kept refreshing
-    assert len(gaps) > 20
-    worst = int(np.argmax(gaps))
-    print(f"max event-loop gap {max(gaps)} ms at {at[worst] - started_ms} ms after Start, "
-          f"over {elapsed:.1f} s ({len(gaps)} ticks; load {os.getloadavg()[0]:.1f})")
-    assert max(gaps) < 100
+    assert monitor.ticks > 20
+    print(f"{monitor.summary()}; over {elapsed:.1f} s, load {os.getloadavg()[0]:.1f}")
+    assert monitor.worst_gap_ms < 100          # the raw gap, run-queue wait included
 
 
 def test_pause_resume_then_replay_the_session(qtbot, window):

@@ -51,9 +51,12 @@ def test_result_and_progress_come_back_from_another_process(qtbot):
 
 
 def test_cancel_reaches_the_running_job(qtbot):
+    tic = time.monotonic()
     got = run(qtbot, spin_until_cancelled,
               act=lambda job: qtbot.wait(500) or job.cancel())
     assert got.get("cancelled") and "done" not in got
+    # the job itself stopped (it would spin 30 s if the flag did not reach its process)
+    assert time.monotonic() - tic < 10
 
 
 def test_a_failure_is_one_line(qtbot):

@@ -34,6 +34,10 @@ class JobSignals(QObject):
     cancelled = Signal()
 
 
+def _wants_context(fn: Callable[..., Any]) -> bool:
+    return "context" in inspect.signature(fn).parameters
+
+
 def _one_line(exc: BaseException) -> str:
     return (f"{type(exc).__name__}: {exc}".splitlines() or [type(exc).__name__])[0]
 
@@ -59,7 +63,7 @@ class Job(QRunnable):
         self.signals = JobSignals()
         self.context = JobContext(self.signals)
         self._fn, self._args, self._kwargs = fn, args, kwargs
-        if "context" in inspect.signature(fn).parameters:
+        if _wants_context(fn):
             self._kwargs["context"] = self.context
 
     def cancel(self) -> None:
@@ -129,7 +133,6 @@ class JobProcess:
         self._progress = ctx.SimpleQueue()
         self._cancel = ctx.Array("b", CANCEL_SLOTS, lock=False)
         self._ids = itertools.count(1)
-        self._listeners: dict[int, JobSignals] = {}
         self._running: dict[int, tuple[ProcessJob, Future]] = {}
         self._lock = threading.Lock()
         self._pool = self._new_pool()
@@ -151,27 +154,23 @@ class JobProcess:
                 return
             job_id, fraction, text = msg
             if fraction is None:               # the job's future is done
-                job, future = self._running.pop(job_id)
-                self._listeners.pop(job_id, None)
-                self._deliver(job, future)
+                self._deliver(*self._running.pop(job_id))
                 continue
-            signals = self._listeners.get(job_id)
-            if signals is not None:
-                signals.progress.emit(fraction, text)
+            running = self._running.get(job_id)
+            if running is not None:
+                running[0].signals.progress.emit(fraction, text)
 
     def submit(self, job: "ProcessJob") -> None:
         job_id = next(self._ids)
         self._cancel[job_id % CANCEL_SLOTS] = 0
         job.bind(self, job_id)
-        self._listeners[job_id] = job.signals
+        call = (_run_in_child, job_id, job.fn, job.args, job.kwargs, job.wants_context)
         with self._lock:
             try:
-                future = self._pool.submit(_run_in_child, job_id, job.fn, job.args, job.kwargs,
-                                           job.wants_context)
+                future = self._pool.submit(*call)
             except BrokenProcessPool:
                 self._pool = self._new_pool()
-                future = self._pool.submit(_run_in_child, job_id, job.fn, job.args,
-                                           job.kwargs, job.wants_context)
+                future = self._pool.submit(*call)
         self._running[job_id] = (job, future)
         future.add_done_callback(lambda f, i=job_id: self._progress.put((i, None, None)))
 
@@ -220,7 +219,7 @@ class ProcessJob:
         self.signals = JobSignals()
         self.context = _ProcessJobContext(self.signals)
         self.fn, self.args, self.kwargs = fn, args, kwargs
-        self.wants_context = "context" in inspect.signature(fn).parameters
+        self.wants_context = _wants_context(fn)
 
     def bind(self, owner: JobProcess, job_id: int) -> None:
         self.context._owner, self.context._id = owner, job_id
