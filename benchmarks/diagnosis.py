@@ -129,6 +129,14 @@ def noise_floor(case: str, data) -> float:
     return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
 
 
+def no_effect_floor(seed: int, short: bool = False) -> float:
+    """The floor of the effect-free session of the same seed (the issue's yardstick)."""
+    from fits.diagnosis import DiagnosisData
+    samples, meta = simulated_session("none", seed, short)
+    meta = {k: v for k, v in meta.items() if k != "simulation"}
+    return noise_floor("none", DiagnosisData.from_samples(samples, metadata=meta))
+
+
 def diagnose_case(case: str, seed: int, short: bool = False, add: bool = True) -> dict:
     from fits.diagnosis import Diagnosis
     samples, meta = simulated_session(case, seed, short)

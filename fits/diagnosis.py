@@ -36,7 +36,7 @@ import pandas as pd
 from fits.effects import EFFECTS, get_effect
 from fits.fitting import fit
 from fits.model import SEP, DamperModel
-from fits.signals import derivative
+from fits.signals import derivative, smoothed_in_blocks
 from fits.spencer import CurrentTable, SpencerLevel, SpencerParams
 
 BIC_THRESHOLD = -10.0
@@ -88,6 +88,8 @@ class DiagnosisData:
         if separate_segments is None:
             separate_segments = bool(metadata) and metadata.get("source") == "import"
         blocks = continuous_blocks(t, seg if separate_segments else None)
+        # LVDT noise would make a contact decision (free play) flicker near every reversal
+        x = smoothed_in_blocks(t, x, blocks)
         a = np.empty_like(v)
         for lo, hi in blocks:
             a[lo:hi] = derivative(t[lo:hi], v[lo:hi], order=1, window_s=0.03) if hi - lo > 8 \

@@ -23,6 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
+from scipy.interpolate import Akima1DInterpolator
 
 from fits.spencer_kernel import first_order_lag
 
@@ -170,25 +171,38 @@ class GasSpring(Effect):
 
 
 @njit(cache=True, nogil=True)
-def _play(x, v, half_gap, start):
-    """Backlash (play operator): the piston follows the rod only at either end of the gap."""
+def _play(x, v, half_gap, start, x_before):
+    """Backlash (play operator): the piston follows the rod only at either end of the gap.
+
+    The piston's velocity jumps when the rod takes it up. On the sample after that instant it
+    is the rod's velocity times the fraction of the sample interval already engaged (x taken
+    as linear between samples): the force then moves continuously with the crossing instead
+    of jumping by a whole sample when position noise moves the crossing past a sample."""
     n = x.shape[0]
     xd = np.empty(n)
     vd = np.empty(n)
     d = start
+    xp = x_before
     for i in range(n):
         lo = x[i] - half_gap
         hi = x[i] + half_gap
+        crossed = 0.0          # how far the rod went past the gap end since the last sample
         if d < lo:
+            crossed = lo - d
             d = lo
         elif d > hi:
+            crossed = d - hi
             d = hi
+        # engaged while the rod pushes at an end: at the lower end (d = x − gap/2) moving up,
+        # at the upper end moving down (a reversal inside the interval disengages; x also
+        # repeats exactly near reversals when quantised)
+        engaged = (d == lo and v[i] > 0.0) or (d == hi and v[i] < 0.0)
+        step = abs(x[i] - xp)
+        fraction = 1.0 if crossed >= step or step == 0.0 else crossed / step
         xd[i] = d
-        # engaged when the rod holds the piston at either end of the gap (decided on the
-        # position alone, so that velocity noise near reversals cannot toggle it)
-        vd[i] = v[i] if (d == lo or d == hi) else 0.0
-    return xd, vd, d
-
+        vd[i] = v[i] * fraction if engaged else 0.0
+        xp = x[i]
+    return xd, vd, d, xp
 
 class FreePlay(Effect):
     name = "free_play"
@@ -205,9 +219,9 @@ class FreePlay(Effect):
     def transform(self, p, sig: Signals, state):
         x = np.ascontiguousarray(sig.displacement_m, dtype=np.float64)
         v = np.ascontiguousarray(sig.velocity_m_s, dtype=np.float64)
-        start = float(x[0]) if state is None else float(state)
-        xd, vd, last = _play(x, v, 0.5 * p["gap_m"], start)
-        return sig.with_(displacement_m=xd, velocity_m_s=vd), last
+        start, x_before = (float(x[0]), float(x[0])) if state is None else state
+        xd, vd, d, x_last = _play(x, v, 0.5 * p["gap_m"], start, x_before)
+        return sig.with_(displacement_m=xd, velocity_m_s=vd), (float(d), float(x_last))
 
 
 class CurrentLag(Effect):
@@ -304,11 +318,20 @@ class ChannelSkew(Effect):
             f_ext = np.concatenate((f_hist, force))
         else:
             t_ext, f_ext = t, force
-        out = force if tau == 0.0 else np.interp(t - tau, t_ext, f_ext)
+        out = force if tau == 0.0 else _resampled(t - tau, t_ext, f_ext)
         # keep enough history for the largest delay the bounds allow
         dt = float(t[-1] - t[0]) / max(len(t) - 1, 1) if len(t) > 1 else 1e-3
         keep = int(math.ceil(self.MAX_DELAY_S / max(dt, 1e-9))) + 2
         return out, (t_ext[-keep:].copy(), f_ext[-keep:].copy())
+
+
+def _resampled(t_query, t, f):
+    """f at t_query by Akima's local cubic, held at the ends. Linear interpolation misses
+    the sharp bend of the force at reversals by a whole noise floor at 500 Hz (0.5 sample of
+    delay: 5.7 N against 2.7 N), and a global spline overshoots there."""
+    if len(t) < 3:
+        return np.interp(t_query, t, f)
+    return Akima1DInterpolator(t, f)(np.clip(t_query, t[0], t[-1]))
 
 
 EFFECT_CLASSES = (FluidInertia, CoulombFriction, GasSpring, AsymmetricDamping, FreePlay,

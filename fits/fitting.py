@@ -168,8 +168,9 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
     if len(ok) < 2:
         return out
     seg = samples["segment"].to_numpy()[ok] if "segment" in samples else np.zeros(len(ok))
-    rec = fd.Record(*(np.ascontiguousarray(data[ok, k]) for k in (0, 1, 2)),
-                    np.ascontiguousarray(force[ok]), np.ascontiguousarray(data[ok, 3]), seg)
+    rec = fd.conditioned(fd.Record(*(np.ascontiguousarray(data[ok, k]) for k in (0, 1, 2)),
+                                   np.ascontiguousarray(force[ok]),
+                                   np.ascontiguousarray(data[ok, 3]), seg))
     for a, b in fd.blocks_of(rec, np.arange(rec.n)):
         sl = slice(a, b)
         blk = Block(rec.t[sl], rec.x[sl], rec.v[sl], rec.i[sl], rec.f[sl],

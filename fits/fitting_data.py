@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from fits.signals import smoothed_in_blocks
 from sessions import schema
 
 
@@ -60,8 +61,17 @@ def record_from_samples(samples: pd.DataFrame) -> Record:
     data, seg, rows = data[order], seg[order], rows[order]
     keep = np.concatenate([[True], np.diff(data[:, 0]) > 0])
     data, seg, rows = data[keep], seg[keep], rows[keep]
-    return Record(*(np.ascontiguousarray(data[:, k]) for k in range(5)),
-                  np.asarray(seg, dtype=np.int64), rows)
+    return conditioned(Record(*(np.ascontiguousarray(data[:, k]) for k in range(5)),
+                              np.asarray(seg, dtype=np.int64), rows))
+
+
+def conditioned(rec: Record) -> Record:
+    """The record with its displacement through the zero-lag filter the velocity estimate uses,
+    block by block. Raw LVDT noise would make contact decisions (free play) flicker at every
+    reversal; smoothing changes nothing else a model sees by more than the noise."""
+    blocks = blocks_of(rec, np.arange(rec.n))
+    rec.x = np.ascontiguousarray(smoothed_in_blocks(rec.t, rec.x, blocks))
+    return rec
 
 
 def settle_mask(rec: Record, metadata: dict | None) -> np.ndarray:

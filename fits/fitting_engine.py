@@ -47,7 +47,8 @@ LOCAL_TOL = 1e-4        # coarse fits stop early; the polish refines
 POLISH_NFEV = 5         # evaluation budget per free parameter, full-data polish
 NOISE_STOP = 1.2        # a local fit within this factor of the force noise skips other groups
 AGREE = 0.02            # two local fits whose mean-square costs agree this well end the search
-REFINE_NFEV = 15        # budget per free parameter to converge the best coarse fit tightly
+REFINE_NFEV = 40        # budget per free parameter to converge the best coarse fit tightly (15
+                        # stopped short in a flat β–γ–k0 valley: 2.56 N instead of 2.27 N)
 
 
 def _minimize(problem: Problem, params: lmfit.Parameters, *, max_nfev: int, rtol: float,

@@ -36,9 +36,30 @@ def derivative(time_s: np.ndarray, signal: np.ndarray, order: int = 1, window_s:
     y = np.asarray(signal, dtype=float)
     w = _window_samples(window_s, dt_s, max(polyorder, order), len(y))
     if w <= max(polyorder, order):
+        if order == 0:
+            return y.copy()
         return np.gradient(y, dt_s, edge_order=2) if order == 1 else np.gradient(
             np.gradient(y, dt_s, edge_order=2), dt_s, edge_order=2)
     return savgol_filter(y, w, max(polyorder, order), deriv=order, delta=dt_s, mode="interp")
+
+
+def smoothed(time_s: np.ndarray, signal: np.ndarray, window_s: float = 0.02) -> np.ndarray:
+    """The signal through the same zero-lag Savitzky–Golay filter the derivatives use."""
+    return derivative(time_s, signal, 0, window_s)
+
+
+def smoothed_in_blocks(time_s: np.ndarray, signal: np.ndarray, blocks, window_s: float = 0.02
+                       ) -> np.ndarray:
+    """`smoothed` over each (start, stop) block on its own, so that a break in the record is
+    never smeared; a block that is too short or not uniformly sampled is left as it is."""
+    out = np.array(signal, dtype=float)
+    for lo, hi in blocks:
+        if hi - lo > 8:
+            try:
+                out[lo:hi] = smoothed(time_s[lo:hi], out[lo:hi], window_s)
+            except ValueError:
+                pass
+    return out
 
 
 def velocity_and_acceleration(time_s, displacement_m, window_s: float = 0.02):

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import pytest
 
-from benchmarks.diagnosis import CASES, diagnose_case, effect_size, simulated_session
+from benchmarks.diagnosis import (CASES, diagnose_case, effect_size, no_effect_floor,
+                                  simulated_session)
 
 pytestmark = [pytest.mark.xdist_group("diagnosis"), pytest.mark.slow]
 
@@ -30,8 +31,9 @@ def test_verdict_names_the_hidden_effect(case):
         expected = None if case == "none" else case
         assert r["verdict"] == expected, r
     first = results[0]
-    # with the named effect added, the held-out error falls to the noise floor
-    assert first["after_validation_rmse_N"] < 1.5 * first["floor_N"], first
+    # with the named effect added, the held-out error falls to within 1.5× the floor of the
+    # same seed's effect-free session
+    assert first["after_validation_rmse_N"] < 1.5 * no_effect_floor(SEEDS[0], short=True), first
 
 
 @pytest.mark.parametrize("case", [c for c in CASES if c != "none"])

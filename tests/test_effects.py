@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fits.effects import EFFECTS, KINDS, EffectParam
+from fits.effects import EFFECTS, KINDS, EffectParam, _play
 from fits.model import DamperModel
 from fits.spencer import sim_rig_damper
 
@@ -120,6 +120,44 @@ def test_free_play_is_relatively_strongest_at_small_amplitude():
     after = [np.ptp(f[i + 5:i + 40]) for i in rev]
     before = [np.ptp(f[i - 40:i - 5]) for i in rev]
     assert np.mean(after) < 0.01 * np.mean(before)
+
+
+def test_free_play_force_is_robust_to_lvdt_noise_and_quantisation():
+    # 0.5 µm of noise on a 1.5 µm-LSB displacement moves the crossing of the gap end by a
+    # fraction of a sample; the force must move by a fraction of its jump, not by all of it
+    # (deciding engagement per whole sample gave 226 N here, and flickered near reversals)
+    rec = steady(stroke(1.0, current=1.0))
+    t, x, v, c, a = rec
+    clean = run({"free_play": {"gap_m": 0.0003}}, rec).force_N
+    noisy_x = np.round((x + np.random.default_rng(0).normal(0, 0.5e-6, len(x))) / 1.5e-6) * 1.5e-6
+    f = run({"free_play": {"gap_m": 0.0003}}, (t, noisy_x, v, c, a)).force_N
+    ptp = np.ptp(clean)
+    assert np.max(np.abs(f - clean)) < 0.025 * ptp
+    assert np.sqrt(np.mean((f - clean) ** 2)) < 0.001 * ptp
+
+
+def test_free_play_disengages_when_the_rod_reverses_between_equal_samples():
+    # a peak exactly midway between two samples repeats x: the rod no longer pushes
+    t = np.arange(6) * 1e-3
+    x = np.array([0.0, 1e-4, 2e-4, 2e-4, 1e-4, 0.0])
+    v = np.array([0.1, 0.1, 0.05, -0.05, -0.1, -0.1])
+    _, vd, _, _ = _play(x, v, 1e-4, -1e-4, -1e-4)
+    assert vd[2] == pytest.approx(0.05) and vd[3] == 0.0
+
+
+def test_channel_skew_of_half_a_sample_matches_the_damper_sampled_late():
+    # the recorded force is the damper's force τ earlier; at 500 Hz a 1 ms delay falls between
+    # samples (linear interpolation: 5.6 N RMS, 45 N max here)
+    fs, tau, w = 500.0, 0.001, 2 * np.pi * 4.0
+    t = np.arange(int(3 * fs)) / fs
+
+    def rec_at(ts):
+        return (t, 0.01 * np.sin(w * ts), 0.01 * w * np.cos(w * ts), np.full(t.shape, 1.0),
+                -0.01 * w * w * np.sin(w * ts))
+    exact = run({}, rec_at(t - tau)).force_N
+    model = run({"channel_skew": {"delay_s": tau}}, rec_at(t)).force_N
+    e = (model - exact)[int(fs):]
+    assert np.sqrt(np.mean(e ** 2)) < 2.5 and np.max(np.abs(e)) < 20.0
 
 
 def test_current_lag_acts_only_after_current_steps():
