@@ -53,7 +53,7 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
     tab.rerank.setChecked(True)
     tab.start()
     assert tab.job is not None and not tab.run_button.isEnabled()
-    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
     assert tab.view is not None and state.diagnosis is tab.view.diagnosis
     # ranked candidates, verdict preselected and explained
     names = [tab.table.item(i, 0).text() for i in range(tab.table.rowCount())]
@@ -76,7 +76,7 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
 
     # add the verdict: the history grows and falls; the re-ranking finds nothing more
     tab.add_selected()
-    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
     before, after = tab.history.values
     assert after < 0.7 * before
     assert "+coulomb_friction" in tab.message.text()
@@ -102,10 +102,10 @@ def test_add_without_reranking_keeps_the_old_ranking_marked(tab, session, qtbot)
     tab.state.set_session(session)
     tab.rerank.setChecked(False)
     tab.start()
-    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
     assert tab.verdict_effect() == "coulomb_friction"
     tab.add_effect("coulomb_friction")
-    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
     assert tab.view.ranking is None and tab.verdict_effect() is None
     assert tab.table.rowCount() == len(CANDIDATES)          # the ranking that led here
     assert "+coulomb_friction added" in tab.verdict.text()

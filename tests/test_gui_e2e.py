@@ -91,7 +91,7 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path):
 
     # 2. fit (per level, no effects) off the GUI thread
     fit_tab.start_fit()
-    qtbot.waitUntil(lambda: fit_tab.job is None and state.fit is not None, timeout=60_000)
+    qtbot.waitUntil(lambda: fit_tab.idle and state.fit is not None, timeout=60_000)
     assert state.fit.metrics["nrmse"] < 0.02
     assert all(n > 100 for p in fit_tab.panels.values() for n in p.curve_lengths())
     assert fit_tab.table.rowCount() >= 10
@@ -102,7 +102,7 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path):
         win.tabs.setCurrentWidget(diag_tab)
     diag_tab.rerank.setChecked(False)
     diag_tab.start()
-    qtbot.waitUntil(lambda: diag_tab.job is None and diag_tab.view is not None, timeout=90_000)
+    qtbot.waitUntil(lambda: diag_tab.idle and diag_tab.view is not None, timeout=90_000)
     assert diag_tab.verdict_effect() == HIDDEN[0], diag_tab.verdict.text()
     assert diag_tab.selected_effect() == HIDDEN[0]     # the verdict is preselected
     assert state.diagnosis is diag_tab.view.diagnosis
@@ -110,7 +110,7 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path):
     marks["diagnosed"] = time.perf_counter() - tic
     # 4. add it: the error history falls
     diag_tab.add_selected()
-    qtbot.waitUntil(lambda: diag_tab.job is None and len(diag_tab.history.values) == 2,
+    qtbot.waitUntil(lambda: diag_tab.idle and len(diag_tab.history.values) == 2,
                     timeout=60_000)
     before, after = diag_tab.history.values
     assert after < 0.6 * before, diag_tab.history.values
@@ -119,7 +119,7 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path):
     # 5. to the simulator: the diagnosed model as the app's parameter set
     path = diag_tab.use_model()
     assert state.fit_file == path and path.is_file()
-    qtbot.waitUntil(lambda: fit_tab.job is None, timeout=30_000)
+    qtbot.waitUntil(lambda: fit_tab.idle, timeout=30_000)
     if win is not None:
         win.tabs.setCurrentWidget(sim_tab)
     assert sim_tab.damper_choice() == ("fit file", str(path))

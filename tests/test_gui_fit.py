@@ -58,7 +58,7 @@ def test_fit_off_thread_fills_table_curves_and_metrics_then_save_and_load(tab, s
     tab.state.fit_changed.connect(seen.append)
     tab.start_fit()
     assert tab.job is not None and not tab.fit_button.isEnabled()   # returned at once
-    qtbot.waitUntil(lambda: tab.job is None, timeout=60_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=60_000)
     fit = tab.state.fit
     assert seen == [fit] and fit is not None
     assert [round(lv.current_A, 2) for lv in fit.levels] == [0.0, 1.0]
@@ -85,7 +85,7 @@ def test_fit_off_thread_fills_table_curves_and_metrics_then_save_and_load(tab, s
     assert json.loads(path.read_text())["format"] == "damper-workbench-fit/1"
     tab.load_fit(path)
     assert tab.state.fit is not fit and tab.state.fit_file == path
-    qtbot.waitUntil(lambda: tab.job is None, timeout=60_000)   # model simulated off-thread
+    qtbot.waitUntil(lambda: tab.idle, timeout=60_000)   # model simulated off-thread
     assert all(n > 500 for n in tab.panels["velocity"].curve_lengths())
 
 
@@ -93,7 +93,7 @@ def test_cancel_stops_the_fit(tab, session, qtbot):
     tab.state.set_session(session)
     tab.start_fit()
     tab.cancel()
-    qtbot.waitUntil(lambda: tab.job is None, timeout=60_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=60_000)
     assert tab.message.text() == "cancelled"
     assert tab.state.fit is None and tab.fit_button.isEnabled()
 
@@ -104,7 +104,7 @@ def test_global_mode_with_an_effect_shows_global_and_effect_parameters(tab, sess
     tab.set_effects(["fluid_inertia"])
     assert tab.chosen_effects() == ["fluid_inertia"]
     tab.start_fit()
-    qtbot.waitUntil(lambda: tab.job is None, timeout=90_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
     fit = tab.state.fit
     assert fit.mode == "global" and "fluid_inertia" in fit.effects
     names = [tab.table.item(i, 0).text() for i in range(tab.table.rowCount())]

@@ -23,6 +23,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QFormLay
 from workbench.gui import diagnose_model as dm
 from workbench.gui import workers
 from workbench.gui.plots import HistoryChart, MapImage, PointCloud, styled_plot, thin
+from workbench.gui.staged import Stages
 from workbench.gui.state import AppState
 
 VS_VIEWS = (("time", "time_s", "time_s", "time [s]", 1.0),
@@ -61,6 +62,7 @@ class DiagnoseTab(QWidget):
         super().__init__(parent)
         self.state = state
         self.job = None
+        self.stages = Stages(self)
         self.view: dm.DiagnosisView | None = None
         self.candidate_effects = None     # None: the whole catalogue (as the CLI's default)
         self._stale = None                # the last ranking, after an add without re-ranking
@@ -340,6 +342,7 @@ class DiagnoseTab(QWidget):
         return item.text() if item else None
 
     def _clear(self) -> None:
+        self.stages.run([])
         self._stale = None
         self.table.setRowCount(0)
         self.verdict.setText("")
@@ -355,36 +358,54 @@ class DiagnoseTab(QWidget):
         self.spectrum_curve.setData([], [])
         self.map_level.clear()
 
+    @property
+    def idle(self) -> bool:
+        """No job running and the last result fully drawn."""
+        return self.job is None and not self.stages.pending
+
     def _draw(self) -> None:
+        """The result in steps (one per event-loop turn): the verdict and ranking first."""
         v = self.view
-        diag, ranking, views = v.diagnosis, v.ranking, v.views
-        self._fill_candidates(diag, ranking)
+        diag, views = v.diagnosis, v.views
         hist = diag.history
-        self.history.set_history([h.label for h in hist], [h.rmse_N for h in hist],
-                                 [h.validation_rmse_N for h in hist])
-        for kind, binned_key, raw, _label, scale in VS_VIEWS:
-            self.vs_plots[kind].set_data(getattr(views, raw), views.residual_N,
-                                         views.vs[binned_key], scale)
-        self.map_level.blockSignals(True)
-        self.map_level.clear()
-        for m in views.xv_maps:
-            self.map_level.addItem(f"{round(m.current_A, 2) + 0.0:g} A")
-        self.map_level.blockSignals(False)
-        self._draw_map()
-        cy = views.cycles
-        self.cycle_mean.setData(cy.time_s, cy.mean_N)
-        self.cycle_rms.setData(cy.time_s, cy.rms_N)
-        ok = views.spectrum_freq_Hz > 0
-        self.spectrum_curve.setData(views.spectrum_freq_Hz[ok],
-                                    np.maximum(views.spectrum_psd[ok], 1e-12))
-        where = views.where
+
+        def history():
+            self.history.set_history([h.label for h in hist], [h.rmse_N for h in hist],
+                                     [h.validation_rmse_N for h in hist])
+
+        def vs_view(kind, binned_key, raw, scale):
+            return lambda: self.vs_plots[kind].set_data(getattr(views, raw), views.residual_N,
+                                                        views.vs[binned_key], scale)
+
+        def maps():
+            self.map_level.blockSignals(True)
+            self.map_level.clear()
+            for m in views.xv_maps:
+                self.map_level.addItem(f"{round(m.current_A, 2) + 0.0:g} A")
+            self.map_level.blockSignals(False)
+            self._draw_map()
+
+        def trends():
+            cy = views.cycles
+            self.cycle_mean.setData(cy.time_s, cy.mean_N)
+            self.cycle_rms.setData(cy.time_s, cy.rms_N)
+            ok = views.spectrum_freq_Hz > 0
+            self.spectrum_curve.setData(views.spectrum_freq_Hz[ok],
+                                        np.maximum(views.spectrum_psd[ok], 1e-12))
+
+        self.stages.run([lambda: self._fill_candidates(diag, v.ranking), history,
+                         *(vs_view(kind, key, raw, scale) for kind, key, raw, _l, scale in VS_VIEWS),
+                         maps, trends, self._describe_failure])
+
+    def _describe_failure(self) -> None:
+        where = self.view.views.where
         parts = "".join(f"<tr><td>{html.escape(k)}</td><td align=right>{val:.2f} N</td></tr>"
                         for k, val in where["loop_parts"].items() if math.isfinite(val))
         levels = "".join(f"<tr><td>{d['current_A']:.2f} A</td><td align=right>"
                          f"{d['rmse_N']:.2f} N</td></tr>" for d in where["levels"])
         self.where.setHtml(f"<p><b>Where it fails</b><br>{html.escape(where['summary'])}</p>"
                            f"<table>{levels}</table><table>{parts}</table>"
-                           f"<p><b>Sparse hint</b><br>{html.escape(v.hint)}</p>")
+                           f"<p><b>Sparse hint</b><br>{html.escape(self.view.hint)}</p>")
 
     def _draw_map(self, *_):
         if self.view is None:

@@ -21,6 +21,7 @@ from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QFileDia
 import fits.fitting  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
 from workbench.gui import workers
 from workbench.gui.plots import ComparisonPanel
+from workbench.gui.staged import Stages
 from workbench.gui.state import AppState
 
 LEVEL_TOL_A = 0.05
@@ -134,6 +135,7 @@ class FitTab(QWidget):
         super().__init__(parent)
         self.state = state
         self.job = None
+        self.stages = Stages(self)
         self._samples = None          # the samples the current fit refers to
         self._pred = None             # model force per row of _samples
         self._scored = None           # rows scored (not settle)
@@ -328,6 +330,7 @@ class FitTab(QWidget):
         self._fill_table(result, k)
         self._fill_metrics(result, k)
         if result is None or self._pred is None or self._samples is None:
+            self.stages.run([])
             for p in self.panels.values():
                 p.clear()
             return
@@ -344,9 +347,17 @@ class FitTab(QWidget):
         seg = s["segment"].to_numpy()[idx]
         # a new piece wherever rows were skipped (settle) or the segment changes
         breaks = np.r_[False, (np.diff(idx) > 1) | (np.diff(seg) != 0)]
-        for kind, col, label, scale in PANELS:
-            x = s[col].to_numpy()[idx] * scale
-            self.panels[kind].set_data(x, meas, model, breaks)
+
+        def panel(kind, col, scale):
+            return lambda: self.panels[kind].set_data(s[col].to_numpy()[idx] * scale, meas,
+                                                      model, breaks)
+        # one panel per event-loop turn: painting all three in one pass freezes the window
+        self.stages.run([panel(kind, col, scale) for kind, col, _label, scale in PANELS])
+
+    @property
+    def idle(self) -> bool:
+        """No job running and the comparison plots fully drawn."""
+        return self.job is None and not self.stages.pending
 
     def _fill_table(self, result, k: int) -> None:
         rows = parameter_rows(result, k) if result is not None else []
