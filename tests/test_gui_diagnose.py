@@ -51,10 +51,14 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
     state.set_session(session)
     assert tab.run_button.isEnabled() and not tab.add_button.isEnabled()
     tab.rerank.setChecked(True)
+    said = []
+    state.status.connect(said.append)
     tab.start()
     assert tab.job is not None and not tab.run_button.isEnabled()
     qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
     assert tab.view is not None and state.diagnosis is tab.view.diagnosis
+    # the status bar does not keep saying "busy" once the job is over
+    assert said[-1].startswith("Diagnose: model base: validation RMSE"), said
     # ranked candidates, verdict preselected and explained
     names = [tab.table.item(i, 0).text() for i in range(tab.table.rowCount())]
     assert sorted(names) == sorted(CANDIDATES)

@@ -57,6 +57,9 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path):
         qtbot.addWidget(win)
         win.resize(1600, 1000)
         win.show()
+        # the window's first layout and paint is not a job: measure from a shown window
+        qtbot.waitExposed(win)
+        qtbot.wait(300)
         fit_tab, diag_tab, sim_tab = win.fit_tab, win.diagnose_tab, win.simulator_tab
     else:
         from workbench.gui.diagnose_tab import DiagnoseTab

@@ -14,7 +14,8 @@ from PySide6.QtGui import QKeySequence
 
 from workbench.gui.dialogs import AboutDialog, versions
 from workbench.gui.live_plot import LivePlot, RingBuffer, peak_decimate
-from workbench.gui.main_window import TAB_NAMES, MainWindow, export_view
+from workbench.gui.main_window import TAB_NAMES, MainWindow
+from workbench.gui.plots import export_widget
 from workbench.gui.state import AppState
 
 pytestmark = pytest.mark.xdist_group("gui")
@@ -95,11 +96,17 @@ def test_export_plot_png_and_svg(qtbot, window, tmp_path):
     window.tabs.setCurrentIndex(0)
     view = window.current_plot_view()
     assert view is plot.view
-    png = export_view(view, tmp_path / "rig.png")
-    svg = export_view(view, tmp_path / "rig.svg")
+    png = export_widget(view, tmp_path / "rig.png")
+    svg = export_widget(view, tmp_path / "rig.svg")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
     body = svg.read_bytes()
     assert b"<svg" in body[:2000] and (b"polyline" in body or b"<path" in body)
+    # the right-click "Export…" dialog offers SVG through the same writer, not pyqtgraph's
+    from pyqtgraph.exporters import SVGExporter, listExporters
+    svg_exporters = [e for e in listExporters() if "SVG" in e.Name]
+    assert len(svg_exporters) == 1 and svg_exporters[0] is not SVGExporter
+    svg_exporters[0](plot.view.scene()).export(str(tmp_path / "menu.svg"))
+    assert b"<svg" in (tmp_path / "menu.svg").read_bytes()[:2000]
 
 
 def test_ring_buffer_wraps_and_keeps_order():

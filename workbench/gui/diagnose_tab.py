@@ -285,8 +285,7 @@ class DiagnoseTab(QWidget):
         self.view = view
         self.progress.setValue(1000)
         last = view.diagnosis.history[-1]
-        self.message.setText(f"model {last.label}: validation RMSE "
-                             f"{last.validation_rmse_N:.2f} N")
+        self._job_over(f"model {last.label}: validation RMSE {last.validation_rmse_N:.2f} N")
         self._draw()
         self._update_buttons()
         self.state.set_diagnosis(view.diagnosis)
@@ -297,18 +296,21 @@ class DiagnoseTab(QWidget):
             self.message.setText(message)
 
     def _failed(self, message: str) -> None:
-        self.job = None
-        self._adding = False
-        self.progress.setValue(0)
-        self.message.setText(f"failed: {message}")
-        self._update_buttons()
+        self._job_stopped(f"failed: {message}")
 
     def _cancelled(self) -> None:
+        self._job_stopped("cancelled")
+
+    def _job_stopped(self, message: str) -> None:
         self.job = None
         self._adding = False
         self.progress.setValue(0)
-        self.message.setText("cancelled")
+        self._job_over(message)
         self._update_buttons()
+
+    def _job_over(self, message: str) -> None:
+        self.message.setText(message)
+        self.state.status.emit(f"Diagnose: {message}")
 
     def cancel(self) -> None:
         if self.job is not None:

@@ -14,6 +14,7 @@ from workbench.gui import workers
 from workbench.gui.dialogs import AboutDialog
 from workbench.gui.diagnose_tab import DiagnoseTab
 from workbench.gui.fit_tab import FitTab
+from workbench.gui.plots import export_widget, use_qt_svg_export
 from workbench.gui.rig_tab import RigTab
 from workbench.gui.sessions_tab import SessionsTab
 from workbench.gui.simulator_tab import SimulatorTab
@@ -32,37 +33,6 @@ def plot_views(widget: QWidget) -> list[pg.GraphicsView]:
     return [v for v in widget.findChildren(pg.GraphicsView) if v.isVisibleTo(widget)]
 
 
-def export_view(view: pg.GraphicsView, path: str | Path) -> Path:
-    """Write a pyqtgraph view (its whole layout) as PNG or SVG, chosen by the file suffix.
-
-    SVG goes through Qt's own QSvgGenerator: pyqtgraph 0.14's SVGExporter cannot parse the
-    path data Qt 6.12 writes."""
-    from PySide6.QtCore import QRectF, QSize
-    from PySide6.QtGui import QPainter
-    from pyqtgraph.exporters import ImageExporter
-
-    path = Path(path)
-    if path.suffix.lower() == ".svg":
-        from PySide6.QtSvg import QSvgGenerator
-
-        rect = view.viewport().rect()
-        gen = QSvgGenerator()
-        gen.setFileName(str(path))
-        gen.setSize(QSize(rect.width(), rect.height()))
-        gen.setViewBox(rect)
-        gen.setTitle(path.stem)
-        painter = QPainter(gen)
-        try:
-            view.render(painter, QRectF(rect), rect)
-        finally:
-            painter.end()
-        return path
-    exporter = ImageExporter(view.scene())
-    exporter.parameters()["width"] = max(int(view.width()), 800)
-    exporter.export(str(path))
-    return path
-
-
 class MainWindow(QMainWindow):
     def __init__(self, state: AppState | None = None, *, backend: str = "sim", parent=None):
         super().__init__(parent)
@@ -72,6 +42,7 @@ class MainWindow(QMainWindow):
         sys.setswitchinterval(GUI_SWITCH_INTERVAL_S)
         warm_up()            # compiled kernels load here, not later in a thread while shown
         workers.job_process()     # spawns the fits' and diagnosis's process; it warms up alone
+        use_qt_svg_export()
         self.state = state or AppState()
         self.settings = self.state.settings
         self.setWindowTitle("MR damper workbench")
@@ -168,7 +139,7 @@ class MainWindow(QMainWindow):
         path, _ = QFileDialog.getSaveFileName(self, "Export plot", str(Path(folder) / f"{name}.png"),
                                               "PNG image (*.png);;SVG vector (*.svg)")
         if path:
-            export_view(view, path)
+            export_widget(view, path)
             self.settings.setValue("folders/export", str(Path(path).parent))
             self.state.status.emit(f"plot written to {path}")
 

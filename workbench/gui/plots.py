@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pyqtgraph as pg
+from pyqtgraph.exporters import Exporter, SVGExporter
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
@@ -212,7 +213,7 @@ def export_widget(widget, path) -> Path:
     path = Path(path)
     if path.suffix.lower() == ".svg":
         # QSvgGenerator renders the widget's painting as vector paths (pyqtgraph 0.14's
-        # SVGExporter fails on some curve paths)
+        # SVGExporter cannot parse the path data Qt 6 writes)
         from PySide6.QtCore import QRect, QSize
         from PySide6.QtGui import QPainter
         from PySide6.QtSvg import QSvgGenerator
@@ -233,3 +234,26 @@ def export_widget(widget, path) -> Path:
         if not widget.grab().save(str(path)):
             raise OSError(f"cannot write {path}")
     return path
+
+
+class QtSvgExporter(Exporter):
+    """The SVG entry of pyqtgraph's right-click "Export…" dialog, written by `export_widget`
+    (the whole view the item is in)."""
+
+    Name = "SVG vector graphics (Qt)"
+
+    def parameters(self):
+        return None
+
+    def export(self, fileName=None, toBytes=False, copy=False):
+        if fileName is None:
+            self.fileSaveDialog(filter=["*.svg"])
+            return
+        export_widget(self.getScene().views()[0], Path(fileName).with_suffix(".svg"))
+
+
+def use_qt_svg_export() -> None:
+    """Put `QtSvgExporter` in the export dialog in place of pyqtgraph's failing SVGExporter."""
+    Exporter.Exporters[:] = [e for e in Exporter.Exporters
+                             if e is not SVGExporter and e is not QtSvgExporter]
+    QtSvgExporter.register()

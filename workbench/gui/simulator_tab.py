@@ -307,6 +307,7 @@ class SimulatorTab(QWidget):
         self.run_button.setEnabled(True)
         self.progress.setValue(0)
         self.message.setText(f"failed: {message}")
+        self.state.status.emit(f"Simulator: failed: {message}")
 
     def _done(self, run: SimRun) -> None:
         self.job = None
