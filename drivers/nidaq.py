@@ -19,13 +19,13 @@ missing driver (`DaqNotFoundError`); `safe_state()` then sets 0 A and drops the 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sessions.textfiles import read_toml
 from drivers.base import (Backend, Block, BufferOverrun, ChannelCalibration, DaqFault,
                           DeviceLost, DriverMissing)
 
@@ -134,13 +134,7 @@ def rig_config_from_dict(data: dict[str, Any], source: str = "rig config") -> Ri
 
 
 def load_rig_config(path: str | Path) -> RigConfig:
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RigConfigError(f"rig configuration {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RigConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "rig configuration", RigConfigError)
     return rig_config_from_dict(data, str(path))
 
 

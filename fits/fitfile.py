@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from fits import spencer
+from sessions.textfiles import read_json
 
 FORMAT = "damper-workbench-fit/1"
 
@@ -94,12 +95,7 @@ def write_fit(result, path) -> Path:
 
 def read_dict(path) -> dict[str, Any]:
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FitFileError(f"fit file {path} does not exist") from None
-    except json.JSONDecodeError as exc:
-        raise FitFileError(f"{path} is not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    data = read_json(path, "fit file", FitFileError)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise FitFileError(f"{path} is not a {FORMAT} fit file")
     if data.get("mode") not in ("per_level", "global"):

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from sessions import schema
+from sessions.textfiles import read_json
 
 SAMPLES_FILE = "samples.parquet"
 METADATA_FILE = "metadata.json"
@@ -170,10 +171,7 @@ def read_metadata(path: Path) -> dict[str, Any]:
     file = Path(path) / METADATA_FILE
     if not file.exists():
         raise SessionError(f"{path} is not a session (no {METADATA_FILE})")
-    try:
-        return normalise_metadata(json.loads(file.read_text(encoding="utf-8")))
-    except json.JSONDecodeError as exc:
-        raise SessionError(f"{file} is not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    return normalise_metadata(read_json(file, "session metadata", SessionError))
 
 
 def open_session(path: str | os.PathLike) -> Session:

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
+
+from sessions.textfiles import read_toml
 
 PROTOCOL_DIR = Path(__file__).resolve().parent / "protocols"
 STEP_KEYS = ("current_A", "frequency_Hz", "amplitude_m", "duration_s", "cycles", "settle_s")
@@ -172,13 +173,7 @@ def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
 
 
 def load_protocol(path: str | Path) -> Protocol:
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ProtocolError(f"protocol file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ProtocolError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "protocol file", ProtocolError)
     return _from_mapping(data, str(path))
 
 

@@ -141,6 +141,10 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists():
         raise UserError(f"{out} already exists; choose another --out or remove it")
+    try:        # before the rig moves: a session that cannot be written is not started
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create the session folder {out}: {exc.strerror or exc}") from None
     if args.backend == "replay":
         backend = make_backend(args, None)
         protocol = _protocol(args, backend)
