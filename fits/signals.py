@@ -44,8 +44,10 @@ def derivative(time_s: np.ndarray, signal: np.ndarray, order: int = 1, window_s:
 
 
 def smoothed(time_s: np.ndarray, signal: np.ndarray, window_s: float = 0.02) -> np.ndarray:
-    """The signal through the same zero-lag Savitzky–Golay filter the derivatives use."""
-    return derivative(time_s, signal, 0, window_s)
+    """The signal through a zero-lag Savitzky–Golay filter over the derivatives' window, of
+    degree 5: it passes a 10 Hz stroke to 2e-6 of its amplitude (degree 3: 7e-4) and keeps
+    0.41 of white noise at 1 kHz (degree 3: 0.33)."""
+    return derivative(time_s, signal, 0, window_s, polyorder=5)
 
 
 def smoothed_in_blocks(time_s: np.ndarray, signal: np.ndarray, blocks, window_s: float = 0.02

@@ -65,3 +65,12 @@ def test_segment_index_labels_every_sample():
     cur, _ = staircase([0.0, 0.5, 1.0], 1000, 0.01, 5)
     seg = signals.segment_index(signals.detect_levels(cur), cur.size)
     assert seg[0] == 0 and seg[-1] == 2 and np.all(np.diff(seg) >= 0)
+
+
+def test_smoothing_keeps_a_fast_stroke_and_takes_most_of_the_noise():
+    t = np.arange(0, 2.0, 1e-3)
+    x = 0.01 * np.sin(2 * np.pi * 10.0 * t)        # 10 Hz, ±10 mm: the fast end of a protocol
+    inner = slice(50, -50)
+    assert np.max(np.abs(signals.smoothed(t, x) - x)[inner]) < 1e-7     # < 10 nm
+    noise = np.random.default_rng(0).normal(0, 2e-6, t.size)
+    assert np.std(signals.smoothed(t, noise)[inner]) < 0.5 * 2e-6
