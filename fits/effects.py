@@ -204,6 +204,7 @@ def _play(x, v, half_gap, start, x_before):
         xp = x[i]
     return xd, vd, d, xp
 
+
 class FreePlay(Effect):
     name = "free_play"
     kind = "input"

@@ -66,9 +66,9 @@ def record_from_samples(samples: pd.DataFrame) -> Record:
 
 
 def conditioned(rec: Record) -> Record:
-    """The record with its displacement through the zero-lag filter the velocity estimate uses,
-    block by block. Raw LVDT noise would make contact decisions (free play) flicker at every
-    reversal; smoothing changes nothing else a model sees by more than the noise."""
+    """The record with its displacement through a zero-lag smoothing filter
+    (`signals.smoothed`), block by block. Raw LVDT noise would make contact decisions (free
+    play) flicker at every reversal; the filter passes the stroke itself unchanged."""
     blocks = blocks_of(rec, np.arange(rec.n))
     rec.x = np.ascontiguousarray(smoothed_in_blocks(rec.t, rec.x, blocks))
     return rec
