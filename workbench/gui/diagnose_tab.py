@@ -395,8 +395,8 @@ class DiagnoseTab(QWidget):
             self.spectrum_curve.setData(views.spectrum_freq_Hz[ok],
                                         np.maximum(views.spectrum_psd[ok], 1e-12))
 
-        self.stages.run([lambda: self._fill_candidates(diag, v.ranking), history,
-                         *(vs_view(kind, key, raw, scale) for kind, key, raw, _l, scale in VS_VIEWS),
+        vs_views = [vs_view(kind, key, raw, scale) for kind, key, raw, _l, scale in VS_VIEWS]
+        self.stages.run([lambda: self._fill_candidates(diag, v.ranking), history, *vs_views,
                          maps, trends, self._describe_failure])
 
     def _describe_failure(self) -> None:
