@@ -49,6 +49,9 @@ class Signals:
     velocity_m_s: np.ndarray
     current_A: np.ndarray
     acceleration_m_s2: np.ndarray | None = None
+    #: where the recorded samples sit, when an input effect has added time points between
+    #: them (None: every point is a sample)
+    samples: np.ndarray | None = None
 
     def with_(self, **kw) -> "Signals":
         return replace(self, **kw)
@@ -171,18 +174,19 @@ class GasSpring(Effect):
 
 
 @njit(cache=True, nogil=True)
-def _play(x, v, half_gap, start, x_before):
+def _play(x, v, half_gap, start, x_before, engaged_before):
     """Backlash (play operator): the piston follows the rod only at either end of the gap.
 
-    The piston's velocity jumps when the rod takes it up. On the sample after that instant it
-    is the rod's velocity times the fraction of the sample interval already engaged (x taken
-    as linear between samples): the force then moves continuously with the crossing instead
-    of jumping by a whole sample when position noise moves the crossing past a sample."""
+    Returns the piston's position and velocity per sample, its last position, and per sample
+    where the rod took the piston up inside the interval before it: the fraction of that
+    interval at which it did (x taken as linear between samples), −1 where it did not."""
     n = x.shape[0]
     xd = np.empty(n)
     vd = np.empty(n)
+    taken_at = np.full(n, -1.0)
     d = start
     xp = x_before
+    was_engaged = engaged_before
     for i in range(n):
         lo = x[i] - half_gap
         hi = x[i] + half_gap
@@ -198,11 +202,17 @@ def _play(x, v, half_gap, start, x_before):
         # repeats exactly near reversals when quantised)
         engaged = (d == lo and v[i] > 0.0) or (d == hi and v[i] < 0.0)
         step = abs(x[i] - xp)
-        fraction = 1.0 if crossed >= step or step == 0.0 else crossed / step
+        if engaged and not was_engaged and 0.0 < crossed < step:
+            taken_at[i] = 1.0 - crossed / step
         xd[i] = d
-        vd[i] = v[i] * fraction if engaged else 0.0
+        vd[i] = v[i] if engaged else 0.0
         xp = x[i]
-    return xd, vd, d, xp
+        was_engaged = engaged
+    return xd, vd, d, was_engaged, taken_at
+
+
+#: width of the piston's velocity jump at take-up, as a fraction of the sample interval
+TAKE_UP_WIDTH = 1e-3
 
 
 class FreePlay(Effect):
@@ -218,11 +228,51 @@ class FreePlay(Effect):
     trial_magnitudes = (0.0001, 0.0004)
 
     def transform(self, p, sig: Signals, state):
+        """The piston's motion, with two time points added inside every interval where the
+        rod takes the piston up: the piston's velocity jumps there, between samples, and the
+        integrator must see the jump where it happens (at the sample, the force would move
+        by a whole c0·v step whenever the take-up crossed a sample)."""
+        t = np.asarray(sig.time_s, dtype=np.float64)
         x = np.ascontiguousarray(sig.displacement_m, dtype=np.float64)
         v = np.ascontiguousarray(sig.velocity_m_s, dtype=np.float64)
-        start, x_before = (float(x[0]), float(x[0])) if state is None else state
-        xd, vd, d, x_last = _play(x, v, 0.5 * p["gap_m"], start, x_before)
-        return sig.with_(displacement_m=xd, velocity_m_s=vd), (float(d), float(x_last))
+        c = np.asarray(sig.current_A, dtype=np.float64)
+        a = sig.acceleration_m_s2
+        # carried: the piston's position and engagement, the previous chunk's last input point
+        d0, engaged0, *before = (float(x[0]), True, np.nan, float(x[0]), 0.0, 0.0, 0.0) \
+            if state is None else state
+        xd, vd, d, engaged, taken_at = _play(x, v, 0.5 * p["gap_m"], d0, before[1], engaged0)
+        last = (float(d), bool(engaged), float(t[-1]), float(x[-1]), float(v[-1]),
+                float(c[-1]), 0.0 if a is None else float(a[-1]))
+        at = np.flatnonzero(taken_at >= 0.0)
+        if at.size == 0:
+            return sig.with_(displacement_m=xd, velocity_m_s=vd), last
+        # the point before each take-up interval (the previous chunk's last for the first)
+        prev = [np.concatenate(([b], arr)) for b, arr in
+                zip(before, (t, x, v, c, np.zeros_like(t) if a is None else a))]
+        piston_before = np.concatenate(([d0], xd))[at]
+        tp, vp, cp, ap = (arr[at] for arr in (prev[0], prev[2], prev[3], prev[4]))
+        ti, vi, ci = t[at], v[at], c[at]
+        ai = np.zeros(at.size) if a is None else a[at]
+        dt = ti - tp
+        frac = np.clip(taken_at[at], TAKE_UP_WIDTH, 1.0 - 2.0 * TAKE_UP_WIDTH)   # times stay apart
+        points = []
+        for f in (frac, frac + TAKE_UP_WIDTH):
+            v_rod = vp + f * (vi - vp)
+            points.append((tp + f * dt, v_rod, cp + f * (ci - cp), ap + f * (ai - ap)))
+        (t1, v1, c1, a1), (t2, v2, c2, a2) = points
+        x1 = piston_before
+        x2 = piston_before + v2 * TAKE_UP_WIDTH * dt
+        where = np.repeat(at, 2)
+
+        def insert(arr, first, second):
+            return np.insert(arr, where, np.column_stack((first, second)).ravel())
+
+        samples = np.arange(len(t)) + np.searchsorted(where, np.arange(len(t)), side="right")
+        if sig.samples is not None:
+            samples = samples[sig.samples]
+        refined = Signals(insert(t, t1, t2), insert(xd, x1, x2), insert(vd, np.zeros_like(v1), v2),
+                          insert(c, c1, c2), None if a is None else insert(a, a1, a2), samples)
+        return refined, last
 
 
 class CurrentLag(Effect):

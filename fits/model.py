@@ -263,6 +263,9 @@ class DamperModel:
         scaling = [eff.heat_scaling(p) for eff, p in self._by_kind("parameter")]
         f_sp, y, z, u, heat, kstate = self._run_spencer(
             sig, scaling, None if state is None else state.kernel)
+        # the whole model runs on the input effects' time points; the output is at the samples
+        keep = sig.samples
+        at_samples = (lambda arr: arr) if keep is None else (lambda arr: arr[keep])
 
         comps: dict[str, np.ndarray] = {}
         ref_state = None
@@ -275,22 +278,23 @@ class DamperModel:
             # between several (their interaction cannot be attributed uniquely)
             inside = [e.name for e, _ in self._by_kind("input") + self._by_kind("parameter")]
             for name in inside:
-                comps[name] = (f_sp - f_ref) / len(inside)
+                comps[name] = (at_samples(f_sp) - f_ref) / len(inside)
         elif components:
-            comps["spencer"] = f_sp
+            comps["spencer"] = at_samples(f_sp)
 
         total = f_sp.copy()
         for eff, p in self._by_kind("force"):
             f_e = eff.force(p, sig)
             total = total + f_e
             if components:
-                comps[eff.name] = f_e
+                comps[eff.name] = at_samples(f_e)
         for eff, p in self._by_kind("output"):
             new, effect_states[eff.name] = eff.apply(p, total, sig, effect_states.get(eff.name))
             if components:
-                comps[eff.name] = new - total
+                comps[eff.name] = at_samples(new - total)
             total = new
-        out = ModelOutput(total, comps, y, z, u, heat)
+        out = ModelOutput(at_samples(total), comps, at_samples(y), at_samples(z), at_samples(u),
+                          at_samples(heat))
         return out, ModelState(kstate, effect_states, ref_state, components)
 
     def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None):

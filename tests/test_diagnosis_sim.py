@@ -32,8 +32,12 @@ def test_verdict_names_the_hidden_effect(case):
         assert r["verdict"] == expected, r
     first = results[0]
     # with the named effect added, the held-out error falls to within 1.5× the floor of the
-    # same seed's effect-free session
-    assert first["after_validation_rmse_N"] < 1.5 * no_effect_floor(SEEDS[0], short=True), first
+    # same seed's effect-free session, or of the true model itself where that is higher: on
+    # these 500 Hz records free play's take-up falls 2 µm after a sample in every 4 Hz cycle
+    # (the stroke is phase-locked to the sample clock), so LVDT noise moves its force step
+    # across the sample (own floor 5.9–7.9 N against 2.2 N; the full protocol: 1.1×)
+    floor = max(first["floor_N"], no_effect_floor(SEEDS[0], short=True))
+    assert first["after_validation_rmse_N"] < 1.5 * floor, first
 
 
 @pytest.mark.parametrize("case", [c for c in CASES if c != "none"])

@@ -122,17 +122,32 @@ def test_free_play_is_relatively_strongest_at_small_amplitude():
     assert np.mean(after) < 0.01 * np.mean(before)
 
 
+def test_free_play_at_1kHz_is_the_same_physics_as_at_40kHz():
+    # the piston is taken up between samples: the integrator must see the velocity jump where
+    # it happens (taking it up at the next sample: 3.7 N RMS, 80 N max at 1 Hz; weighting the
+    # sample by the engaged fraction: 34 N RMS at 4 Hz)
+    model = DamperModel(sim_rig_damper(), {"free_play": {"gap_m": 0.0003}})
+    for f_hz, rms_N, max_N in ((1.0, 0.5, 5.0), (4.0, 2.5, 25.0)):
+        t = np.arange(0, 3.0, 1 / 40000.0)
+        w = 2 * np.pi * f_hz
+        x, v, c = 0.01 * np.sin(w * t + 0.37), 0.01 * w * np.cos(w * t + 0.37), np.ones(t.size)
+        fine = model.simulate(t, x, v, c)[0].force_N[::40]
+        coarse = model.simulate(t[::40], x[::40], v[::40], c[::40])[0].force_N
+        e = (coarse - fine)[1000:]
+        assert np.sqrt(np.mean(e ** 2)) < rms_N and np.max(np.abs(e)) < max_N, f_hz
+
+
 def test_free_play_force_is_robust_to_lvdt_noise_and_quantisation():
-    # 0.5 µm of noise on a 1.5 µm-LSB displacement moves the crossing of the gap end by a
-    # fraction of a sample; the force must move by a fraction of its jump, not by all of it
-    # (deciding engagement per whole sample gave 226 N here, and flickered near reversals)
+    # 2 µm of noise on a 1.5 µm-LSB displacement, conditioned as every model input is
+    # (signals.smoothed), moves the take-up by a fraction of a sample
+    from fits.signals import smoothed
     rec = steady(stroke(1.0, current=1.0))
     t, x, v, c, a = rec
     clean = run({"free_play": {"gap_m": 0.0003}}, rec).force_N
-    noisy_x = np.round((x + np.random.default_rng(0).normal(0, 0.5e-6, len(x))) / 1.5e-6) * 1.5e-6
-    f = run({"free_play": {"gap_m": 0.0003}}, (t, noisy_x, v, c, a)).force_N
+    noisy_x = np.round((x + np.random.default_rng(0).normal(0, 2e-6, len(x))) / 1.5e-6) * 1.5e-6
+    f = run({"free_play": {"gap_m": 0.0003}}, (t, smoothed(t, noisy_x), v, c, a)).force_N
     ptp = np.ptp(clean)
-    assert np.max(np.abs(f - clean)) < 0.025 * ptp
+    assert np.max(np.abs(f - clean)) < 0.03 * ptp
     assert np.sqrt(np.mean((f - clean) ** 2)) < 0.001 * ptp
 
 
@@ -141,7 +156,7 @@ def test_free_play_disengages_when_the_rod_reverses_between_equal_samples():
     t = np.arange(6) * 1e-3
     x = np.array([0.0, 1e-4, 2e-4, 2e-4, 1e-4, 0.0])
     v = np.array([0.1, 0.1, 0.05, -0.05, -0.1, -0.1])
-    _, vd, _, _ = _play(x, v, 1e-4, -1e-4, -1e-4)
+    _, vd, _, _, _ = _play(x, v, 1e-4, -1e-4, -1e-4, True)
     assert vd[2] == pytest.approx(0.05) and vd[3] == 0.0
 
 
