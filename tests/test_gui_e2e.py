@@ -138,9 +138,8 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path):
     elapsed = time.perf_counter() - tic
     print(f"\ne2e: acquired in {t_acquired:.1f} s, total {elapsed:.1f} s, history "
           f"{before:.2f} → {after:.2f} N; marks {marks}; {monitor.summary()}")
-    # Fits and diagnosis run in the job process. On the idle machine the longest stall is
-    # 61–64 ms net of run-queue wait, but with another test worker on the second core it
-    # reached 100–109 ms (acquisition start, diagnosis result drawn), so the 100 ms target is
-    # not met under load (issue 6 open). This bound catches a job back on the GUI thread (a
-    # fit blocks ≥ 3 s, a diagnosis ≥ 10 s) and any stall well over the measured worst.
-    assert monitor.worst_freeze_ms < 250, monitor.summary()
+    # Fits and diagnosis run in the job process; results that fill several plots are drawn one
+    # view per event-loop turn. The window must never freeze for more than 100 ms (issue 6);
+    # the run-queue wait is taken out, since on a loaded machine (CI: two test workers on two
+    # cores) the OS alone can keep the GUI thread off the CPU that long.
+    assert monitor.worst_freeze_ms < 100, monitor.summary()
