@@ -24,7 +24,7 @@ import numpy as np
 
 #: Injected magnitudes, as fractions of the force peak-to-peak (≈ 3.1 kN), RMS / 99th percentile
 #: / max of the change (short records, `effect_size`): fluid inertia 1.0/2.1/2.1 %, Coulomb
-#: 1.3/1.3/1.3 %, gas spring 1.3/2.6/2.6 %, asymmetry 1.3/2.6/2.6 %, free play 3.4/18/33 %,
+#: 1.3/1.3/1.3 %, gas spring 1.3/2.6/2.6 %, asymmetry 1.3/2.6/2.6 %, free play 3.6/19/33 %,
 #: current lag 1.6/8.9/16 %, thermal fade 0.5/1.3/1.8 %, skew 0.8/5.3/6.3 %. Free play and
 #: current lag exceed 10 % only for a few ms after reversals / current steps, where the force
 #: swings through its whole range and the effect delays that swing.

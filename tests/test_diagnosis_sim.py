@@ -8,7 +8,7 @@ standard protocol `python -m benchmarks.diagnosis`.
 
 Injected magnitudes (benchmarks.diagnosis.MAGNITUDES): fluid_inertia 10 kg · coulomb_friction
 40 N · gas_spring 5 kN/m with a 30 mm gas column · asymmetric_damping 5 % · free_play 0.3 mm ·
-current_lag 20 ms · thermal_fade 1 %/kJ · channel_skew 1 ms. RMS change of the force 0.5–3.4 %
+current_lag 20 ms · thermal_fade 1 %/kJ · channel_skew 1 ms. RMS change of the force 0.5–3.6 %
 of its peak-to-peak, maximum ≤ 6.3 % except free play (33 %) and current lag (16 %), which
 delay the force's swing at reversals / current steps for a few ms (checked below).
 """
