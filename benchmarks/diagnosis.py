@@ -101,6 +101,12 @@ def simulated_session(case: str, seed: int, short: bool = False):
     return simulate_session(protocol_for(case, short), effects=effects, seed=seed)
 
 
+def recorded_session(case: str, seed: int, short: bool = False):
+    """`simulated_session` as the diagnosis sees it: the injected truth taken out."""
+    samples, meta = simulated_session(case, seed, short)
+    return samples, {k: v for k, v in meta.items() if k != "simulation"}
+
+
 def true_model(case: str):
     from fits.model import DamperModel
     from fits.spencer import sim_rig_damper
@@ -132,15 +138,13 @@ def noise_floor(case: str, data) -> float:
 def no_effect_floor(seed: int, short: bool = False) -> float:
     """The floor of the effect-free session of the same seed (the issue's yardstick)."""
     from fits.diagnosis import DiagnosisData
-    samples, meta = simulated_session("none", seed, short)
-    meta = {k: v for k, v in meta.items() if k != "simulation"}
+    samples, meta = recorded_session("none", seed, short)
     return noise_floor("none", DiagnosisData.from_samples(samples, metadata=meta))
 
 
 def diagnose_case(case: str, seed: int, short: bool = False, add: bool = True) -> dict:
     from fits.diagnosis import Diagnosis
-    samples, meta = simulated_session(case, seed, short)
-    meta = {k: v for k, v in meta.items() if k != "simulation"}     # the hidden truth
+    samples, meta = recorded_session(case, seed, short)
     tic = time.perf_counter()
     diag = Diagnosis.start(samples, metadata=meta)
     t_base = time.perf_counter() - tic
@@ -221,6 +225,7 @@ def table(results) -> str:
         lines.append(f"| {case} | {ok}/{len(rs)} | {before:.2f} → {after:.2f} | {worst:.2f} "
                      f"| {vs_none_text} | {secs:.0f} |")
     return "\n".join(lines)
+
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))

@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from sessions.textfiles import read_toml
 from drivers.base import (Backend, Block, BufferOverrun, ChannelCalibration, DaqFault,
                           DeviceLost, DriverMissing)
+from sessions.textfiles import read_toml
 
 OVERRUN_CODES = {-200279}
 # Device gone: cannot be accessed, invalid device, device GUID not found, transfer aborted,

@@ -246,22 +246,19 @@ class FreePlay(Effect):
         at = np.flatnonzero(taken_at >= 0.0)
         if at.size == 0:
             return sig.with_(displacement_m=xd, velocity_m_s=vd), last
-        # the point before each take-up interval (the previous chunk's last for the first)
-        prev = [np.concatenate(([b], arr)) for b, arr in
-                zip(before, (t, x, v, c, np.zeros_like(t) if a is None else a))]
-        piston_before = np.concatenate(([d0], xd))[at]
-        tp, vp, cp, ap = (arr[at] for arr in (prev[0], prev[2], prev[3], prev[4]))
-        ti, vi, ci = t[at], v[at], c[at]
-        ai = np.zeros(at.size) if a is None else a[at]
-        dt = ti - tp
-        frac = np.clip(taken_at[at], TAKE_UP_WIDTH, 1.0 - 2.0 * TAKE_UP_WIDTH)   # times stay apart
-        points = []
-        for f in (frac, frac + TAKE_UP_WIDTH):
-            v_rod = vp + f * (vi - vp)
-            points.append((tp + f * dt, v_rod, cp + f * (ci - cp), ap + f * (ai - ap)))
-        (t1, v1, c1, a1), (t2, v2, c2, a2) = points
-        x1 = piston_before
-        x2 = piston_before + v2 * TAKE_UP_WIDTH * dt
+
+        def between(arr, first, f):
+            """arr linear between the point before each take-up sample (the previous chunk's
+            last for the first sample) and that sample, at fraction f of the interval."""
+            b = np.concatenate(([first], arr))[at]
+            return b + f * (arr[at] - b)
+
+        t_b, _, v_b, c_b, a_b = before
+        f1 = np.clip(taken_at[at], TAKE_UP_WIDTH, 1.0 - 2.0 * TAKE_UP_WIDTH)   # times stay apart
+        f2 = f1 + TAKE_UP_WIDTH
+        dt = between(t, t_b, 1.0) - between(t, t_b, 0.0)
+        v2 = between(v, v_b, f2)                 # the rod's velocity, which the piston takes
+        piston = np.concatenate(([d0], xd))[at]  # where the piston waited
         where = np.repeat(at, 2)
 
         def insert(arr, first, second):
@@ -270,8 +267,13 @@ class FreePlay(Effect):
         samples = np.arange(len(t)) + np.searchsorted(where, np.arange(len(t)), side="right")
         if sig.samples is not None:
             samples = samples[sig.samples]
-        refined = Signals(insert(t, t1, t2), insert(xd, x1, x2), insert(vd, np.zeros_like(v1), v2),
-                          insert(c, c1, c2), None if a is None else insert(a, a1, a2), samples)
+        refined = Signals(
+            insert(t, between(t, t_b, f1), between(t, t_b, f2)),
+            insert(xd, piston, piston + v2 * TAKE_UP_WIDTH * dt),
+            insert(vd, np.zeros(at.size), v2),
+            insert(c, between(c, c_b, f1), between(c, c_b, f2)),
+            None if a is None else insert(a, between(a, a_b, f1), between(a, a_b, f2)),
+            samples)
         return refined, last
 
 

@@ -285,7 +285,7 @@ class DiagnoseTab(QWidget):
         self.view = view
         self.progress.setValue(1000)
         last = view.diagnosis.history[-1]
-        self._job_over(f"model {last.label}: validation RMSE {last.validation_rmse_N:.2f} N")
+        self._report(f"model {last.label}: validation RMSE {last.validation_rmse_N:.2f} N")
         self._draw()
         self._update_buttons()
         self.state.set_diagnosis(view.diagnosis)
@@ -305,10 +305,11 @@ class DiagnoseTab(QWidget):
         self.job = None
         self._adding = False
         self.progress.setValue(0)
-        self._job_over(message)
+        self._report(message)
         self._update_buttons()
 
-    def _job_over(self, message: str) -> None:
+    def _report(self, message: str) -> None:
+        """The end of a job, in the tab and in the status bar."""
         self.message.setText(message)
         self.state.status.emit(f"Diagnose: {message}")
 
