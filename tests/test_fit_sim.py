@@ -178,3 +178,18 @@ def test_effect_fitted_jointly_with_spencer():
     assert metrics.rmse(df.force_N, res.predict(df)) < 1.1 * res.metrics["rmse_N"]
     with pytest.raises(ValueError, match="unknown effect"):
         fit(df, effects=["no_such_effect"])
+
+
+def test_fit_inputs_carry_the_smoothed_displacement_without_smearing_breaks():
+    # what every fitted model sees (free play's contact decision needs it); a jump between two
+    # imported files stays a jump
+    from fits import fitting_data as fd
+    df = sine_session(freqs=(1.0,), dur=2.0)
+    df.loc[1000:, "displacement_m"] += 0.004          # a second file, 4 mm off
+    df.loc[1000:, "time_s"] += 1.0                    # after a pause
+    rec = fd.record_from_samples(df)
+    clean = 0.01 * np.sin(2 * np.pi * (df.time_s.to_numpy() - np.where(df.index >= 1000, 1.0, 0.0)))
+    clean = clean + np.where(df.index >= 1000, 0.004, 0.0)
+    inner = np.r_[20:980, 1020:1980]
+    assert np.std((rec.x - clean)[inner]) < 0.6 * np.std((df.displacement_m - clean)[inner])
+    assert abs(rec.x[1000] - rec.x[999]) > 0.003

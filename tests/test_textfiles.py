@@ -51,3 +51,14 @@ def test_cli_cannot_write_output_is_one_line(tmp_path, capsys):
     rc = main(["acquire", "--backend", "sim", "--out", str(blocker / "session")])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "error" in err, err
+
+
+def test_cli_turns_any_other_os_error_into_one_line(monkeypatch, capsys):
+    import workbench.commands.sessions as sessions_command
+
+    def fails(args):
+        raise PermissionError(13, "Permission denied", "/somewhere/locked")
+    monkeypatch.setattr(sessions_command, "run", fails)
+    rc = main(["sessions", "list", "."])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err == "workbench sessions: error: /somewhere/locked: Permission denied"
