@@ -641,6 +641,19 @@ def with_field_lag(model: DamperModel, data: DiagnosisData, eta0: float = 200.0)
     return model
 
 
+def with_centred_loop_shape(model: DamperModel) -> DamperModel:
+    """`model` with each Bouc-Wen shape ratio β/(β+γ) set to ½, the middle of its range, and
+    β+γ (which sets where z saturates) kept: a restart for a base that pushed the ratio to an
+    end of its range to imitate a missing effect (free play's flat stretch after reversal
+    looks like a loop whose z builds up late)."""
+    vals = model.spencer_values()
+    centred = {}
+    for key in (k for k in vals if k == "beta" or k.startswith("beta_L")):
+        other = "gamma" + key[len("beta"):]
+        centred[key] = centred[other] = 0.5 * (vals[key] + vals[other])
+    return model.with_values(centred)
+
+
 def _current_steps_scored(data: DiagnosisData, window_s: float = 0.1) -> bool:
     steps = np.flatnonzero(np.abs(np.diff(data.command_A)) > 0.05) + 1
     for k in steps:
@@ -726,11 +739,12 @@ class Diagnosis:
 
     def add(self, effect: str, *, max_iter: int = 40, fresh: bool | None = None,
             should_stop=None) -> HistoryEntry:
-        """Refit with `effect` added, with full Jacobians, from two starts, keeping the better:
-        the ranking's candidate (warm), and — `fresh` — the fitting engine's multi-start fit
-        with all the model's effects: the base may have bent its Spencer numbers to mimic
-        the missing effect, a valley a local refit does not leave. By default `fresh` is on
-        for input effects (free play, current lag), where that happens."""
+        """Refit with `effect` added, with full Jacobians, keeping the best of several starts:
+        the ranking's candidate (warm) and — `fresh` — that candidate with its loop shape
+        centred, and the fitting engine's multi-start fit with all the model's effects. The
+        base may have bent its Spencer numbers to mimic the missing effect, a valley a local
+        refit does not leave. By default `fresh` is on for input effects (free play, current
+        lag), where that happens."""
         if fresh is None:
             fresh = get_effect(effect).kind == "input"
         get_effect(effect)
@@ -743,6 +757,11 @@ class Diagnosis:
                     start = c.model
         res = refit(self.data, start, effects_to_fit=[effect], max_iter=max_iter,
                     full_every=1, should_stop=should_stop)
+        if fresh:
+            alt = refit(self.data, with_centred_loop_shape(start), effects_to_fit=[effect],
+                        max_iter=max_iter, full_every=1, should_stop=should_stop)
+            if alt.rss_train < res.rss_train:
+                res = alt
         samples, metadata, mode = self._source
         if fresh and samples is not None:
             other = base_from_fitter(samples, metadata, mode, [*self.model.effects, effect])

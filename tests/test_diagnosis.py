@@ -74,6 +74,21 @@ def test_refit_recovers_an_effect_from_the_true_spencer():
     assert np.sqrt(res.rss_train / data.n_train) < 0.7
 
 
+def test_centred_loop_shape_keeps_where_z_saturates():
+    from fits.spencer import CurrentTable, SpencerLevel
+    bent = DamperModel(sim_rig_damper()).with_values({"beta": 1e3, "gamma": 9e6,
+                                                      "free_play__gap_m": 3e-4})
+    centred = D.with_centred_loop_shape(bent).flat_values()
+    assert centred["beta"] == centred["gamma"] == pytest.approx(0.5 * (1e3 + 9e6))
+    assert centred["free_play__gap_m"] == 3e-4 and centred["c0a"] == bent.flat_values()["c0a"]
+    level = dict(alpha=1e4, c0=2e3, c1=3e4, k0=5e3, k1=500.0, x0=0.1, A=1.0, n=2.0)
+    table = DamperModel(CurrentTable.from_levels({
+        0.0: SpencerLevel(beta=1.0, gamma=3.0, **level),
+        1.0: SpencerLevel(beta=8.0, gamma=2.0, **level)}))
+    v = D.with_centred_loop_shape(table).flat_values()
+    assert (v["beta_L0"], v["gamma_L0"], v["beta_L1"], v["gamma_L1"]) == (2.0, 2.0, 5.0, 5.0)
+
+
 def test_residual_views_point_at_the_signature():
     s = session_table(noise=0.0)
     data = D.DiagnosisData.from_samples(s)
