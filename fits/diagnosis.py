@@ -618,13 +618,14 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
 
 
 def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = (), *,
-                     progress=None) -> DamperModel | None:
+                     progress=None, should_stop=None) -> DamperModel | None:
     """The fitting engine's fit (fits.fitting: data-driven multi-start, optionally with
-    effects), as a start; None if it fails (the diagnosis then starts from `initial_model`)."""
+    effects), as a start; None if it fails or is stopped (the diagnosis then starts from
+    `initial_model`, `add()` from its other starts)."""
     try:
         res = fit(samples, mode=mode, metadata=metadata, effects=tuple(effects), parallel=False,
-                  progress=progress)
-    except Exception:           # noqa: BLE001 - any failure falls back to the rough guess
+                  progress=progress, should_stop=should_stop)
+    except Exception:           # noqa: BLE001 - any failure falls back to the other starts
         return None
     model = res.damper_model()
     return model if isinstance(model, DamperModel) else DamperModel(model)
@@ -737,14 +738,16 @@ class Diagnosis:
         self.last_ranking = rank_effects(self.data, self.current, effects=effects, **kw)
         return self.last_ranking
 
-    def add(self, effect: str, *, max_iter: int = 40, fresh: bool | None = None,
-            should_stop=None) -> HistoryEntry:
+    def add(self, effect: str, *, max_iter: int = 150, fresh: bool | None = None,
+            should_stop=None, progress=None) -> HistoryEntry:
         """Refit with `effect` added, with full Jacobians, keeping the best of several starts:
         the ranking's candidate (warm) and — `fresh` — that candidate with its loop shape
         centred, and the fitting engine's multi-start fit with all the model's effects. The
         base may have bent its Spencer numbers to mimic the missing effect, a valley a local
         refit does not leave. By default `fresh` is on for input effects (free play, current
-        lag), where that happens."""
+        lag), where that happens. `progress(fraction, message)` hears each start; stopped
+        (`should_stop`), it keeps the best refit so far."""
+        say = progress or (lambda fraction, message: None)
         if fresh is None:
             fresh = get_effect(effect).kind == "input"
         get_effect(effect)
@@ -755,22 +758,29 @@ class Diagnosis:
             for c in self.last_ranking.candidates:
                 if c.effect == effect and c.model is not None:
                     start = c.model
+        say(0.0, f"refitting with {effect} from the ranking's candidate")
         res = refit(self.data, start, effects_to_fit=[effect], max_iter=max_iter,
                     full_every=1, should_stop=should_stop)
         if fresh:
+            say(0.2, f"refitting with {effect}, loop shape centred")
             alt = refit(self.data, with_centred_loop_shape(start), effects_to_fit=[effect],
                         max_iter=max_iter, full_every=1, should_stop=should_stop)
             if alt.rss_train < res.rss_train:
                 res = alt
         samples, metadata, mode = self._source
         if fresh and samples is not None:
-            other = base_from_fitter(samples, metadata, mode, [*self.model.effects, effect])
+            other = base_from_fitter(
+                samples, metadata, mode, [*self.model.effects, effect],
+                should_stop=should_stop,
+                progress=lambda f, m: say(0.4 + 0.5 * f, f"multi-start fit with {effect}: {m}"))
             if other is not None:
+                say(0.9, f"refitting the multi-start fit with {effect}")
                 alt = refit(self.data, with_field_lag(other, self.data),
                             effects_to_fit=[effect], max_iter=max_iter, full_every=1,
                             should_stop=should_stop)
                 if alt.rss_train < res.rss_train:
                     res = alt
+        say(1.0, f"{effect} added")
         self.current = res
         self.last_ranking = None
         entry = self._entry("+" + effect, res)

@@ -152,6 +152,25 @@ def test_diagnosis_history_and_add(tmp_path):
     assert (tmp_path / "rep" / "residual_xv_maps.png").exists()
 
 
+def test_add_reports_each_start_and_stops_when_asked():
+    s = session_table({"free_play": {"gap_m": 3e-4}}, seconds=1.5, freqs=(2.0,),
+                      currents=(0.0, 1.0))
+    diag = D.Diagnosis.start(s, base_model=DamperModel(sim_rig_damper()), base_iter=3)
+    heard = []
+    diag.add("free_play", max_iter=3, progress=lambda f, m: heard.append((f, m)))
+    fractions = [f for f, _ in heard]
+    assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
+    assert any("loop shape centred" in m for _, m in heard)
+    assert any("multi-start fit with free_play" in m for _, m in heard)
+    # stopped at once: no start is refitted, the engine's multi-start is not run
+    stopped = D.Diagnosis.start(s, base_model=DamperModel(sim_rig_damper()), base_iter=3)
+    heard.clear()
+    stopped.add("free_play", max_iter=3, should_stop=lambda: True,
+                progress=lambda f, m: heard.append((f, m)))
+    assert not any("refitting the multi-start" in m for _, m in heard)
+    assert [h.label for h in stopped.history] == ["base", "+free_play"]
+
+
 def test_base_fit_reports_progress():
     s = session_table(seconds=1.5, freqs=(2.0,), currents=(0.0, 1.0))
     heard = []

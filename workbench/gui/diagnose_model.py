@@ -78,12 +78,16 @@ def rank_job(diag, *, effects=None, context=None, views: bool = True,
 def add_effect_job(diag, effect: str, *, rerank: bool = False, effects=None,
                    context=None) -> DiagnosisView:
     """Refit with `effect` added (history grows); optionally rank the rest again."""
-    if context:
-        context.progress(0.02, f"refitting with {effect}")
-    diag.add(effect, should_stop=context.should_stop if context else None)
+    share = 0.85 if rerank else 0.95
+
+    def progress(fraction, message):
+        if context:
+            context.progress(0.02 + (share - 0.02) * fraction, message)
+    diag.add(effect, should_stop=context.should_stop if context else None, progress=progress)
     ranking = None
     if rerank:
-        ranking = rank_job(diag, effects=effects, context=context, views=False)
+        ranking = rank_job(diag, effects=effects, context=context, views=False,
+                           share=(share, 0.95))
     v, hint = _views(diag, context)
     return DiagnosisView(diag, ranking, v, hint)
 
