@@ -152,7 +152,9 @@ def test_event_loop_never_blocks_during_fast_standard_protocol(qtbot, window):
     assert rig.plot.frames > 2 * elapsed                         # the plot kept refreshing
     assert monitor.ticks > 20
     print(f"{monitor.summary()}; over {elapsed:.1f} s, load {os.getloadavg()[0]:.1f}")
-    assert monitor.worst_gap_ms < 100          # the raw gap, run-queue wait included
+    # net of the run-queue wait, as the e2e test: with other processes on both cores (a sweep
+    # beside the suite) the raw gap reached 199 ms while the GUI thread itself blocked 56 ms
+    assert monitor.worst_freeze_ms < 100, monitor.summary()
 
 
 def test_pause_resume_then_replay_the_session(qtbot, window):
