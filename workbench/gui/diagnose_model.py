@@ -47,9 +47,7 @@ def start_diagnosis(samples, metadata, *, base_model=None, mode: str = "global",
     """Base fit then ranking of the catalogue (as `workbench diagnose SESSION [--fit]`)."""
     from fits.diagnosis import Diagnosis
 
-    def base_progress(fraction, message):
-        if context:
-            context.progress(BASE_SHARE * fraction, message)
+    base_progress = _part_of_bar(context, 0.0, BASE_SHARE)
 
     stop = context.should_stop if context else None
     diag = Diagnosis.start(samples, base_model=base_model, metadata=metadata, mode=mode,
@@ -60,14 +58,19 @@ def start_diagnosis(samples, metadata, *, base_model=None, mode: str = "global",
     return DiagnosisView(diag, ranking, views, hint)
 
 
+def _part_of_bar(context, lo: float, hi: float):
+    """progress(fraction, message) for one stage, filling [lo, hi] of the job's bar."""
+    def progress(fraction, message):
+        if context:
+            context.progress(lo + (hi - lo) * fraction, message)
+    return progress
+
+
 def rank_job(diag, *, effects=None, context=None, views: bool = True,
              share: tuple[float, float] = (0.1, 0.95)):
     """Rank the catalogue against the current model; a DiagnosisView unless views=False.
     `share` is the part of the progress bar the ranking fills."""
-    def progress(fraction, message):
-        if context:
-            context.progress(share[0] + (share[1] - share[0]) * fraction, message)
-    ranking = diag.rank(effects=effects, progress=progress,
+    ranking = diag.rank(effects=effects, progress=_part_of_bar(context, *share),
                         should_stop=context.should_stop if context else None)
     if not views:
         return ranking
@@ -79,11 +82,8 @@ def add_effect_job(diag, effect: str, *, rerank: bool = False, effects=None,
                    context=None) -> DiagnosisView:
     """Refit with `effect` added (history grows); optionally rank the rest again."""
     share = 0.85 if rerank else 0.95
-
-    def progress(fraction, message):
-        if context:
-            context.progress(0.02 + (share - 0.02) * fraction, message)
-    diag.add(effect, should_stop=context.should_stop if context else None, progress=progress)
+    diag.add(effect, should_stop=context.should_stop if context else None,
+             progress=_part_of_bar(context, 0.02, share))
     ranking = None
     if rerank:
         ranking = rank_job(diag, effects=effects, context=context, views=False,
