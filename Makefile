@@ -18,7 +18,8 @@ run: $(STAMP) debs
 	xvfb-run -a -s "-screen 0 1600x1000x24" $(BIN)/workbench gui; fi
 
 test: $(STAMP) debs
-	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -n 2 --dist loadgroup -q
+	$(BIN)/ruff check .
+	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -n 2 --dist loadgroup -q --durations=15
 
 demo: $(STAMP)
 	$(BIN)/workbench demo --out demo-output

@@ -142,13 +142,16 @@ def no_effect_floor(seed: int, short: bool = False) -> float:
     return noise_floor("none", DiagnosisData.from_samples(samples, metadata=meta))
 
 
-def diagnose_case(case: str, seed: int, short: bool = False, add: bool = True) -> dict:
+def diagnose_case(case: str, seed: int, short: bool = False, add: bool = True,
+                  effects=None) -> dict:
+    """Diagnose one simulated session; `effects` limits the ranking to those candidates
+    (default: the whole catalogue)."""
     from fits.diagnosis import Diagnosis
     samples, meta = recorded_session(case, seed, short)
     tic = time.perf_counter()
     diag = Diagnosis.start(samples, metadata=meta)
     t_base = time.perf_counter() - tic
-    ranking = diag.rank()
+    ranking = diag.rank(effects=effects)
     t_rank = time.perf_counter() - tic - t_base
     out = {"case": case, "seed": seed, "verdict": ranking.verdict,
            "correct": ranking.verdict == (None if case == "none" else case),

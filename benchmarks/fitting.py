@@ -162,6 +162,7 @@ def speed() -> dict:
 def baseline_one_level(fs, cap_s: float = 120.0) -> dict:
     """A plain fit: lmfit least_squares over fits.spencer_reference.simulate_scipy, one start."""
     import lmfit
+
     from fits import initial_guess as ig
     from fits import metrics
     from fits.spencer import SpencerLevel

@@ -54,7 +54,7 @@ def main() -> None:
                              atol=1e-12)
         peak = np.max(np.abs(ref))
 
-        def error(force):
+        def error(force, ref=ref, peak=peak):
             return 100 * np.max(np.abs(force[:REFERENCE_SAMPLES] - ref)) / peak
 
         scipy_times = []

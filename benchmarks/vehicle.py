@@ -48,7 +48,7 @@ def speed() -> None:
              ("MR paper-table2, 0.4 A", damper_from_preset("paper-table2"),
               Control("constant", 0.4), "LSODA")]
     for label, d, ctrl, method in cases:
-        best, med = _best_of(lambda: simulate(v, road, d, ctrl))
+        best, med = _best_of(lambda d=d, ctrl=ctrl: simulate(v, road, d, ctrl))
         r = simulate(v, road, d, ctrl)
         current = ctrl.current if ctrl else 0.0
         t0 = time.perf_counter()
@@ -61,7 +61,7 @@ def speed() -> None:
         print(f"| {label} ({method}) | {best * 1e3:.1f} / {med * 1e3:.1f} | {t_ivp:.2f} | "
               f"{t_ivp / best:.0f}× | {100 * diff:.3f} % of peak |")
     for law in ("skyhook", "hybrid", "skyhook-onoff"):
-        best, med = _best_of(lambda: simulate(v, road, rig, Control(law)))
+        best, med = _best_of(lambda law=law: simulate(v, road, rig, Control(law)))
         print(f"| MR sim-rig, {law} | {best * 1e3:.1f} / {med * 1e3:.1f} | – | – | – |")
     print()
 

@@ -85,6 +85,8 @@ class Backend(abc.ABC):
     name = "backend"
     #: True when `read` returns a velocity channel (else it is derived from displacement).
     provides_velocity = False
+    #: The fastest sample clock the backend runs (Hz); faster protocols are refused.
+    max_sample_rate_Hz = 100_000.0
 
     def __init__(self, sample_rate_Hz: float = 1000.0):
         self.sample_rate_Hz = float(sample_rate_Hz)
@@ -129,6 +131,18 @@ class Backend(abc.ABC):
 
     def channels(self) -> dict[str, ChannelCalibration]:
         """Channel descriptions with calibration (for the session metadata)."""
+        return {}
+
+    def rig_limits(self) -> dict[str, float]:
+        """Safety limits the rig's own configuration sets (names of `workbench.safety.Limits`);
+        with the built-ins they form the ceiling a protocol may only tighten. Empty: the
+        built-in limits."""
+        return {}
+
+    def hardware_limits(self) -> dict[str, tuple[float, str]]:
+        """The most the rig can measure or drive of a limited quantity, with what sets it,
+        e.g. {"force_N": (10000.0, "the load cell's capacity")}: no limit may lie beyond it
+        (an interlock on a saturated sensor never trips)."""
         return {}
 
     def describe(self) -> dict[str, Any]:

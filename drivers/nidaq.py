@@ -25,8 +25,15 @@ from typing import Any
 
 import numpy as np
 
-from drivers.base import (Backend, Block, BufferOverrun, ChannelCalibration, DaqFault,
-                          DeviceLost, DriverMissing)
+from drivers.base import (
+    Backend,
+    Block,
+    BufferOverrun,
+    ChannelCalibration,
+    DaqFault,
+    DeviceLost,
+    DriverMissing,
+)
 from sessions.textfiles import read_toml
 
 OVERRUN_CODES = {-200279}
@@ -125,6 +132,16 @@ def rig_config_from_dict(data: dict[str, Any], source: str = "rig config") -> Ri
     unknown = set(top) - {"sample_rate_Hz", "buffer_s", "read_timeout_s", "limits"}
     if unknown:
         raise RigConfigError(f"{source}: unknown key(s) {', '.join(sorted(unknown))}")
+    for key in ("sample_rate_Hz", "buffer_s", "read_timeout_s"):
+        v = top.get(key, 1.0)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < math.inf):
+            raise RigConfigError(f"{source}: {key} = {v!r} must be a positive number")
+    rate = top.get("sample_rate_Hz", RigConfig.sample_rate_Hz)
+    if rate > NiDaqBackend.max_sample_rate_Hz:
+        raise RigConfigError(f"{source}: sample_rate_Hz = {rate:g} Hz is above the "
+                             f"{NiDaqBackend.max_sample_rate_Hz:g} Hz the modules sample at")
+    if not isinstance(top.get("limits", {}), dict):
+        raise RigConfigError(f"{source}: [limits] must be a table of name = number")
     cfg = RigConfig(**kwargs, **top)
     if cfg.displacement.type not in ("lvdt", "dc_voltage"):
         raise RigConfigError(f"{source}: [displacement] type must be lvdt or dc_voltage")
@@ -172,6 +189,7 @@ def _fault_from(exc: Exception, what: str) -> DaqFault:
 class NiDaqBackend(Backend):
     name = "nidaqmx"
     provides_velocity = False                    # velocity is derived from the LVDT
+    max_sample_rate_Hz = 50_000.0                # NI-9237 bridge module: 50 kS/s per channel
 
     def __init__(self, config: RigConfig, *, block_s: float = 0.1):
         super().__init__(config.sample_rate_Hz)
@@ -202,14 +220,22 @@ class NiDaqBackend(Backend):
 
     def _create_tasks(self) -> None:
         import nidaqmx
-        from nidaqmx.constants import (ACExcitWireMode, AcquisitionType, BridgeConfiguration,
-                                       BridgeElectricalUnits, BridgePhysicalUnits,
-                                       ExcitationSource, ForceUnits, LengthUnits,
-                                       LineGrouping, LVDTSensitivityUnits, TerminalConfiguration,
-                                       VoltageUnits)
+        from nidaqmx.constants import (
+            ACExcitWireMode,
+            AcquisitionType,
+            BridgeConfiguration,
+            BridgeElectricalUnits,
+            BridgePhysicalUnits,
+            ExcitationSource,
+            ForceUnits,
+            LengthUnits,
+            LineGrouping,
+            LVDTSensitivityUnits,
+            TerminalConfiguration,
+            VoltageUnits,
+        )
         from nidaqmx.stream_readers import AnalogMultiChannelReader
-        from nidaqmx.stream_writers import (AnalogSingleChannelWriter,
-                                            DigitalSingleChannelWriter)
+        from nidaqmx.stream_writers import AnalogSingleChannelWriter, DigitalSingleChannelWriter
 
         cfg = self.config
         ai = nidaqmx.Task("workbench_ai")
@@ -420,6 +446,17 @@ class NiDaqBackend(Backend):
                                                calibration_date=m.calibration_date)
                             if m else ChannelCalibration("current_A", "", "command", "A"))
         return out
+
+    def rig_limits(self) -> dict[str, float]:
+        return dict(self.config.limits)
+
+    def hardware_limits(self) -> dict[str, tuple[float, str]]:
+        cfg = self.config
+        d = cfg.displacement
+        stroke = d.range_m if d.type == "lvdt" else d.range_V * abs(d.m_per_V)
+        return {"stroke_m": (stroke, "the displacement channel's range"),
+                "force_N": (cfg.force.capacity_N, "the load cell's capacity"),
+                "current_A": (cfg.current_output.max_A, "the current driver's max_A")}
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "rig_config": self.config.to_dict()}

@@ -51,12 +51,12 @@ class SignalChain:
     force_delay_s: float = 0.0        # force sampled this much later than displacement
 
     @classmethod
-    def ideal(cls) -> "SignalChain":
+    def ideal(cls) -> SignalChain:
         """No noise, offsets or delay; 24-bit converters (for tests of the physics)."""
         return cls({k: replace(c, bits=24, noise_sigma=0.0, offset=0.0)
                     for k, c in _default_channels().items()})
 
-    def with_delay(self, tau_s: float) -> "SignalChain":
+    def with_delay(self, tau_s: float) -> SignalChain:
         return replace(self, force_delay_s=float(tau_s))
 
     def to_dict(self) -> dict:

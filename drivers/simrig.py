@@ -18,8 +18,9 @@ handled here, exactly, by sampling the force physics at t − delay (see signal_
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -252,7 +253,8 @@ def simulate_session(protocol, *, effects: Mapping[str, Mapping[str, float]] | N
     samples["segment"] = samples["segment"].astype("int32")
     metadata = {
         "source": "sim", "protocol": protocol.to_dict(), "sample_rate_Hz": protocol.sample_rate_Hz,
-        "channels": {k: c.to_dict() for k, c in sim_channels(engine.signal_chain).items()}, "segments": segments, "events": events,
+        "channels": {k: c.to_dict() for k, c in sim_channels(engine.signal_chain).items()},
+        "segments": segments, "events": events,
         "simulation": engine.describe(), "status": "complete",
     }
     return samples, metadata

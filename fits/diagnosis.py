@@ -26,15 +26,16 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
 
 import numpy as np
 import pandas as pd
 
 from fits.effects import EFFECTS, get_effect
 from fits.fitting import fit
+from fits.fitting_data import segment_positions
 from fits.model import SEP, DamperModel
 from fits.signals import derivative, smoothed_in_blocks
 from fits.spencer import CurrentTable, SpencerLevel, SpencerParams
@@ -46,6 +47,8 @@ BLOCK_SKIP_S = 0.3                  # start of each continuous block not scored 
 THREADS = 2
 MAX_LOG_STEP = 1.0                  # largest LM step of a log parameter (a factor e)
 MAX_LIN_STEP = 3.0                  # ... of a linear one, in units of its scale
+MIN_TRAIN_SAMPLES = 200             # scored training samples: ~10× the model's parameters
+MIN_VALID_SAMPLES = 20              # held-out samples the candidates are judged on
 
 # ------------------------------------------------------------------------------------- data
 
@@ -73,7 +76,7 @@ class DiagnosisData:
     @classmethod
     def from_samples(cls, samples: pd.DataFrame, *, metadata: dict | None = None,
                      holdout_fraction: float = HOLDOUT_FRACTION,
-                     separate_segments: bool | None = None) -> "DiagnosisData":
+                     separate_segments: bool | None = None) -> DiagnosisData:
         """`separate_segments`: simulate every segment on its own (each starts at rest), as for
         imported files that were separate tests; by default when metadata says "import"."""
         from sessions import schema as S
@@ -107,6 +110,25 @@ class DiagnosisData:
         return cls(t, x, v, cmd, a, f, seg, blocks, scored, train, valid)
 
 
+def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
+                      holdout_fraction: float = HOLDOUT_FRACTION) -> DiagnosisData:
+    """The prepared data, or ValueError (one sentence) when the record is too short to
+    diagnose: checked in milliseconds, before any fit."""
+    n = len(samples)
+    if n < MIN_TRAIN_SAMPLES + MIN_VALID_SAMPLES:
+        raise ValueError(f"only {n} samples; a diagnosis needs at least "
+                         f"{MIN_TRAIN_SAMPLES + MIN_VALID_SAMPLES} (several stroke cycles)")
+    data = DiagnosisData.from_samples(samples, metadata=metadata,
+                                      holdout_fraction=holdout_fraction)
+    n_valid = int(data.valid.sum())
+    if data.n_train < MIN_TRAIN_SAMPLES or n_valid < MIN_VALID_SAMPLES:
+        raise ValueError(f"too short to diagnose: of {n} samples {data.n_train} are for "
+                         f"training and {n_valid} held out (the first {BLOCK_SKIP_S:g} s of each "
+                         f"continuous block and settle intervals are not scored); at least "
+                         f"{MIN_TRAIN_SAMPLES} and {MIN_VALID_SAMPLES} are needed")
+    return data
+
+
 SHORT_SEGMENT_S = 3.0
 
 
@@ -115,18 +137,21 @@ def holdout_mask(t, seg, scored, fraction: float) -> np.ndarray:
     steps every second or so, median under SHORT_SEGMENT_S) whole segments instead, every
     round(1/fraction)-th one, so that held-out data contains the step transients too."""
     valid = np.zeros(len(t), bool)
-    ids = [s for s in np.unique(seg) if np.any((seg == s) & scored)]
-    lengths = [float(np.ptp(t[seg == s])) for s in ids]
+    where = {s: pos for s, pos in segment_positions(seg).items() if scored[pos].any()}
+    ids = list(where)                      # increasing segment id, as np.unique
+    lengths = [float(np.ptp(t[where[s]])) for s in ids]
     if fraction <= 0 or not ids:
         return valid
     if len(ids) >= 4 and np.median(lengths) < SHORT_SEGMENT_S:
         every = max(2, int(round(1.0 / fraction)))
         for k, s in enumerate(ids):
             if k % every == every - 1:
-                valid |= (seg == s) & scored
+                pos = where[s]
+                valid[pos[scored[pos]]] = True
         return valid
     for s in ids:
-        idx = np.flatnonzero((seg == s) & scored)
+        pos = where[s]
+        idx = pos[scored[pos]]
         cut = int(round(idx.size * (1.0 - fraction)))
         valid[idx[cut:]] = True
     return valid
@@ -418,7 +443,7 @@ class Score:
 
     @classmethod
     def of(cls, label: str, data: DiagnosisData, force: np.ndarray, rss_train: float,
-           n_params: int) -> "Score":
+           n_params: int) -> Score:
         ptp = float(np.ptp(data.force_N[data.scored]))
         rt = math.sqrt(rss_train / data.n_train)
         ev = force[data.valid] - data.force_N[data.valid]
@@ -703,7 +728,7 @@ class Diagnosis:
     def start(cls, samples: pd.DataFrame, *, base_model: DamperModel | None = None,
               metadata: dict | None = None, mode: str = "global",
               holdout_fraction: float = HOLDOUT_FRACTION, base_iter: int = 40,
-              should_stop=None, progress=None) -> "Diagnosis":
+              should_stop=None, progress=None) -> Diagnosis:
         """Prepare the data and fit the base (from `base_model`, e.g. a saved fit, or from a
         data-driven guess). The base is always refitted on the diagnosis's own training set.
         `progress(fraction, message)` hears the fitting engine's stages (to 0.8) and the

@@ -53,7 +53,7 @@ class Signals:
     #: them (None: every point is a sample)
     samples: np.ndarray | None = None
 
-    def with_(self, **kw) -> "Signals":
+    def with_(self, **kw) -> Signals:
         return replace(self, **kw)
 
 

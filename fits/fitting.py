@@ -20,11 +20,11 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
-from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -126,7 +126,7 @@ class FitResult:
         write_fit(self, path)
 
     @classmethod
-    def from_json(cls, path) -> "FitResult":
+    def from_json(cls, path) -> FitResult:
         from fits.fitfile import read_fit
         return read_fit(path)
 
@@ -185,6 +185,7 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
 def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[float, float]:
     """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
     from scipy.optimize import least_squares
+
     from fits.fitting_model import simulate_block
     x_scale = max(0.5 * float(np.ptp(blk.x)), 1e-9)
     f_scale = max(float(np.ptp(blk.f)), 1e-9)

@@ -30,7 +30,7 @@ class Record:
     def n(self) -> int:
         return len(self.t)
 
-    def take(self, idx: np.ndarray) -> "Record":
+    def take(self, idx: np.ndarray) -> Record:
         return Record(self.t[idx], self.x[idx], self.v[idx], self.f[idx], self.i[idx],
                       self.seg[idx], None if self.rows is None else self.rows[idx])
 
@@ -76,12 +76,23 @@ def conditioned(rec: Record) -> Record:
 
 def settle_mask(rec: Record, metadata: dict | None) -> np.ndarray:
     """True for samples inside a segment's settle interval (simulated, never scored)."""
-    out = np.zeros(rec.n, dtype=bool)
-    for seg in (metadata or {}).get("segments", []) or []:
-        a, b = seg.get("settle_start_s"), seg.get("settle_stop_s")
-        if a is not None and b is not None and b > a:
-            out |= (rec.t >= a) & (rec.t < b)
-    return out
+    from sessions.store import interval_mask
+    intervals = [(seg.get("settle_start_s"), seg.get("settle_stop_s"))
+                 for seg in (metadata or {}).get("segments", []) or []]
+    return interval_mask(rec.t, intervals)
+
+
+def segment_positions(seg: np.ndarray) -> dict[int, np.ndarray]:
+    """Positions of each segment id's samples (increasing), in one sort: O(n log n) however
+    many segments (a mask per segment would cost n × segments)."""
+    seg = np.asarray(seg)
+    if seg.size == 0:
+        return {}
+    order = np.argsort(seg, kind="stable")
+    ids = seg[order]
+    cuts = np.flatnonzero(ids[1:] != ids[:-1]) + 1
+    starts, stops = np.r_[0, cuts], np.r_[cuts, ids.size]
+    return {int(ids[a]): order[a:b] for a, b in zip(starts, stops)}
 
 
 def break_points(rec: Record, idx: np.ndarray | None = None) -> list[int]:
@@ -112,27 +123,21 @@ def cycle_starts(v: np.ndarray, hysteresis: float = 0.1) -> np.ndarray:
 
     A Schmitt trigger: a cycle is counted when the velocity rises from below −h to above +h
     (h = `hysteresis` × the robust peak |v|), and it starts at the last sign change before
-    that, so noise near v = 0 never adds a cycle.
+    that, so noise near v = 0 never adds a cycle. Linear time: the trigger's state is the last
+    threshold crossed, so each cycle is a "below" crossing followed by an "above" one.
     """
     v = np.asarray(v, dtype=float)
     h = hysteresis * float(np.percentile(np.abs(v), 99)) if v.size else 0.0
     if v.size < 3 or h <= 0:
         return np.zeros(0, dtype=np.int64)
-    starts = []
-    k, n = 0, v.size
-    while k < n:
-        low = np.flatnonzero(v[k:] < -h)
-        if low.size == 0:
-            break
-        k_low = k + int(low[0])
-        high = np.flatnonzero(v[k_low:] > h)
-        if high.size == 0:
-            break
-        k_high = k_low + int(high[0])
-        neg = np.flatnonzero(v[k_low:k_high] < 0.0)
-        starts.append(k_low + int(neg[-1]) + 1)
-        k = k_high
-    return np.asarray(starts, dtype=np.int64)
+    events = np.flatnonzero((v < -h) | (v > h))
+    high = v[events] > h
+    rises = events[1:][~high[:-1] & high[1:]]          # first sample above +h after a low
+    if rises.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    # the last sample with v < 0 before each rise (one exists: the low that armed it)
+    last_neg = np.maximum.accumulate(np.where(v < 0.0, np.arange(v.size), -1))
+    return (last_neg[rises - 1] + 1).astype(np.int64)
 
 
 def period_of(t: np.ndarray, v: np.ndarray) -> float | None:
@@ -151,9 +156,7 @@ def holdout_mask(rec: Record, idx: np.ndarray, blocks: list[tuple[int, int]],
     train = np.ones(len(idx), dtype=bool)
     if fraction <= 0:
         return train
-    seg = rec.seg[idx]
-    for s in np.unique(seg):
-        pos = np.flatnonzero(seg == s)
+    for pos in segment_positions(rec.seg[idx]).values():
         if len(pos) < 10:
             continue
         up = cycle_starts(rec.v[idx[pos]])
@@ -169,8 +172,10 @@ def holdout_mask(rec: Record, idx: np.ndarray, blocks: list[tuple[int, int]],
 
 def group_levels(rec: Record, tol_A: float = 0.05) -> list[LevelData]:
     """Segments grouped by median current (within `tol_A`), in increasing current."""
-    seg_ids = list(dict.fromkeys(rec.seg.tolist()))
-    medians = {s: float(np.median(rec.i[rec.seg == s])) for s in seg_ids}
+    where = segment_positions(rec.seg)
+    first = {s: int(pos[0]) for s, pos in where.items()}
+    seg_ids = sorted(where, key=first.get)           # in order of appearance
+    medians = {s: float(np.median(rec.i[where[s]])) for s in seg_ids}
     levels: list[LevelData] = []
     for s in sorted(seg_ids, key=lambda s: medians[s]):
         if levels and abs(medians[s] - levels[-1].current_A) <= tol_A:
@@ -178,7 +183,7 @@ def group_levels(rec: Record, tol_A: float = 0.05) -> list[LevelData]:
         else:
             levels.append(LevelData(medians[s], [s], np.empty(0, dtype=np.int64)))
     for lev in levels:
-        lev.index = np.flatnonzero(np.isin(rec.seg, lev.segments))
+        lev.index = np.sort(np.concatenate([where[s] for s in lev.segments])).astype(np.int64)
         lev.current_A = float(np.median(rec.i[lev.index]))
     return levels
 
@@ -187,8 +192,8 @@ def current_varies(rec: Record, idx: np.ndarray | None = None, tol_A: float = 0.
     """True when the current changes within some segment (steps, switching): needs η."""
     seg = rec.seg if idx is None else rec.seg[idx]
     cur = rec.i if idx is None else rec.i[idx]
-    for s in np.unique(seg):
-        c = cur[seg == s]
+    for pos in segment_positions(seg).values():
+        c = cur[pos]
         if np.percentile(c, 98) - np.percentile(c, 2) > 2 * tol_A:
             return True
     return False

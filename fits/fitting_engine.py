@@ -14,8 +14,8 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import lmfit
 import numpy as np
@@ -154,7 +154,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     # 4. global stage: remaining starts when the fit is poor.
     if math.sqrt(best_cost) > POOR_NRMSE and len(ranked) > n_local:
         say(0.8, "fit poor: trying the remaining starts")
-        for _, k, p in ranked[n_local:]:
+        for _, _k, p in ranked[n_local:]:
             res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4,
                             tol=LOCAL_TOL, should_stop=should_stop)
             nfev += res.nfev

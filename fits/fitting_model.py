@@ -40,7 +40,7 @@ class Block:
     index: np.ndarray            # positions in the original record
     valid: np.ndarray | None = None     # held-out samples scored as validation
 
-    def decimated(self, k: int) -> "Block":
+    def decimated(self, k: int) -> Block:
         sl = slice(None, None, k)
         return Block(self.t[sl].copy(), self.x[sl].copy(), self.v[sl].copy(), self.i[sl].copy(),
                      self.f[sl].copy(), self.train[sl].copy(), self.index[sl].copy(),
@@ -59,7 +59,7 @@ class Problem:
     effects: dict = field(default_factory=dict)   # {name: Effect} from fits.effects, if any
     fit_n: bool = False
 
-    def decimated(self, k: int) -> "Problem":
+    def decimated(self, k: int) -> Problem:
         if k <= 1:
             return self
         return Problem([b.decimated(k) for b in self.blocks], self.mode, self.force_scale,

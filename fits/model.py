@@ -24,8 +24,8 @@ field name (tables: `alpha_L2` for level 2), effect parameters as `<effect>__<pa
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from typing import Mapping
 
 import numpy as np
 from numba import njit
@@ -113,7 +113,7 @@ class ModelState:
 
     kernel: _KernelState
     effects: dict[str, object] = field(default_factory=dict)
-    reference: "_KernelState | None" = None      # for components of input/parameter effects
+    reference: _KernelState | None = None      # for components of input/parameter effects
     components: bool = True
 
 
@@ -184,7 +184,7 @@ class DamperModel:
         return {f"{n}{SEP}{p.name}": (EFFECTS[n], p.name) for n in self.effects
                 for p in EFFECTS[n].params}
 
-    def with_values(self, values: Mapping[str, float]) -> "DamperModel":
+    def with_values(self, values: Mapping[str, float]) -> DamperModel:
         """A copy with some flat-named values changed; `<effect>__<param>` adds the effect."""
         spencer_kw: dict[str, float] = {}
         effects = {n: dict(p) for n, p in self.effects.items()}
@@ -217,7 +217,7 @@ class DamperModel:
             rows[int(lev), LEVEL_PARAM_NAMES.index(name)] = val
         return CurrentTable(s.levels, rows, s.extrapolate)
 
-    def without(self, *names: str) -> "DamperModel":
+    def without(self, *names: str) -> DamperModel:
         return DamperModel(self.spencer, {n: p for n, p in self.effects.items() if n not in names},
                            eta=None if isinstance(self.spencer, SpencerParams) else
                            (self.eta if math.isfinite(self.eta) else None), rtol=self.rtol)

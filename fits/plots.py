@@ -10,10 +10,11 @@ displacement and velocity, each with its residual panel beneath (matplotlib, Agg
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
+
 # A bare Figure renders with Agg on savefig; no pyplot, so importing this module never switches
 # the backend of a GUI that also uses matplotlib.
 from matplotlib.figure import Figure

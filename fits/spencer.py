@@ -15,8 +15,8 @@ see `SpencerParams.command_unit`).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -56,7 +56,7 @@ class SpencerLevel:
 
     @classmethod
     def from_cm_units(cls, *, alpha_N_cm, c0_Ns_cm, c1_Ns_cm, k0_N_cm, k1_N_cm, x0_cm,
-                      beta_cm_n, gamma_cm_n, A, n=2.0) -> "SpencerLevel":
+                      beta_cm_n, gamma_cm_n, A, n=2.0) -> SpencerLevel:
         """Build from the cm-based units the papers print (N/cm, N·s/cm, cm, cm^-n)."""
         return cls(**_from_cm(alpha=alpha_N_cm, c0=c0_Ns_cm, c1=c1_Ns_cm, k0=k0_N_cm,
                               k1=k1_N_cm, x0=x0_cm, beta=beta_cm_n, gamma=gamma_cm_n, A=A, n=n))
@@ -104,7 +104,7 @@ class CurrentTable:
         object.__setattr__(self, "rows", rows)
 
     @classmethod
-    def from_levels(cls, levels: Mapping[float, SpencerLevel]) -> "CurrentTable":
+    def from_levels(cls, levels: Mapping[float, SpencerLevel]) -> CurrentTable:
         keys = sorted(levels)
         return cls(np.array(keys, dtype=float), np.vstack([levels[k].as_row() for k in keys]))
 
@@ -152,7 +152,7 @@ class SpencerParams:
         return asdict(self)
 
     @classmethod
-    def constant(cls, level: SpencerLevel, **kw) -> "SpencerParams":
+    def constant(cls, level: SpencerLevel, **kw) -> SpencerParams:
         """A current-independent model from one level's parameters."""
         return cls(alpha_a=level.alpha, alpha_b=0.0, c0a=level.c0, c0b=0.0, c1a=level.c1, c1b=0.0,
                    k0=level.k0, k1=level.k1, x0=level.x0, beta=level.beta, gamma=level.gamma,

@@ -5,7 +5,7 @@ benchmarks compare the compiled kernel against an independent implementation.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp

@@ -8,8 +8,7 @@ Public API:
     sessions.importers.import_files(paths, out, columns=..., current_A=..., current_from_name=...)
     sessions.live.LiveWriter / recover_session   crash-safe writing while acquiring
 """
-from sessions.store import (Session, SessionError, fit_mask, list_sessions,  # noqa: F401
-                            open_session, write_session)
+from sessions.store import Session, SessionError, fit_mask, list_sessions, open_session, write_session  # noqa: F401
 
 __all__ = ["Session", "SessionError", "fit_mask", "list_sessions", "open_session",
            "write_session"]

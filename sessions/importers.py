@@ -10,9 +10,9 @@ nothing is written: the session is built in a temporary directory and renamed at
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import pandas as pd
@@ -251,6 +251,18 @@ def _check_table(table: FileTable, has_header: bool) -> float:
     return float(np.round(np.median(np.diff(t)), 12))
 
 
+def _check_current(table: FileTable, has_header: bool, source: str) -> None:
+    """A current beyond what a damper coil carries is a unit mistake (mA) or garbage."""
+    cur = table.data[schema.CURRENT]
+    bad = np.flatnonzero(np.abs(cur) > schema.MAX_CURRENT_A)
+    if bad.size:
+        row = int(bad[0])
+        raise _fail(table.path, f"current {cur[row]:g} A (from {source}) is beyond the "
+                                f"±{schema.MAX_CURRENT_A:g} A a damper coil carries; is the "
+                                "column in mA?", _line_of_row(table, row, has_header)
+                    if schema.CURRENT in table.sources else None)
+
+
 def _derive_velocity(table: FileTable) -> None:
     from fits.signals import derivative
 
@@ -304,6 +316,7 @@ def import_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *,
             current_source = "--current"
         else:
             raise _fail(p, "has no current column; give --current A or --current-from-name")
+        _check_current(table, has_header, current_source)
         t = table.data[schema.TIME]
         offset = next_start - t[0]
         frame = pd.DataFrame({col: table.data[col] for col in table.data})

@@ -27,6 +27,10 @@ COMMAND = "command_A"
 ACCELERATION = "acceleration_m_s2"
 
 REQUIRED_COLUMNS = (TIME, DISPLACEMENT, VELOCITY, FORCE, CURRENT, SEGMENT)
+
+#: The largest coil current (or command) a session, fit file or control may name, A: MR damper
+#: coils carry a few amperes; beyond this the column is in other units (mA) or garbage.
+MAX_CURRENT_A = 20.0
 DTYPES = {TIME: "float64", DISPLACEMENT: "float64", VELOCITY: "float64", FORCE: "float64",
           CURRENT: "float64", SEGMENT: "int32", COMMAND: "float64", ACCELERATION: "float64"}
 

@@ -16,9 +16,10 @@ import os
 import shutil
 import tempfile
 import uuid
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -42,6 +43,36 @@ class SessionError(ValueError):
     """A directory that is not a readable session; the message is one sentence for the user."""
 
 
+# --- what a session folder is, and what may be written near one ---------------------------------
+
+def is_session_dir(path: str | os.PathLike) -> bool:
+    """True for a folder holding a session's files (metadata, samples, or a writer's live/)."""
+    p = Path(path)
+    if (p / METADATA_FILE).is_file() or (p / SAMPLES_FILE).is_file():
+        return True
+    live = p / LIVE_DIR
+    return live.is_dir() and (any(live.glob("chunk-*.arrows")) or (live / "segments.jsonl").is_file())
+
+
+def session_folder_of(path: str | os.PathLike) -> Path | None:
+    """The session folder that is `path` or contains it (symbolic links resolved), else None."""
+    p = Path(os.path.realpath(Path(path).expanduser()))
+    for d in (p, *p.parents):
+        if d.is_dir() and is_session_dir(d):
+            return d
+    return None
+
+
+def refuse_inside_session(path: str | os.PathLike, what: str = "a new session") -> None:
+    """SessionError when `path` lies inside another session's folder (its files belong to the
+    session writer and `recover` alone)."""
+    parent = Path(os.path.realpath(Path(path).expanduser())).parent
+    owner = session_folder_of(parent)
+    if owner is not None:
+        raise SessionError(f"{path} is inside the session folder {owner}; {what} must not be "
+                           "written into another session")
+
+
 def software_version() -> str:
     try:
         from fits._version import __version__
@@ -52,12 +83,104 @@ def software_version() -> str:
 
 def new_session_id() -> str:
     """Sortable and unique: UTC time stamp plus 6 random hex digits."""
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
     return f"{now}-{uuid.uuid4().hex[:6]}"
 
 
 def utc_now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+# --- metadata checks: every way a metadata.json can be wrong is one sentence --------------------
+
+_TEXT_KEYS = ("session_id", "created_utc", "status", "source", "operator", "damper_id", "notes",
+              "software_version", "finished_utc", "recovered_utc")
+_OBJECT_KEYS = ("channels", "result")
+#: segment fields that are numbers (or null) wherever a segment has them
+_SEGMENT_NUMBERS = ("current_A", "frequency_Hz", "amplitude_m", "record_s", "settle_s", "start_s",
+                    "stop_s", "settle_start_s", "settle_stop_s", "record_start_s",
+                    "sample_interval_s", "time_offset_s")
+_SEGMENT_COUNTS = ("segment", "n_samples")
+
+
+def _shown(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _kind(value) -> str:
+    return {dict: "an object", list: "a list", str: "text", bool: "true/false",
+            type(None): "null"}.get(type(value), "a number")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _first_non_finite(obj, where: str) -> str | None:
+    """Path of the first NaN/inf anywhere in a parsed JSON value (Python's json reads them)."""
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return where or "a value"
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            found = _first_non_finite(v, f"{where}.{k}" if where else str(k))
+            if found:
+                return found
+    elif isinstance(obj, list):
+        for k, v in enumerate(obj):
+            found = _first_non_finite(v, f"{where}[{k}]")
+            if found:
+                return found
+    return None
+
+
+def check_metadata(data: Any, source: str = "metadata") -> dict[str, Any]:
+    """`data` if it is a well-formed metadata object, else SessionError naming the field."""
+    def bad(where: str, want: str, value) -> SessionError:
+        return SessionError(f"{source}: {where} must be {want}, not {_kind(value)} "
+                            f"({_shown(value)})")
+
+    if not isinstance(data, dict):
+        raise bad("the whole file", "a JSON object", data)
+    nan = _first_non_finite(data, "")
+    if nan:
+        raise SessionError(f"{source}: {nan} is not a finite number")
+    for key in _TEXT_KEYS:
+        if data.get(key) is not None and not isinstance(data[key], str):
+            raise bad(f"'{key}'", "text", data[key])
+    for key in _OBJECT_KEYS:
+        if data.get(key) is not None and not isinstance(data[key], dict):
+            raise bad(f"'{key}'", "an object", data[key])
+    rate = data.get("sample_rate_Hz")
+    if rate is not None and not (_is_number(rate) and rate > 0):
+        raise bad("'sample_rate_Hz'", "a positive number", rate)
+    n = data.get("n_samples")
+    if n is not None and not (isinstance(n, int) and not isinstance(n, bool) and n >= 0):
+        raise bad("'n_samples'", "a whole number ≥ 0", n)
+    for key in ("segments", "events"):
+        items = data.get(key)
+        if items is None:
+            continue
+        if not isinstance(items, list):
+            raise bad(f"'{key}'", "a list", items)
+        for k, item in enumerate(items):
+            if not isinstance(item, dict):
+                raise bad(f"{key}[{k}]", "an object", item)
+    for k, seg in enumerate(data.get("segments") or []):
+        for name in _SEGMENT_NUMBERS:
+            if seg.get(name) is not None and not _is_number(seg[name]):
+                raise bad(f"segments[{k}].{name}", "a number", seg[name])
+        for name in _SEGMENT_COUNTS:
+            v = seg.get(name)
+            if v is not None and not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise bad(f"segments[{k}].{name}", "a whole number ≥ 0", v)
+    for k, ev in enumerate(data.get("events") or []):
+        if ev.get("time_s") is not None and not _is_number(ev["time_s"]):
+            raise bad(f"events[{k}].time_s", "a number", ev["time_s"])
+        for name in ("kind", "message"):
+            if ev.get(name) is not None and not isinstance(ev[name], str):
+                raise bad(f"events[{k}].{name}", "text", ev[name])
+    return data
 
 
 def normalise_metadata(metadata: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -118,7 +241,12 @@ class Session:
             try:
                 table = pd.read_parquet(file)
             except Exception as exc:
-                raise SessionError(f"{file} is not a readable Parquet file ({exc})") from None
+                raise SessionError(f"{file} is not a readable Parquet file "
+                                   f"({_one_line(exc)})") from None
+            if len(table) < 2:
+                held = "no samples" if len(table) == 0 else "only 1 sample"
+                raise SessionError(f"{self.path} holds {held} (the acquisition stopped before "
+                                   "its samples reached the disk); nothing to use")
             try:
                 self._samples = schema.validate_samples(table)
             except schema.SampleTableError as exc:
@@ -159,19 +287,41 @@ def fit_mask(samples: pd.DataFrame, metadata: Mapping[str, Any]) -> np.ndarray:
     False. Imported files have no settle interval.
     """
     t = samples[schema.TIME].to_numpy()
-    mask = np.ones(len(t), dtype=bool)
-    for seg in metadata.get("segments") or []:
-        a, b = seg.get("settle_start_s"), seg.get("settle_stop_s")
-        if a is not None and b is not None and b > a:
-            mask &= ~((t >= a) & (t < b))
+    intervals = [(seg.get("settle_start_s"), seg.get("settle_stop_s"))
+                 for seg in metadata.get("segments") or []]
+    return ~interval_mask(t, intervals)
+
+
+def interval_mask(t: np.ndarray, intervals) -> np.ndarray:
+    """True where a <= t < b for some (a, b) in `intervals` (pairs with a None or b <= a are
+    skipped). Sorted t (every validated table): one binary search per interval."""
+    t = np.asarray(t, dtype=float)
+    mask = np.zeros(len(t), dtype=bool)
+    pairs = [(a, b) for a, b in intervals if a is not None and b is not None and b > a]
+    if not pairs:
+        return mask
+    if t.size > 1 and np.all(t[1:] >= t[:-1]):
+        lo = np.searchsorted(t, [a for a, _ in pairs], side="left")
+        hi = np.searchsorted(t, [b for _, b in pairs], side="left")
+        edges = np.zeros(len(t) + 1, dtype=np.int64)
+        np.add.at(edges, lo, 1)
+        np.add.at(edges, hi, -1)
+        return np.cumsum(edges[:-1]) > 0
+    for a, b in pairs:
+        mask |= (t >= a) & (t < b)
     return mask
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def read_metadata(path: Path) -> dict[str, Any]:
     file = Path(path) / METADATA_FILE
     if not file.exists():
         raise SessionError(f"{path} is not a session (no {METADATA_FILE})")
-    return normalise_metadata(read_json(file, "session metadata", SessionError))
+    return normalise_metadata(check_metadata(read_json(file, "session metadata", SessionError),
+                                             str(file)))
 
 
 def open_session(path: str | os.PathLike) -> Session:
@@ -205,6 +355,7 @@ def write_session(path: str | os.PathLike, samples: pd.DataFrame, metadata: Mapp
     meta["n_samples"] = int(len(table))
     if path.exists() and not overwrite:
         raise SessionError(f"{path} already exists; choose another --out or remove it")
+    refuse_inside_session(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
@@ -228,15 +379,37 @@ def install_directory(tmp: Path, path: Path) -> None:
         os.replace(tmp, path)
 
 
-def list_sessions(root: str | os.PathLike) -> list[Session]:
-    """Sessions directly inside `root` (and `root` itself if it is one), oldest first."""
+@dataclass
+class UnreadableSession:
+    """A folder that looks like a session but cannot be opened; `reason` is one sentence."""
+
+    path: Path
+    reason: str
+
+
+def scan_sessions(root: str | os.PathLike) -> list[Session | UnreadableSession]:
+    """Every session folder directly inside `root` (and `root` itself if it is one): readable
+    ones oldest first, then the unreadable ones by name. One bad folder hides no other."""
     root = Path(root)
-    found = []
-    candidates = [root] + (sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else [])
-    for p in candidates:
-        if (p / METADATA_FILE).exists() and not p.name.startswith("."):
-            try:
-                found.append(open_session(p))
-            except SessionError:
-                continue
-    return sorted(found, key=lambda s: s.metadata.get("created_utc") or "")
+    found: list[Session] = []
+    bad: list[UnreadableSession] = []
+    try:
+        inside = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    except OSError as exc:
+        raise SessionError(f"cannot list {root}: {exc.strerror or exc}") from None
+    for p in [root] + inside:
+        if (p.name.startswith(".") and p != root) or not is_session_dir(p):
+            continue
+        try:
+            found.append(open_session(p))
+        except SessionError as exc:
+            bad.append(UnreadableSession(p, str(exc)))
+        except OSError as exc:
+            bad.append(UnreadableSession(p, f"cannot read {p}: {exc.strerror or exc}"))
+    found.sort(key=lambda s: str(s.metadata.get("created_utc") or ""))
+    return [*found, *bad]
+
+
+def list_sessions(root: str | os.PathLike) -> list[Session]:
+    """Readable sessions directly inside `root` (and `root` itself if it is one), oldest first."""
+    return [s for s in scan_sessions(root) if isinstance(s, Session)]

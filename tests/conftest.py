@@ -19,3 +19,29 @@ def quiroz_dir() -> Path:
     if not QUIROZ_DIR.is_dir() or not any(QUIROZ_DIR.glob("*.txt")):
         pytest.skip(f"real data not found at {QUIROZ_DIR} (it lives in ../shared/data, outside the project)")
     return QUIROZ_DIR
+
+
+class _NoMonitor:
+    def start(self) -> None:
+        pass
+
+
+@pytest.fixture
+def freeze_monitor(request):
+    """The event loop's longest freeze over a test, measured only for `benchmarks.gui_freeze`.
+
+    Tests never assert it (it depends on the machine's load); with WORKBENCH_FREEZE_REPORT set
+    the figures of each test are appended to that file as one JSON line."""
+    report = os.environ.get("WORKBENCH_FREEZE_REPORT")
+    if not report:
+        yield _NoMonitor()
+        return
+    import json
+
+    from benchmarks.freeze_monitor import FreezeMonitor
+
+    monitor = FreezeMonitor()
+    yield monitor
+    monitor.stop()
+    with open(report, "a") as fh:
+        fh.write(json.dumps({"test": request.node.nodeid, **monitor.figures()}) + "\n")

@@ -11,7 +11,7 @@ from drivers.signal_chain import SignalChain
 from drivers.simbackend import SimBackend
 from drivers.simrig import simulate_session
 from workbench.acquire import AcquireContext, Acquisition, run_acquisition
-from workbench.protocol import Protocol, Step
+from workbench.protocol import Protocol, ProtocolError, Step
 from workbench.safety import Interlocks, Limits
 
 pytestmark = pytest.mark.xdist_group("acquire")
@@ -65,7 +65,8 @@ def test_stroke_breach_makes_safe_before_logging(tmp_path):
             journal.append(("event", payload["kind"]))
 
     be = Recorder(journal)
-    r = run_acquisition(be, _proto(amplitude_m=0.02), tmp_path / "s", subscribers=[subscriber],
+    # 14.9 mm passes the pre-start check (≤ 15 mm), but the crank's rod adds r²/4L ≈ 0.2 mm
+    r = run_acquisition(be, _proto(amplitude_m=0.0149), tmp_path / "s", subscribers=[subscriber],
                         fsync=False)
     assert r.status == "breach" and r.breach.kind == "stroke"
     assert "stroke" in r.message and "15 mm limit" in r.message
@@ -86,11 +87,13 @@ def test_force_limit(tmp_path):
 
 def test_current_command_over_rating_is_never_sent(tmp_path):
     journal = []
-    r = run_acquisition(Recorder(journal), _proto(current_A=(0.5, 2.0)), tmp_path / "s",
+    with pytest.raises(ProtocolError, match="step 2: current_A = 2 A exceeds the 1.5 A"):
+        run_acquisition(Recorder(journal), _proto(current_A=(0.5, 2.0)), tmp_path / "s",
                         fsync=False)
-    assert r.status == "breach" and r.breach.kind == "current"
-    assert ("set_current", 2.0) not in journal
-    assert ("set_current", 0.5) in journal
+    assert journal == [] and not (tmp_path / "s").exists()       # refused before the rig moved
+    # and the interlock behind that check still refuses the command itself
+    b = Interlocks(Limits()).check_command(2.0, 0.0)
+    assert b.kind == "current" and "was not sent" in b.message
 
 
 def test_coil_temperature_model_trips_on_too_much_current_for_too_long():
@@ -111,9 +114,21 @@ def test_coil_temperature_model_trips_on_too_much_current_for_too_long():
 
 
 def test_time_limit(tmp_path):
-    r = run_acquisition(SimBackend(1000.0), _proto(), tmp_path / "s",
+    with pytest.raises(ProtocolError, match="runs 3 s, beyond the 0.7 s time limit"):
+        run_acquisition(SimBackend(1000.0), _proto(), tmp_path / "s",
                         limits=Limits(max_duration_s=0.7), fsync=False)
-    assert r.breach.kind == "time"
+    assert not (tmp_path / "s").exists()
+    # a 3 s protocol fits a 3.5 s limit, but the sample clock runs on through a 0.6 s pause
+    polls = []
+
+    def is_paused():
+        polls.append(1)
+        return len(polls) <= 7                   # the first boundary, then 6 blocks
+
+    r = run_acquisition(SimBackend(1000.0), _proto(), tmp_path / "s2",
+                        limits=Limits(max_duration_s=3.5), fsync=False,
+                        context=AcquireContext(is_paused=is_paused))
+    assert r.status == "breach" and r.breach.kind == "time"
 
 
 def test_fault_puts_rig_safe_and_keeps_data(tmp_path):

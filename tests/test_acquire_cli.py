@@ -53,7 +53,7 @@ def test_acquire_sim_with_effect_and_sessions_commands(tmp_path, short_protocol,
 
 def test_acquire_breach_exit_code_and_message(tmp_path, capsys):
     f = tmp_path / "big.toml"
-    f.write_text(SHORT.replace("amplitude_m = 0.01", "amplitude_m = 0.03"))
+    f.write_text(SHORT.replace("amplitude_m = 0.01", "amplitude_m = 0.0149"))   # crank: +0.2 mm
     rc = main(["acquire", "--protocol", str(f), "--out", str(tmp_path / "s"), "--no-progress",
                "--operator", "", "--damper-id", "", "--notes", ""])
     assert rc == 3

@@ -14,6 +14,7 @@ import pytest
 import sessions
 from drivers.signal_chain import SignalChain
 from drivers.simrig import simulate_session
+from sessions.live import read_chunk
 from workbench.cli import main
 from workbench.protocol import load_protocol
 
@@ -57,10 +58,11 @@ def test_kill_9_then_recover(tmp_path):
     try:
         first_chunk = out / "live" / "chunk-000000.arrows"
         assert _wait_for(first_chunk.exists, 60), child.stderr.read1().decode() if child.poll() else ""
-        t_chunk = time.monotonic()          # acquisition had started by now (upper bound)
-        time.sleep(3.0)                      # into the second step
+        # into the second step: its chunk file holds two flushed blocks
+        second_segment = out / "live" / "chunk-000001.arrows"
+        assert _wait_for(lambda: second_segment.exists() and
+                         len(read_chunk(second_segment)[0]) >= 2, 300), "no second step"
         assert child.poll() is None, "acquisition ended before it was killed"
-        t_kill = time.monotonic()
         os.kill(child.pid, signal.SIGKILL)
         child.wait(10)
     finally:
@@ -71,15 +73,16 @@ def test_kill_9_then_recover(tmp_path):
     assert child.returncode == -signal.SIGKILL
     assert not (out / "samples.parquet").exists()
     with pytest.raises(sessions.SessionError, match="recover"):
-        sessions.open_session(out).samples
+        _ = sessions.open_session(out).samples
 
+    flushed = sum(b.num_rows for f in sorted((out / "live").glob("chunk-*.arrows"))
+                  for b in read_chunk(f)[0])
     assert main(["sessions", "recover", str(out)]) == 0
     s = sessions.open_session(out)
     df = s.samples
     n = len(df)
-    produced_at_least = (t_kill - t_chunk) * 1000.0
-    assert n >= produced_at_least - 1000.0 - 500.0     # ≤ 1 s lost (+0.5 s scheduling slack)
-    assert n <= (t_kill - t_chunk + 2.0) * 1000.0
+    assert n == flushed                 # every flushed block recovered, nothing invented
+    assert n > 1500                     # the whole first step (0.5 s ramp + 1 s) and more
     np.testing.assert_array_equal(df["time_s"].to_numpy(), np.arange(n) / 1000.0)
     # what was recovered is exactly what the rig produced
     ref, _ = simulate_session(load_protocol(proto_file), seed=11)

@@ -10,9 +10,23 @@ from workbench.cli import main
 pytestmark = pytest.mark.xdist_group("demo")
 
 
+# five levels, one short step each: the pipeline's every stage at a tenth of the standard cost
+SHORT_PROTOCOL = """name = "demo-short"
+sample_rate_Hz = 1000.0
+ramp_s = 0.3
+[defaults]
+frequency_Hz = 2.0
+amplitude_m = 0.01
+duration_s = 1.5
+settle_s = 0.5
+""" + "".join(f"[[steps]]\ncurrent_A = {c}\n" for c in (0.0, 0.25, 0.5, 0.75, 1.0))
+
+
 def test_demo_pipeline_writes_session_fit_plots_and_ride(tmp_path):
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--skip-diagnosis"]) == 0
+    protocol = tmp_path / "short.toml"
+    protocol.write_text(SHORT_PROTOCOL)
+    assert main(["demo", "--out", str(out), "--skip-diagnosis", "--protocol", str(protocol)]) == 0
     assert (out / "session" / "samples.parquet").is_file()
     fit = json.loads((out / "fit.json").read_text())
     assert fit["format"] == "damper-workbench-fit/1" and len(fit["levels"]) == 5

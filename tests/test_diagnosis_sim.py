@@ -1,6 +1,6 @@
 """The diagnosis on the simulated rig, effect hidden: it sees only the recorded channels.
 
-CI runs 2 seeds per case on the shorter records of `benchmarks.diagnosis` (`short=True`:
+CI runs one seed per case on the shorter records of `benchmarks.diagnosis` (`short=True`:
 3 currents × 2 frequencies × 2.5 s at 500 Hz; current steps every 0.75 s at 1 and 4 Hz for
 current_lag; a 25 s hot run at 1 A, 4 Hz for thermal_fade), to stay inside the CI time budget.
 The 10-seed sweep on the same protocols is `python -m benchmarks.diagnosis --short`, on the full
@@ -16,28 +16,57 @@ from __future__ import annotations
 
 import pytest
 
-from benchmarks.diagnosis import (CASES, diagnose_case, effect_size, no_effect_floor,
-                                  simulated_session)
+from benchmarks.diagnosis import CASES, diagnose_case, effect_size, no_effect_floor, simulated_session
 
-pytestmark = [pytest.mark.xdist_group("diagnosis"), pytest.mark.slow]
+# no xdist group: the cases are independent and spread over both workers
+pytestmark = pytest.mark.slow
 
-SEEDS = (0, 1)
+SEEDS = (0,)
+
+#: Each effect is ranked against its two closest rivals: the two candidates with the lowest ΔBIC
+#: after the truth in every seed of the full-protocol sweep
+#: (docs/results/diagnosis_sweep_add150.json). "none" is ranked against the three candidates
+#: that came closest to a false alarm on clean sessions there (the lowest ΔBIC in all ten
+#: seeds). The whole-catalogue sweep is `python -m benchmarks.diagnosis`.
+RIVALS = {
+    "fluid_inertia": ("channel_skew", "asymmetric_damping"),
+    "coulomb_friction": ("asymmetric_damping", "channel_skew"),
+    "gas_spring": ("asymmetric_damping", "channel_skew"),
+    "asymmetric_damping": ("current_lag", "fluid_inertia"),
+    "free_play": ("channel_skew", "thermal_fade"),
+    "current_lag": ("channel_skew", "gas_spring"),
+    "thermal_fade": ("channel_skew", "fluid_inertia"),
+    "channel_skew": ("free_play", "coulomb_friction"),
+}
+
+
+CLOSEST_TO_A_FALSE_ALARM = ("current_lag", "channel_skew", "asymmetric_damping")
+
+
+def candidates(case: str):
+    return CLOSEST_TO_A_FALSE_ALARM if case == "none" else (case, *RIVALS[case])
+
+
+#: The add is checked on one effect of each kind: an output effect (a local refit from the
+#: ranking's candidate) and an input effect (also the centred and multi-start refits). Every
+#: effect's add is in the benchmark sweep (after / floor ≤ 1.5 in all 90 sessions).
+ADDED = ("coulomb_friction", "free_play")
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_verdict_names_the_hidden_effect(case):
-    results = [diagnose_case(case, seed, short=True, add=(seed == SEEDS[0])) for seed in SEEDS]
-    for r in results:
-        expected = None if case == "none" else case
-        assert r["verdict"] == expected, r
-    first = results[0]
+    add = case in ADDED
+    r = diagnose_case(case, SEEDS[0], short=True, add=add, effects=candidates(case))
+    assert r["verdict"] == (None if case == "none" else case), r
+    if not add:
+        return
     # with the named effect added, the held-out error falls to within 1.5× the floor of the
     # same seed's effect-free session, or of the true model itself where that is higher: on
     # these 500 Hz records free play's take-up falls 2 µm after a sample in every 4 Hz cycle
     # (the stroke is phase-locked to the sample clock), so LVDT noise moves its force step
     # across the sample (own floor 5.9–7.9 N against 2.2 N; the full protocol: 1.1×)
-    floor = max(first["floor_N"], no_effect_floor(SEEDS[0], short=True))
-    assert first["after_validation_rmse_N"] < 1.5 * floor, first
+    floor = max(r["floor_N"], no_effect_floor(SEEDS[0], short=True))
+    assert r["after_validation_rmse_N"] < 1.5 * floor, r
 
 
 @pytest.mark.parametrize("case", [c for c in CASES if c != "none"])

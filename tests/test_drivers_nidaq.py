@@ -7,15 +7,31 @@ from unittest import mock
 import numpy as np
 import pytest
 from nidaqmx._base_interpreter import BaseInterpreter
-from nidaqmx.constants import (ACExcitWireMode, AcquisitionType, BridgeConfiguration,
-                               BridgeElectricalUnits, BridgePhysicalUnits, Edge,
-                               ExcitationSource, FillMode, ForceUnits, LengthUnits,
-                               LVDTSensitivityUnits, TerminalConfiguration, VoltageUnits)
+from nidaqmx.constants import (
+    ACExcitWireMode,
+    AcquisitionType,
+    BridgeConfiguration,
+    BridgeElectricalUnits,
+    BridgePhysicalUnits,
+    Edge,
+    ExcitationSource,
+    FillMode,
+    ForceUnits,
+    LengthUnits,
+    LVDTSensitivityUnits,
+    TerminalConfiguration,
+    VoltageUnits,
+)
 from nidaqmx.errors import DaqNotFoundError, DaqReadError
 
 from drivers.base import BufferOverrun, DeviceLost, DriverMissing
-from drivers.nidaq import (NiDaqBackend, RigConfigError, example_rig_config, load_rig_config,
-                           rig_config_from_dict)
+from drivers.nidaq import (
+    NiDaqBackend,
+    RigConfigError,
+    example_rig_config,
+    load_rig_config,
+    rig_config_from_dict,
+)
 
 pytestmark = pytest.mark.xdist_group("nidaq")
 

@@ -153,7 +153,6 @@ def test_free_play_force_is_robust_to_lvdt_noise_and_quantisation():
 
 def test_free_play_disengages_when_the_rod_reverses_between_equal_samples():
     # a peak exactly midway between two samples repeats x: the rod no longer pushes
-    t = np.arange(6) * 1e-3
     x = np.array([0.0, 1e-4, 2e-4, 2e-4, 1e-4, 0.0])
     v = np.array([0.1, 0.1, 0.05, -0.05, -0.1, -0.1])
     _, vd, _, _, _ = _play(x, v, 1e-4, -1e-4, -1e-4, True)

@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
+from test_fit_sim import sine_session  # tests/ is on sys.path (rootdir conftest, no package)
 
 from sessions.store import write_session
-from test_fit_sim import sine_session  # tests/ is on sys.path (rootdir conftest, no package)
 from workbench.cli import main
 
 pytestmark = pytest.mark.xdist_group("fitting")

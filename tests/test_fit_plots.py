@@ -1,9 +1,9 @@
 """Comparison plots (paper Figs. 4–6): one figure per kind, residual panel beneath."""
 import numpy as np
 import pytest
+from test_fit_sim import sine_session  # tests/ is on sys.path (rootdir conftest, no package)
 
 from fits.plots import comparison_figure, levels_of, save_comparison_plots
-from test_fit_sim import sine_session  # tests/ is on sys.path (rootdir conftest, no package)
 
 pytestmark = pytest.mark.xdist_group("fitting")
 

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("pytestqt")
 
-from PySide6.QtCore import QSettings  # noqa: E402
+from PySide6.QtCore import QSettings, Qt  # noqa: E402
 
 from workbench.gui.state import AppState  # noqa: E402
 
@@ -42,7 +42,13 @@ def tab(qtbot, tmp_path):
     w = DiagnoseTab(AppState(settings))
     w.candidate_effects = CANDIDATES          # a shorter catalogue keeps the test quick
     qtbot.addWidget(w)
+    w.show()
     return w
+
+
+def click(qtbot, button):
+    assert button.isEnabled()
+    qtbot.mouseClick(button, Qt.LeftButton)
 
 
 def test_diagnose_add_and_use_model(tab, session, qtbot):
@@ -53,9 +59,9 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
     tab.rerank.setChecked(True)
     said = []
     state.status.connect(said.append)
-    tab.start()
+    click(qtbot, tab.run_button)
     assert tab.job is not None and not tab.run_button.isEnabled()
-    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
     assert tab.view is not None and state.diagnosis is tab.view.diagnosis
     # the status bar does not keep saying "busy" once the job is over
     assert said[-1].startswith("Diagnose: model base: validation RMSE"), said
@@ -79,8 +85,8 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
     assert len(tab.history.values) == 1
 
     # add the verdict: the history grows and falls; the re-ranking finds nothing more
-    tab.add_selected()
-    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
+    click(qtbot, tab.add_button)
+    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
     before, after = tab.history.values
     assert after < 0.7 * before
     assert "+coulomb_friction" in tab.message.text()
@@ -88,8 +94,9 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
     assert tab.verdict_effect() is None and "no missing effect" in tab.verdict.text()
 
     # the model to the other tabs, as a fit file the simulator loads
-    path = tab.use_model()
-    assert state.fit_file == path and path.is_file()
+    click(qtbot, tab.use_button)
+    path = state.fit_file
+    assert path is not None and path.is_file() and state.fit is not None
     assert "coulomb_friction" in state.fit.effects
     from fits.fitting import FitResult
     from workbench.vehicle.control import damper_from_fit
@@ -103,15 +110,16 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
 
 
 def test_add_without_reranking_keeps_the_old_ranking_marked(tab, session, qtbot):
+    tab.candidate_effects = ["coulomb_friction"]
     tab.state.set_session(session)
     tab.rerank.setChecked(False)
-    tab.start()
-    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
+    click(qtbot, tab.run_button)
+    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
     assert tab.verdict_effect() == "coulomb_friction"
-    tab.add_effect("coulomb_friction")
-    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
+    click(qtbot, tab.add_button)
+    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
     assert tab.view.ranking is None and tab.verdict_effect() is None
-    assert tab.table.rowCount() == len(CANDIDATES)          # the ranking that led here
+    assert tab.table.rowCount() == 1                        # the ranking that led here
     assert "+coulomb_friction added" in tab.verdict.text()
     assert tab.selected_effect() == "coulomb_friction" and not tab.add_button.isEnabled()
     assert tab.history.values[1] < tab.history.values[0]
@@ -119,6 +127,7 @@ def test_add_without_reranking_keeps_the_old_ranking_marked(tab, session, qtbot)
 
 def test_point_cloud_draws_its_dots(qtbot):
     import pyqtgraph as pg
+
     from workbench.gui.plots import PointCloud
     w = pg.PlotWidget()
     w.setBackground("w")

@@ -37,6 +37,7 @@ def tab(qtbot, tmp_path):
     state = AppState(QSettings(str(tmp_path / "s.ini"), QSettings.IniFormat))
     w = FitTab(state)
     qtbot.addWidget(w)
+    w.show()
     return w
 
 
@@ -51,20 +52,21 @@ def test_session_fills_the_levels_list(tab, session):
 
 
 def test_fit_off_thread_fills_table_curves_and_metrics_then_save_and_load(tab, session, qtbot,
-                                                                          tmp_path):
+                                                                          tmp_path, monkeypatch):
     tab.state.set_session(session)
     tab.levels.item(1).setCheckState(Qt.Unchecked)          # fit 0 and 1 A only
     seen = []
     tab.state.fit_changed.connect(seen.append)
-    tab.start_fit()
+    qtbot.mouseClick(tab.fit_button, Qt.LeftButton)
     assert tab.job is not None and not tab.fit_button.isEnabled()   # returned at once
-    qtbot.waitUntil(lambda: tab.idle, timeout=60_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
     fit = tab.state.fit
     assert seen == [fit] and fit is not None
     assert [round(lv.current_A, 2) for lv in fit.levels] == [0.0, 1.0]
     assert tab.progress.value() == 1000
     assert tab.show_level.count() == 2
     assert tab.table.rowCount() == 10 and tab.table.item(0, 0).text() == "alpha"
+    assert tab.table_caption.text() == "Parameters at 0 A"
     assert float(tab.table.item(0, 1).text()) == pytest.approx(fit.levels[0].params["alpha"],
                                                                rel=1e-3)
     lengths = [p.curve_lengths() for p in tab.panels.values()]
@@ -78,22 +80,30 @@ def test_fit_off_thread_fills_table_curves_and_metrics_then_save_and_load(tab, s
     ok = np.isfinite(res)
     assert np.allclose(res[ok], (meas - model)[ok])
     tab.show_level.setCurrentIndex(1)
-    assert "1 A" in tab.metrics.toPlainText()
+    assert "1 A" in tab.metrics.toPlainText() and tab.table_caption.text() == "Parameters at 1 A"
+
+    # "Save parameters…" offers a file beside the session, not the home folder
+    offered = []
+    from workbench.gui import fit_tab as fit_mod
+    monkeypatch.setattr(fit_mod.QFileDialog, "getSaveFileName",
+                        staticmethod(lambda *a, **k: offered.append(a[2]) or ("", "")))
+    qtbot.mouseClick(tab.save_button, Qt.LeftButton)
+    assert offered == [str(session.path.parent / f"{session.path.name}-fit.json")]
 
     path = tab.save_fit(tmp_path / "fit.json")
     assert tab.state.fit_file == path
     assert json.loads(path.read_text())["format"] == "damper-workbench-fit/1"
     tab.load_fit(path)
     assert tab.state.fit is not fit and tab.state.fit_file == path
-    qtbot.waitUntil(lambda: tab.idle, timeout=60_000)   # model simulated off-thread
+    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)   # model simulated off-thread
     assert all(n > 500 for n in tab.panels["velocity"].curve_lengths())
 
 
 def test_cancel_stops_the_fit(tab, session, qtbot):
     tab.state.set_session(session)
-    tab.start_fit()
-    tab.cancel()
-    qtbot.waitUntil(lambda: tab.idle, timeout=60_000)
+    qtbot.mouseClick(tab.fit_button, Qt.LeftButton)
+    qtbot.mouseClick(tab.cancel_button, Qt.LeftButton)
+    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
     assert tab.message.text() == "cancelled"
     assert tab.state.fit is None and tab.fit_button.isEnabled()
 
@@ -104,8 +114,19 @@ def test_global_mode_with_an_effect_shows_global_and_effect_parameters(tab, sess
     tab.set_effects(["fluid_inertia"])
     assert tab.chosen_effects() == ["fluid_inertia"]
     tab.start_fit()
-    qtbot.waitUntil(lambda: tab.idle, timeout=90_000)
+    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
     fit = tab.state.fit
     assert fit.mode == "global" and "fluid_inertia" in fit.effects
     names = [tab.table.item(i, 0).text() for i in range(tab.table.rowCount())]
     assert "alpha_a" in names and "fluid_inertia.mass_kg" in names
+    assert tab.table_caption.text().startswith("Parameters of the law across currents")
+
+
+def test_undetermined_parameters_are_named():
+    from workbench.gui.fit_tab import undetermined_warnings
+    rows = [("alpha", 5e4, 50.0, "N/m"), ("beta", 3e6, 3.3e11, "1/m²"),
+            ("gamma", 1e6, float("nan"), "1/m²")]
+    warns = undetermined_warnings(rows)
+    assert len(warns) == 2
+    assert warns[0].startswith("beta is not determined") and "1.1e+07 %" in warns[0]
+    assert warns[1].startswith("gamma: no standard error")

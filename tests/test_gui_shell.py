@@ -59,6 +59,8 @@ def test_about_lists_versions(qtbot):
     v = versions()
     for name in ("Python", "Qt", "PySide6", "pyqtgraph", "numpy", "scipy", "lmfit", "numba", "nidaqmx"):
         assert name in v and v[name]
+    # the installed Qt binding is PySide6-Essentials, which provides the PySide6 import
+    assert v["PySide6"] != "not installed" and v["PySide6"].split()[0][0].isdigit()
     d = AboutDialog()
     qtbot.addWidget(d)
     assert v["pyqtgraph"] in d.label.text() and "lmfit" in d.label.text()

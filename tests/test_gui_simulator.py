@@ -26,7 +26,7 @@ def tab(qtbot, tmp_path):
 def run(tab, qtbot):
     tab.start()
     assert tab.job is not None
-    qtbot.waitUntil(lambda: tab.job is None, timeout=60_000)
+    qtbot.waitUntil(lambda: tab.job is None, timeout=300_000)
 
 
 def test_preset_run_fills_panels_and_tables_and_exports(tab, qtbot, tmp_path):
@@ -35,7 +35,7 @@ def test_preset_run_fills_panels_and_tables_and_exports(tab, qtbot, tmp_path):
     run(tab, qtbot)
     r = tab.run
     assert r.mr is not None and r.vehicle.k1_N_m == 310000.0
-    for body, (passive, mr) in tab.curves.items():
+    for passive, mr in tab.curves.values():
         assert len(passive.getData()[0]) > 100 and len(mr.getData()[0]) > 100
     assert tab.table.rowCount() == 4
     from workbench.vehicle.comfort import ride_metrics

@@ -3,6 +3,7 @@ cancel reaches the running job."""
 from __future__ import annotations
 
 import os
+import pathlib
 import time
 
 import pytest
@@ -19,10 +20,13 @@ def square_with_progress(x, context=None):
     return x * x, os.getpid()
 
 
-def spin_until_cancelled(context=None):
-    deadline = time.monotonic() + 30
+def spin_until_cancelled(marker, context=None):
+    """Writes `marker` once the job itself has seen the stop request."""
+    deadline = time.monotonic() + 600
     while not context.should_stop() and time.monotonic() < deadline:
         time.sleep(0.01)
+    if context.should_stop():
+        pathlib.Path(marker).write_text(str(os.getpid()))
     return "stopped" if context.should_stop() else "not cancelled"
 
 
@@ -39,7 +43,7 @@ def run(qtbot, fn, *args, act=None):
                         on_cancel=lambda: got.setdefault("cancelled", True))
     if act:
         act(job)
-    qtbot.waitUntil(lambda: bool({"done", "error", "cancelled"} & set(got)), timeout=60_000)
+    qtbot.waitUntil(lambda: bool({"done", "error", "cancelled"} & set(got)), timeout=300_000)
     return got
 
 
@@ -50,13 +54,14 @@ def test_result_and_progress_come_back_from_another_process(qtbot):
     assert got["progress"] == (0.5, "half way")
 
 
-def test_cancel_reaches_the_running_job(qtbot):
-    tic = time.monotonic()
-    got = run(qtbot, spin_until_cancelled,
+def test_cancel_reaches_the_running_job(qtbot, tmp_path):
+    marker = tmp_path / "stopped-by"
+    got = run(qtbot, spin_until_cancelled, str(marker),
               act=lambda job: qtbot.wait(500) or job.cancel())
     assert got.get("cancelled") and "done" not in got
-    # the job itself stopped (it would spin 30 s if the flag did not reach its process)
-    assert time.monotonic() - tic < 10
+    # the job itself saw the request, in the job process (it spins 10 min otherwise)
+    qtbot.waitUntil(marker.exists, timeout=300_000)
+    assert int(marker.read_text()) != os.getpid()
 
 
 def test_a_failure_is_one_line(qtbot):

@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from workbench.protocol import (Protocol, ProtocolError, Step, load_protocol, save_protocol,
-                                standard_protocol)
+from workbench.protocol import Protocol, ProtocolError, Step, load_protocol, save_protocol, standard_protocol
 
 pytestmark = pytest.mark.xdist_group("protocol")
 
@@ -43,3 +42,50 @@ def test_bad_protocols_name_the_file(tmp_path, text, match):
     with pytest.raises(ProtocolError, match=match) as info:
         load_protocol(f)
     assert "bad.toml" in str(info.value)
+
+
+STEP_TEXT = "current_A = 0.5\nfrequency_Hz = 2.0\namplitude_m = 0.01\n{last}\nsettle_s = 0.5\n"
+
+
+@pytest.mark.parametrize("field", ["current_A", "frequency_Hz", "amplitude_m", "duration_s",
+                                   "cycles", "settle_s"])
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_non_finite_figures_name_the_field_and_the_step(tmp_path, field, value):
+    last = "cycles = 4" if field == "cycles" else "duration_s = 2.0"
+    second = STEP_TEXT.format(last=last).replace(f"{field} = ", f"{field} = {value} #", 1)
+    f = tmp_path / "bad.toml"
+    f.write_text("[[steps]]\n" + STEP_TEXT.format(last="duration_s = 1.0") + "[[steps]]\n" + second)
+    with pytest.raises(ProtocolError) as info:
+        load_protocol(f)
+    msg = str(info.value)
+    assert msg == f"{f}: step 2: {field} = {float(value)} is not a finite number"
+
+
+@pytest.mark.parametrize("text, match", [
+    ('sample_rate_Hz = 0.5\n', "sample_rate_Hz = 0.5 Hz must be ≥ 1 and ≤ 100000 Hz"),
+    ('sample_rate_Hz = "fast"\n', "sample_rate_Hz = 'fast' is not a number"),
+    ('ramp_s = -1.0\n', "ramp_s = -1 s must be ≥ 0 and ≤ 600 s"),
+    ('ramp_s = true\n', "ramp_s = True is not a number"),
+    ('limits = 3\n', "[limits] must be a table"),
+    ('[limits]\nforce_N = "big"\n', "[limits] force_N = 'big' is not a number"),
+    ('[limits]\nbrake = 1.0\n', "[limits] has unknown key 'brake'"),
+    ('[defaults]\ncurrent_A = 0.5\nfrequency_Hz = 2.0\namplitude_m = 0.01\nduration_s = 1.0\n'
+     '[sweep]\ncurrent_A = [' + ", ".join(["0.1"] * 200) + ']\nfrequency_Hz = ['
+     + ", ".join(["1.0"] * 100) + ']\n', "has 20001 steps, more than 10000"),
+])
+def test_out_of_range_and_mistyped_figures(tmp_path, text, match):
+    f = tmp_path / "bad.toml"
+    body = "[[steps]]\n" + STEP_TEXT.format(last="duration_s = 1.0")
+    f.write_text(text + body if not text.startswith("[") else body + text)
+    with pytest.raises(ProtocolError) as info:
+        load_protocol(f)
+    assert match in str(info.value) and "\n" not in str(info.value)
+    assert str(info.value).startswith(str(f))
+
+
+def test_a_protocol_built_in_code_is_checked_too():
+    """The GUI's protocol editor builds a Protocol directly: the same checks apply."""
+    with pytest.raises(ProtocolError, match="protocol: step 1: amplitude_m = nan is not a finite"):
+        Protocol(steps=(Step(0.5, 2.0, float("nan"), duration_s=1.0),))
+    with pytest.raises(ProtocolError, match="memory budget"):
+        Protocol(steps=(Step(0.5, 2.0, 0.01, duration_s=20_000.0),), sample_rate_Hz=100_000.0)

@@ -6,8 +6,7 @@ import pytest
 from scipy.signal import welch
 
 from workbench.vehicle import roads
-from workbench.vehicle.roads import (HalfSineBump, HaversineBump, ISO8608Road, Pothole, SineSweep,
-                                     parse_road)
+from workbench.vehicle.roads import HalfSineBump, HaversineBump, ISO8608Road, Pothole, SineSweep, parse_road
 
 pytestmark = pytest.mark.xdist_group("vehicle")
 

@@ -58,9 +58,9 @@ def test_torn_chunk_keeps_every_complete_batch(tmp_path, cut_fraction):
     expect = sum(b.num_rows for b in survivors)
     # the cut keeps a prefix of whole batches, nothing torn
     assert [b.num_rows for b in survivors] == sizes[:len(survivors)]
-    if expect < 2:
-        with pytest.raises(sessions.SessionError, match="fewer than 2"):
-            recover_session(tmp_path / "s")
+    if expect < 2:       # killed before a whole batch reached the disk: recovered, empty
+        s = recover_session(tmp_path / "s")
+        assert s.metadata["status"] == "recovered" and s.metadata["n_samples"] == expect
         return
     s = recover_session(tmp_path / "s")
     assert len(s.samples) == expect

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fits import spencer
-from fits.spencer import CurrentTable, SpencerLevel, SpencerParams
+from fits.spencer import CurrentTable, SpencerLevel
 from fits.spencer_reference import simulate_scipy
 
 pytestmark = pytest.mark.xdist_group("spencer")
@@ -82,7 +83,8 @@ def test_kernel_matches_radau_within_0p2_percent_of_peak(case):
     params, u = {"spencer97-0V": (spencer.spencer_1997(), 0.0),
                  "spencer97-2.25V": (spencer.spencer_1997(), 2.25),
                  "paper-table2": (spencer.paper_table2(), 0.4)}[case]
-    t, x, v, xf, vf = sine_stroke()
+    # 2 s: the start from rest and 4 steady cycles (the 10 s run is `benchmarks spencer`)
+    t, x, v, xf, vf = sine_stroke(duration_s=2.0)
     level = params.at(u)
     ref = simulate_scipy(t, xf, vf, level, method="Radau", rtol=1e-9, atol=1e-12)
     for mode in ({}, spencer.SIMULATION_MODE):      # fit mode, simulation mode

@@ -323,15 +323,13 @@ def test_skyhook_beats_every_constant_current_when_the_off_state_is_soft():
         assert sky < head_aw(d, Control("constant", current=i))
 
 
-def test_ten_seconds_of_mr_ride_is_compiled_fast():
-    """A loose guard (the benchmark measures the real figure): falling out of compiled code
-    would cost seconds, not milliseconds."""
-    import time
+def test_mr_ride_runs_in_compiled_code():
+    """The MR ride goes through the numba kernel, not the Python fallback (the benchmark
+    `python -m benchmarks vehicle` measures its speed)."""
+    from workbench.vehicle import kernel
 
     road = ISO8608Road("C", 20.0, duration_s_=10.0)
-    d = damper_from_preset("sim-rig")
-    simulate(paper(), road, d, Control("skyhook"), duration_s=0.1)
-    t0 = time.perf_counter()
-    r = simulate(paper(), road, d, Control("skyhook"))
-    assert time.perf_counter() - t0 < 0.5
+    r = simulate(paper(), road, damper_from_preset("sim-rig"), Control("skyhook"))
     assert r.accel_m_s2.shape == (10001, 7)
+    assert kernel.simulate_mr.signatures             # compiled, and this call used it
+    assert kernel.simulate_mr.nopython_signatures

@@ -9,6 +9,11 @@ the protocol ends, a limit trips, a fault occurs or `context.should_stop()` turn
   not recorded, so session time jumps over the pause).
 * Subscribers: plain callables `f(kind, payload)`; one that raises is logged and skipped, never
   stopping acquisition. Kinds: "started", "step", "block", "event", "finished".
+* Limits: the rig's ceiling (built-ins, or the rig configuration's `[limits]` within the
+  hardware's ranges: `rig_limits`) may only be tightened, by the caller's `limits` and by the
+  protocol's `[limits]`; the safer of those two holds (`effective_limits`). Limits that would
+  loosen it, or steps past it, are refused by `Acquisition.check()` before the rig moves or a
+  folder is made; `run()` calls it first.
 * Safety: every block passes the interlocks (workbench/safety.py). On a breach the current is set
   to zero and the shaker stopped FIRST; then the event is logged and emitted. Faults of the
   backend (`DaqFault`) do the same. A `try/finally` makes the rig safe on every way out,
@@ -20,9 +25,10 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -30,11 +36,39 @@ from drivers.base import Backend, Block, DaqFault, EndOfRecord
 from drivers.simrig import step_ramp_s
 from sessions.live import LiveWriter
 from sessions.store import Session, software_version
-from workbench.protocol import Protocol
-from workbench.safety import Breach, Interlocks, Limits
+from workbench.protocol import Protocol, ProtocolError
+from workbench.safety import Breach, Interlocks, LimitError, Limits
 
 log = logging.getLogger(__name__)
 Subscriber = Callable[[str, Mapping[str, Any]], None]
+
+
+def rig_limits(backend: Backend) -> Limits:
+    """The backend's ceiling: the built-in limits, or its rig configuration's, never beyond what
+    its hardware measures or drives. LimitError (one line) for a configuration that is not sane."""
+    try:
+        return Limits.for_rig(backend.rig_limits(), backend.hardware_limits())
+    except LimitError as exc:
+        raise LimitError(f"{backend.name} rig: {exc}") from None
+
+
+def effective_limits(backend: Backend, protocol: Protocol,
+                     requested: Limits | Mapping[str, float] | None = None) -> Limits:
+    """The limits a run of `protocol` on `backend` is held to: the rig's ceiling, tightened by
+    `requested` (a whole `Limits`, or only some names → values) and by the protocol; the safer
+    of those two holds. LimitError / ProtocolError (both `UserError`, one line) if either would
+    loosen the ceiling or a step runs past the limits; nothing is touched."""
+    rig = rig_limits(backend)
+    tighter = None
+    if requested is not None:
+        values = requested.to_dict() if isinstance(requested, Limits) else requested
+        tighter = rig.tightened(values, who="requested limits",
+                                rule="an acquisition may only tighten the rig's limits")
+    if not protocol.sample_rate_Hz <= backend.max_sample_rate_Hz:
+        raise ProtocolError(f"protocol {protocol.name!r}: sample_rate_Hz = "
+                            f"{protocol.sample_rate_Hz:g} Hz is above the "
+                            f"{backend.max_sample_rate_Hz:g} Hz the {backend.name} rig supports")
+    return protocol.effective_limits(rig, tighter)
 
 
 @dataclass
@@ -62,7 +96,7 @@ class Acquisition:
     operator: str = ""
     damper_id: str = ""
     notes: str = ""
-    limits: Limits | None = None
+    limits: Limits | Mapping[str, float] | None = None   # may only tighten the rig's
     block_s: float = 0.1                     # ~10 reads per second
     context: AcquireContext = field(default_factory=AcquireContext)
     subscribers: list[Subscriber] = field(default_factory=list)
@@ -99,14 +133,22 @@ class Acquisition:
             "backend": be.describe(), "limits": limits.to_dict(), **self.extra_metadata,
         }
 
+    def check(self) -> Limits:
+        """Everything refused before the rig moves; returns the limits the run is held to.
+        Raises ProtocolError / LimitError (one line) or ValueError (a programming error)."""
+        be, proto = self.backend, self.protocol
+        if not abs(be.sample_rate_Hz - proto.sample_rate_Hz) <= 1e-9:
+            raise ValueError(f"backend runs at {be.sample_rate_Hz:g} Hz but the protocol asks "
+                             f"for {proto.sample_rate_Hz:g} Hz")
+        if not 0.0 < self.block_s <= 10.0:
+            raise ValueError(f"block_s = {self.block_s!r} must be > 0 and ≤ 10 s")
+        return effective_limits(be, proto, self.limits)
+
     def run(self) -> AcquisitionResult:
         self._subscriber_errors = 0
         be = self.backend
         proto = self.protocol
-        if abs(be.sample_rate_Hz - proto.sample_rate_Hz) > 1e-9:
-            raise ValueError(f"backend runs at {be.sample_rate_Hz:g} Hz but the protocol asks "
-                             f"for {proto.sample_rate_Hz:g} Hz")
-        limits = (self.limits or Limits()).updated(proto.limits)
+        limits = self.check()              # before the writer makes the session folder
         interlocks = Interlocks(limits)
         rate = proto.sample_rate_Hz
         block_n = max(1, int(round(self.block_s * rate)))
@@ -264,7 +306,7 @@ class BackgroundAcquisition:
         except BaseException as exc:          # handed to the caller through `error`
             self.error = exc
 
-    def start(self) -> "BackgroundAcquisition":
+    def start(self) -> BackgroundAcquisition:
         self.thread.start()
         return self
 

@@ -5,23 +5,47 @@ A step first *settles* for `settle_s` (the new current and amplitude take hold; 
 flagged in the session's segment metadata and left out of fits), then *records* for `duration_s`
 (or `cycles / frequency_Hz`). A protocol file either lists `[[steps]]` explicitly or gives a
 `[sweep]` of current_A × frequency_Hz (× amplitude_m) lists, current as the outer loop; values
-missing from a step come from `[defaults]`. `[limits]` may tighten the rig's safety limits.
+missing from a step come from `[defaults]`. `[limits]` may only tighten the rig's safety limits
+(`Protocol.effective_limits`): a protocol that asks for a looser limit, or whose steps go past
+the limits, is refused before the rig moves.
+
+Every figure is checked when the protocol is built (`ProtocolError`, one line naming the field and
+the step): finite, inside the ranges below, and the whole run inside the memory budget.
 """
 from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from sessions.textfiles import read_toml
+from workbench.errors import UserError
+from workbench.safety import BOUNDS, LimitError, Limits, limit_number
 
 PROTOCOL_DIR = Path(__file__).resolve().parent / "protocols"
 STEP_KEYS = ("current_A", "frequency_Hz", "amplitude_m", "duration_s", "cycles", "settle_s")
 
+# Ranges of a protocol's figures (SI). The rig's limits then narrow current, amplitude and
+# total time further (`Protocol.effective_limits`).
+SAMPLE_RATE_RANGE_HZ = (1.0, 100_000.0)
+MAX_FREQUENCY_HZ = 100.0
+MIN_SAMPLES_PER_CYCLE = 10           # fewer do not draw a force-displacement loop
+MAX_CURRENT_A = BOUNDS["current_A"][1]
+MAX_AMPLITUDE_M = BOUNDS["stroke_m"][1]
+MAX_SETTLE_S = 3600.0
+MAX_RAMP_S = 600.0
+MAX_TOTAL_S = BOUNDS["max_duration_s"][1]
+MAX_STEPS = 10_000
+# The session holds every sample of its columns (time, displacement, velocity, force, current,
+# command, segment) as 8-byte numbers while it is recorded and compacted.
+SAMPLE_COLUMNS = 7
+MEMORY_BUDGET_B = 2e9
 
-class ProtocolError(ValueError):
+
+class ProtocolError(UserError, ValueError):
     """A protocol that cannot be run; one sentence naming the file and the step."""
 
 
@@ -61,6 +85,7 @@ class Protocol:
     def __post_init__(self):
         object.__setattr__(self, "steps", tuple(self.steps))
         _check(self, "protocol")
+        object.__setattr__(self, "limits", {k: float(v) for k, v in self.limits.items()})
 
     @property
     def total_s(self) -> float:
@@ -92,41 +117,137 @@ class Protocol:
                 "limits": dict(self.limits), "steps": [s.to_dict() for s in self.steps]}
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, source: str = "protocol") -> "Protocol":
+    def from_dict(cls, data: Mapping[str, Any], *, source: str = "protocol") -> Protocol:
         return _from_mapping(data, source)
+
+    def effective_limits(self, ceiling: Limits | None = None,
+                         requested: Limits | None = None) -> Limits:
+        """The limits this protocol runs under: `ceiling` (the rig's; default the built-ins)
+        tightened by its [limits], and by `requested` (limits a caller, such as the GUI, has
+        already tightened the ceiling to: the safer of the two holds). ProtocolError, one line
+        naming the limit or the step, if the protocol would loosen the ceiling, or a step's
+        current or amplitude or the whole run's time is past the limits (the interlock would
+        only stop it after the rig had moved)."""
+        ceiling = ceiling if ceiling is not None else Limits()
+        try:
+            lim = ceiling.tightened(self.limits, who=f"protocol {self.name!r} [limits]")
+            if requested is not None:
+                lim = lim.safest(requested)
+        except LimitError as exc:
+            raise ProtocolError(str(exc)) from None
+        for k, s in enumerate(self.steps):
+            where = f"protocol {self.name!r}: step {k + 1}"
+            if s.current_A > lim.current_A:
+                raise ProtocolError(f"{where}: current_A = {s.current_A:g} A exceeds the "
+                                    f"{lim.current_A:g} A current limit")
+            if s.amplitude_m > lim.stroke_m:
+                raise ProtocolError(f"{where}: amplitude_m = {s.amplitude_m:g} m exceeds the "
+                                    f"{lim.stroke_m:g} m stroke limit")
+        if self.total_s > lim.max_duration_s:
+            raise ProtocolError(f"protocol {self.name!r} runs {self.total_s:g} s, beyond the "
+                                f"{lim.max_duration_s:g} s time limit (max_duration_s)")
+        return lim
+
+
+def _figure(where: str, name: str, v: Any, lo: float, hi: float, unit: str, *,
+            above: bool = False) -> float:
+    """`v` as a float if it is a finite number with lo ≤ v ≤ hi (lo < v with `above`)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ProtocolError(f"{where}: {name} = {v!r} is not a number")
+    if not math.isfinite(v):
+        raise ProtocolError(f"{where}: {name} = {v} is not a finite number")
+    if (v <= lo if above else v < lo) or v > hi:
+        u = f" {unit}" if unit else ""
+        raise ProtocolError(f"{where}: {name} = {v:g}{u} must be {'>' if above else '≥'} "
+                            f"{lo:g} and ≤ {hi:g}{u}")
+    return float(v)
 
 
 def _check(p: Protocol, source: str) -> None:
     if not p.steps:
         raise ProtocolError(f"{source}: has no steps")
-    if not (p.sample_rate_Hz > 0 and math.isfinite(p.sample_rate_Hz)):
-        raise ProtocolError(f"{source}: sample_rate_Hz must be positive")
+    if len(p.steps) > MAX_STEPS:
+        raise ProtocolError(f"{source}: has {len(p.steps)} steps, more than {MAX_STEPS}")
+    rate = _figure(source, "sample_rate_Hz", p.sample_rate_Hz, *SAMPLE_RATE_RANGE_HZ, "Hz")
+    _figure(source, "ramp_s", p.ramp_s, 0.0, MAX_RAMP_S, "s")
     for k, s in enumerate(p.steps):
         where = f"{source}: step {k + 1}"
-        for name in ("current_A", "frequency_Hz", "amplitude_m", "settle_s"):
-            v = getattr(s, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ProtocolError(f"{where}: {name} must be a number")
-        if s.current_A < 0:
-            raise ProtocolError(f"{where}: current_A must be ≥ 0")
-        if s.frequency_Hz <= 0 or s.amplitude_m < 0 or s.settle_s < 0:
-            raise ProtocolError(f"{where}: frequency must be > 0, amplitude and settle ≥ 0")
+        if not isinstance(s, Step):
+            raise ProtocolError(f"{where}: is not a Step")
+        _figure(where, "current_A", s.current_A, 0.0, MAX_CURRENT_A, "A")
+        f = _figure(where, "frequency_Hz", s.frequency_Hz, 0.0, MAX_FREQUENCY_HZ, "Hz", above=True)
+        _figure(where, "amplitude_m", s.amplitude_m, 0.0, MAX_AMPLITUDE_M, "m")
+        _figure(where, "settle_s", s.settle_s, 0.0, MAX_SETTLE_S, "s")
         if (s.duration_s is None) == (s.cycles is None):
             raise ProtocolError(f"{where}: give exactly one of duration_s or cycles")
-        if s.record_s <= 0:
-            raise ProtocolError(f"{where}: recorded time must be > 0")
+        if s.duration_s is not None:
+            _figure(where, "duration_s", s.duration_s, 0.0, MAX_TOTAL_S, "s", above=True)
+        else:
+            _figure(where, "cycles", s.cycles, 0.0, MAX_TOTAL_S * MAX_FREQUENCY_HZ, "", above=True)
+            if s.record_s > MAX_TOTAL_S:
+                raise ProtocolError(f"{where}: cycles = {s.cycles:g} at {f:g} Hz record "
+                                    f"{s.record_s:g} s, more than {MAX_TOTAL_S:g} s")
+        if f * MIN_SAMPLES_PER_CYCLE > rate:
+            raise ProtocolError(f"{where}: frequency_Hz = {f:g} Hz needs sample_rate_Hz ≥ "
+                                f"{f * MIN_SAMPLES_PER_CYCLE:g} Hz ({MIN_SAMPLES_PER_CYCLE} "
+                                f"samples per cycle), not {rate:g} Hz")
+        if round(s.record_s * rate) < 1:
+            raise ProtocolError(f"{where}: records {s.record_s:g} s, less than one sample at "
+                                f"{rate:g} Hz")
+    if p.total_s > MAX_TOTAL_S:
+        raise ProtocolError(f"{source}: runs {p.total_s:g} s in all, more than the "
+                            f"{MAX_TOTAL_S:g} s (7 days) any protocol may run")
+    n = p.n_samples()
+    need = n * SAMPLE_COLUMNS * 8.0
+    if need > MEMORY_BUDGET_B:
+        raise ProtocolError(f"{source}: {n:.3g} samples × {SAMPLE_COLUMNS} channels × 8 bytes = "
+                            f"{need / 1e9:.3g} GB, over the {MEMORY_BUDGET_B / 1e9:g} GB memory "
+                            f"budget; lower sample_rate_Hz or shorten the steps")
+    if not isinstance(p.limits, Mapping):
+        raise ProtocolError(f"{source}: [limits] must be a table of name = number")
+    known = [f.name for f in fields(Limits)]
+    for name, v in p.limits.items():
+        if name not in known:
+            raise ProtocolError(f"{source}: [limits] has unknown key {name!r}; known: "
+                                f"{', '.join(known)}")
+        try:
+            limit_number(name, v, f"{source}: [limits]")
+        except LimitError as exc:
+            raise ProtocolError(str(exc)) from None
+
+
+def _number(v: Any, where: str, name: str) -> Any:
+    """A TOML value as a float (non-finite values are kept, for `_check` to name)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ProtocolError(f"{where}: {name} = {v!r} is not a number")
+    return float(v)
+
+
+def _table(data: Mapping[str, Any], key: str, source: str) -> dict[str, Any]:
+    value = data.get(key, {})
+    if not isinstance(value, Mapping):
+        raise ProtocolError(f"{source}: [{key}] must be a table")
+    return dict(value)
 
 
 def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
-    defaults = dict(data.get("defaults", {}))
+    if not isinstance(data, Mapping):
+        raise ProtocolError(f"{source}: is not a table of protocol settings")
+    defaults = _table(data, "defaults", source)
     unknown = set(defaults) - set(STEP_KEYS)
     if unknown:
-        raise ProtocolError(f"{source}: unknown key(s) in [defaults]: {', '.join(sorted(unknown))}")
+        raise ProtocolError(f"{source}: unknown key(s) in [defaults]: "
+                            f"{', '.join(sorted(map(repr, unknown)))}")
     raw_steps: list[dict[str, Any]] = []
     if "steps" in data:
-        raw_steps.extend(dict(s) for s in data["steps"])
+        listed = data["steps"]
+        if not isinstance(listed, list) or not all(isinstance(x, Mapping) for x in listed):
+            raise ProtocolError(f"{source}: steps must be a list of [[steps]] tables")
+        if len(listed) > MAX_STEPS:
+            raise ProtocolError(f"{source}: has {len(listed)} steps, more than {MAX_STEPS}")
+        raw_steps.extend(dict(x) for x in listed)
     if "sweep" in data:
-        sweep = dict(data["sweep"])
+        sweep = _table(data, "sweep", source)
         axes = []
         for key in ("current_A", "frequency_Hz", "amplitude_m"):
             vals = sweep.pop(key, None)
@@ -134,9 +255,15 @@ def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
                 vals = [defaults[key]] if key in defaults else None
             if vals is None:
                 raise ProtocolError(f"{source}: [sweep] needs {key} (or a default)")
-            axes.append([float(v) for v in (vals if isinstance(vals, list) else [vals])])
+            axes.append([_number(v, f"{source}: [sweep]", key)
+                         for v in (vals if isinstance(vals, list) else [vals])])
         if sweep:
-            raise ProtocolError(f"{source}: unknown key(s) in [sweep]: {', '.join(sorted(sweep))}")
+            raise ProtocolError(f"{source}: unknown key(s) in [sweep]: "
+                                f"{', '.join(sorted(map(repr, sweep)))}")
+        n_sweep = math.prod(len(a) for a in axes)
+        if len(raw_steps) + n_sweep > MAX_STEPS:
+            raise ProtocolError(f"{source}: has {len(raw_steps) + n_sweep} steps, more than "
+                                f"{MAX_STEPS}")
         for cur, freq, amp in itertools.product(*axes):
             raw_steps.append({"current_A": cur, "frequency_Hz": freq, "amplitude_m": amp})
     steps = []
@@ -149,25 +276,23 @@ def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
         unknown = set(merged) - set(STEP_KEYS)
         if unknown:
             raise ProtocolError(f"{source}: step {k + 1} has unknown key(s) "
-                                f"{', '.join(sorted(unknown))}")
+                                f"{', '.join(sorted(map(repr, unknown)))}")
         missing = [key for key in ("current_A", "frequency_Hz", "amplitude_m") if key not in merged]
         if missing:
             raise ProtocolError(f"{source}: step {k + 1} lacks {', '.join(missing)}")
-        try:
-            steps.append(Step(**{key: (float(v) if v is not None else None)
-                                 for key, v in merged.items()}))
-        except (TypeError, ValueError):
-            raise ProtocolError(f"{source}: step {k + 1} has a value that is not a number") from None
+        steps.append(Step(**{key: _number(v, f"{source}: step {k + 1}", key)
+                             for key, v in merged.items()}))
     known = {f.name for f in fields(Protocol)} | {"defaults", "sweep"}
     extra = set(data) - known
     if extra:
-        raise ProtocolError(f"{source}: unknown key(s) {', '.join(sorted(extra))}")
+        raise ProtocolError(f"{source}: unknown key(s) {', '.join(sorted(map(repr, extra)))}")
     try:
         return Protocol(steps=tuple(steps), name=str(data.get("name", Path(source).stem)),
                         description=str(data.get("description", "")),
-                        sample_rate_Hz=float(data.get("sample_rate_Hz", 1000.0)),
-                        ramp_s=float(data.get("ramp_s", 1.0)),
-                        limits={k: float(v) for k, v in dict(data.get("limits", {})).items()})
+                        sample_rate_Hz=_number(data.get("sample_rate_Hz", 1000.0), source,
+                                               "sample_rate_Hz"),
+                        ramp_s=_number(data.get("ramp_s", 1.0), source, "ramp_s"),
+                        limits=_table(data, "limits", source))
     except ProtocolError as exc:
         raise ProtocolError(str(exc).replace("protocol:", f"{source}:", 1)) from None
 

@@ -42,10 +42,10 @@ def warm_up() -> None:
                    for name, effect in EFFECTS.items()}
     for effects in ({}, all_effects):
         DamperModel(sim_rig_damper(), effects).simulate(t, x, v, current)
+    from workbench.vehicle.control import damper_from_preset, parse_control
+    from workbench.vehicle.model import VehicleParams
     from workbench.vehicle.roads import HalfSineBump
     from workbench.vehicle.simulator import simulate
-    from workbench.vehicle.model import VehicleParams
-    from workbench.vehicle.control import damper_from_preset, parse_control
 
     bump = HalfSineBump(start_s=0.0)
     simulate(VehicleParams(), bump, duration_s=0.05)

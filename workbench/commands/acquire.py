@@ -136,27 +136,30 @@ def run(args) -> int:
 
     from drivers.base import DaqFault
     from sessions.store import SessionError
-    from workbench.acquire import Acquisition
+    from workbench.acquire import Acquisition, effective_limits
 
     out = Path(args.out)
     if out.exists():
         raise UserError(f"{out} already exists; choose another --out or remove it")
-    try:        # before the rig moves: a session that cannot be written is not started
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create the session folder {out}: {exc.strerror or exc}") from None
     if args.backend == "replay":
         backend = make_backend(args, None)
         protocol = _protocol(args, backend)
-        if abs(protocol.sample_rate_Hz - backend.sample_rate_Hz) > 1e-9:
+        if not abs(protocol.sample_rate_Hz - backend.sample_rate_Hz) <= 1e-9:
             raise UserError(f"protocol rate {protocol.sample_rate_Hz:g} Hz differs from the "
                             f"recorded {backend.sample_rate_Hz:g} Hz")
     else:
         protocol = _protocol(args)
         backend = make_backend(args, protocol.sample_rate_Hz)
-        if abs(protocol.sample_rate_Hz - backend.sample_rate_Hz) > 1e-9:
+        if not abs(protocol.sample_rate_Hz - backend.sample_rate_Hz) <= 1e-9:
             raise UserError(f"protocol rate {protocol.sample_rate_Hz:g} Hz differs from the rig "
                             f"configuration's {backend.sample_rate_Hz:g} Hz")
+    # a protocol that would loosen the rig's limits or run past them is refused here, before
+    # the rig moves or any folder is made (ProtocolError and LimitError are UserErrors)
+    effective_limits(backend, protocol)
+    try:        # before the rig moves: a session that cannot be written is not started
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create the session folder {out}: {exc.strerror or exc}") from None
     acq = Acquisition(backend, protocol, out, operator=_ask(args.operator, "operator"),
                       damper_id=_ask(args.damper_id, "damper id"), notes=_ask(args.notes, "notes"))
     bar = tqdm(total=protocol.n_samples(), unit="S", unit_scale=True, file=sys.stderr,

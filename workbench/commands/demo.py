@@ -13,17 +13,22 @@ import json
 import shutil
 from pathlib import Path
 
+from workbench.commands._checks import check_output
 from workbench.errors import UserError
 
 DEFAULT_EFFECT = "coulomb_friction:force_N=60"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="run the headless pipeline (acquire, fit, diagnose, ride) on the simulated rig")
+    p = sub.add_parser("demo", help="run the headless pipeline (acquire, fit, diagnose, ride) on "
+                       "the simulated rig")
     p.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder (replaced)")
     p.add_argument("--effect", default=DEFAULT_EFFECT,
-                   help=f"hidden effect the simulated rig injects (default {DEFAULT_EFFECT}; 'none' for none)")
+                   help=f"hidden effect the simulated rig injects (default {DEFAULT_EFFECT}; "
+                        "'none' for none)")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--protocol", type=Path,
+                   help="test protocol (TOML) to acquire instead of the standard one")
     p.add_argument("--skip-diagnosis", action="store_true", help="stop after fitting and plotting")
     p.set_defaults(func=run)
 
@@ -43,6 +48,7 @@ def _step(title: str, argv: list[str], capture: Path | None = None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     out: Path = args.out
+    check_output(out, "--out", "dir")
     if out.exists():
         if not out.is_dir() or (any(out.iterdir()) and not (out / "demo.json").exists()):
             raise UserError(f"{out} exists and is not an earlier demo output; choose another --out")
@@ -54,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
                "--no-progress"]
     if args.effect.lower() != "none":
         acquire += ["--effect", args.effect]
-    _step("acquire the standard protocol (hidden effect)", acquire)
+    if args.protocol is not None:
+        acquire += ["--protocol", str(args.protocol)]
+    _step(f"acquire {'the standard protocol' if args.protocol is None else args.protocol} "
+          "(hidden effect)", acquire)
     _step("fit per level", ["fit", str(session), "--per-level", "--out", str(fit), "--json"],
           capture=out / "fit-summary.json")
     _step("comparison plots", ["plot", str(session), "--fit", str(fit), "--out", str(out / "plots")])

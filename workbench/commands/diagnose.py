@@ -7,9 +7,9 @@ judges every candidate on held-out cycles with ΔBIC, and names the most likely 
 """
 from __future__ import annotations
 
-import json
 import sys
 
+from workbench.commands._checks import check_output, print_json
 from workbench.errors import UserError
 
 
@@ -38,48 +38,62 @@ def _check_effects(names, what: str) -> None:
 
 
 def run(args) -> int:
-    from fits.diagnosis import Diagnosis
+    import numpy as np
+
+    from fits.diagnosis import Diagnosis, check_diagnosable
     from fits.model import DamperModel
-    from workbench.commands.fit import json_safe, open_session_or_fail
+    from workbench.commands.fit import open_session_or_fail
 
     _check_effects(args.add, "--add")
     if args.effects:
         _check_effects(args.effects, "--effects")
-    samples, meta = open_session_or_fail(args.session)
+    if args.report:
+        check_output(args.report, "--report", "dir")
     base_model = None
     if args.fit:
         from fits.fitfile import FitFileError, load_damper
         try:
             sp, effects = load_damper(args.fit)
+            base_model = DamperModel(sp, effects)
         except FitFileError as exc:
             raise UserError(str(exc)) from None
-        base_model = DamperModel(sp, effects)
-    say = (lambda m: None) if args.json else (lambda m: print(m, file=sys.stderr))
-    say("fitting the base model ...")
+        except (ValueError, KeyError, TypeError) as exc:
+            raise UserError(f"{args.fit}: cannot build the model ({exc})") from None
+    samples, meta = open_session_or_fail(args.session)
     try:
-        diag = Diagnosis.start(samples, base_model=base_model, metadata=meta, mode=args.mode)
+        check_diagnosable(samples, meta)
     except ValueError as exc:
         raise UserError(f"{args.session}: {exc}") from None
-    say("ranking the catalogue effects ...")
-    ranking = diag.rank(effects=args.effects)
-    result = diag.to_dict(ranking)
-    for name in args.add:
-        if name in diag.model.effects:
-            continue
-        say(f"adding {name} ...")
-        diag.add(name)
-    result["history"] = [h.to_dict() for h in diag.history]
-    result["model_effects"] = {k: dict(v) for k, v in diag.model.effects.items()}
-    views = diag.views()
-    result["where"] = views.where
-    hint = diag.hint()
-    result["hint"] = hint.to_dict()
+    say = (lambda m: None) if args.json else (lambda m: print(m, file=sys.stderr))
+    say("fitting the base model ...")
+    stage = "fit the base model"
+    try:
+        diag = Diagnosis.start(samples, base_model=base_model, metadata=meta, mode=args.mode)
+        stage = "rank the effects"
+        say("ranking the catalogue effects ...")
+        ranking = diag.rank(effects=args.effects)
+        result = diag.to_dict(ranking)
+        for name in args.add:
+            if name in diag.model.effects:
+                continue
+            stage = f"add {name}"
+            say(f"adding {name} ...")
+            diag.add(name)
+        result["history"] = [h.to_dict() for h in diag.history]
+        result["model_effects"] = {k: dict(v) for k, v in diag.model.effects.items()}
+        stage = "study the residual"
+        views = diag.views()
+        result["where"] = views.where
+        hint = diag.hint()
+        result["hint"] = hint.to_dict()
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise UserError(f"{args.session}: cannot {stage} ({' '.join(str(exc).split())})") from None
     if args.report:
         from fits.report import write_report
         page = write_report(args.report, views, result, hint_text=hint.text)
         result["report"] = str(page)
     if args.json:
-        print(json.dumps(json_safe(result)))
+        print_json(result, "diagnose")
         return 0
     _print_human(result)
     return 0

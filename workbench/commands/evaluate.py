@@ -6,11 +6,10 @@ are the fit's (fits/metrics.py), overall and per current level.
 """
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
-from workbench.commands.fit import json_safe, open_session_or_fail
+from workbench.commands._checks import print_json, warn
+from workbench.commands.fit import open_session_or_fail, r2_warnings
 from workbench.errors import UserError
 
 
@@ -34,13 +33,8 @@ def load_fit_or_fail(path):
 
 def scored_rows(samples, meta) -> np.ndarray:
     """Rows outside the settle intervals."""
-    t = samples["time_s"].to_numpy()
-    keep = np.ones(len(t), bool)
-    for seg in meta.get("segments") or []:
-        a, b = seg.get("settle_start_s"), seg.get("settle_stop_s")
-        if a is not None and b is not None and b > a:
-            keep &= ~((t >= a) & (t < b))
-    return keep
+    from sessions.store import fit_mask
+    return fit_mask(samples, meta)
 
 
 def evaluate(result, samples, meta) -> dict:
@@ -65,8 +59,14 @@ def run(args) -> int:
     result = load_fit_or_fail(args.fit)
     samples, meta = open_session_or_fail(args.session)
     report = evaluate(result, samples, meta)
+    bad_r2 = r2_warnings(report, "saved fit")
+    if bad_r2:
+        report["metrics"] = {**report["metrics"], "warnings": bad_r2}
+        report["warnings"] = bad_r2
+        for w in bad_r2:
+            warn("evaluate", w)
     if args.json:
-        print(json.dumps(json_safe(report)))
+        print_json(report, "evaluate")
     else:
         print(f"{args.fit} on {args.session}: RMSE {report['rmse_N']:.2f} N, NRMSE "
               f"{100 * report['nrmse']:.2f} %, R² {report['r2']:.4f}")

@@ -9,10 +9,10 @@ effects, warnings. Otherwise a short table. The fit is saved with --out (fits/fi
 """
 from __future__ import annotations
 
-import json
 import math
 import sys
 
+from workbench.commands._checks import check_finite, check_output, print_json, warn
 from workbench.errors import UserError
 
 
@@ -46,19 +46,22 @@ def open_session_or_fail(path):
         raise UserError(str(exc)) from None
 
 
-def json_safe(obj):
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if hasattr(obj, "item") and not isinstance(obj, str):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+def r2_warnings(report: dict, what: str) -> list[str]:
+    """A sentence for each R² ≤ 0 (overall, held-out, per level): the model explains none of
+    the force's variance there, whatever the optimiser reported."""
+    out = []
+    parts = [("", report.get("metrics") or {}), ("held-out ", report.get("validation") or {})]
+    parts += [(f"{lv.get('current_A', 0):g} A level ", lv) for lv in report.get("levels") or []]
+    for label, m in parts:
+        r2 = m.get("r2")
+        if isinstance(r2, (int, float)) and math.isfinite(r2) and r2 <= 0:
+            out.append(f"{label}R² = {r2:.3g} ≤ 0: the {what} explains none of the measured "
+                       "force's variance (worse than its mean); do not use it")
+    return out
 
 
-def print_table(summary: dict, out=sys.stdout) -> None:
+def print_table(summary: dict, out=None) -> None:
+    out = out or sys.stdout          # looked up per call (stdout may be redirected)
     v = summary.get("validation") or {}
     print(f"mode {summary['mode']}: RMSE {summary['rmse_N']:.2f} N, NRMSE "
           f"{100 * summary['nrmse']:.2f} %, R² {summary['metrics'].get('r2', float('nan')):.4f}"
@@ -78,9 +81,18 @@ def print_table(summary: dict, out=sys.stdout) -> None:
 
 def run(args) -> int:
     from fits.fitting import fit
-    samples, meta = open_session_or_fail(args.session)
+    check_finite(holdout_fraction=args.holdout_fraction)
     if not 0.0 <= args.holdout_fraction < 0.9:
         raise UserError("--holdout-fraction must be between 0 and 0.9")
+    if args.out:
+        check_output(args.out, "--out", "file")
+    if args.effects:
+        from fits.effects import EFFECTS
+        bad = [n for n in args.effects if n not in EFFECTS]
+        if bad:
+            raise UserError(f"unknown effect(s) {', '.join(bad)}; the catalogue has "
+                            f"{', '.join(EFFECTS)}")
+    samples, meta = open_session_or_fail(args.session)
     progress = None
     if not args.json:
         def progress(fraction, message):
@@ -96,12 +108,23 @@ def run(args) -> int:
     if progress:
         print(file=sys.stderr)
     if args.out:
+        from fits.fitfile import FitFileError, check_fit_dict, fit_to_dict
+        try:        # what is written must load again: finite and within physical bounds
+            check_fit_dict(fit_to_dict(result), "the fitted parameters")
+        except FitFileError as exc:
+            raise UserError(f"{exc}; the fit was not written") from None
         result.to_json(args.out)
     summary = result.summary()
     if args.out:
         summary["fit_file"] = str(args.out)
+    bad_r2 = r2_warnings(summary, "fit")
+    if bad_r2:
+        summary["metrics"] = {**summary["metrics"], "warnings": bad_r2}
+        summary["warnings"] = list(summary.get("warnings") or []) + bad_r2
+        for w in bad_r2:
+            warn("fit", w)
     if args.json:
-        print(json.dumps(json_safe(summary)))
+        print_json(summary, "fit")
     else:
         print_table(summary)
         if args.out:

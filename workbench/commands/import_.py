@@ -6,6 +6,7 @@ One segment per file, in the order given; time made continuous across files.
 """
 from __future__ import annotations
 
+from workbench.commands._checks import check_finite, check_output
 from workbench.errors import UserError
 
 
@@ -28,7 +29,13 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from sessions.importers import ImportFileError, import_files
+    from sessions.schema import MAX_CURRENT_A
 
+    check_finite(current=args.current)
+    if args.current is not None and abs(args.current) > MAX_CURRENT_A:
+        raise UserError(f"--current {args.current:g} A is beyond the ±{MAX_CURRENT_A:g} A a damper "
+                        "coil carries")
+    check_output(args.out, "--out", "session")
     try:
         s = import_files(args.files, args.out, columns=args.columns, current_A=args.current,
                          current_from_name=args.current_from_name,

@@ -5,6 +5,7 @@ measured and model, each with the residual panel beneath.
 """
 from __future__ import annotations
 
+from workbench.commands._checks import check_finite, check_output
 from workbench.commands.evaluate import load_fit_or_fail, scored_rows
 from workbench.commands.fit import open_session_or_fail
 from workbench.errors import UserError
@@ -22,6 +23,8 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from fits.plots import save_comparison_plots
+    check_finite(level=args.level)
+    check_output(args.out, "--out", "dir")
     result = load_fit_or_fail(args.fit)
     samples, meta = open_session_or_fail(args.session)
     pred = result.predict(samples)

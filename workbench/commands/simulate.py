@@ -1,16 +1,16 @@
 """`workbench simulate`: the seated human on a quarter car over a road, passive vs MR damper."""
 from __future__ import annotations
 
-import json
 import math
 import os
-import sys
 from dataclasses import fields, replace
 from pathlib import Path
 
+from workbench.commands._checks import check_finite, check_output, print_json
 from workbench.errors import UserError
 
 DEFAULT_ROAD = "bump:height=0.1,length=1,speed=10"
+MAX_OUTPUT_SAMPLES = 1e8          # the run's record must fit in memory
 
 
 def register(subparsers) -> None:
@@ -61,7 +61,7 @@ def _vehicle(args):
         try:
             vehicle = VehicleParams(k1_N_m=float(k1))
         except ValueError:
-            raise UserError(f"--k1 {k1!r} is neither a number (N/m) nor one of "
+            raise UserError(f"--k1 {k1!r} is neither a finite number ≥ 0 (N/m) nor one of "
                             f"{', '.join(VEHICLE_PRESETS)}") from None
     names = {f.name for f in fields(VehicleParams)}
     changes = {}
@@ -75,6 +75,8 @@ def _vehicle(args):
             changes[key] = float(value)
         except ValueError:
             raise UserError(f"--set {item!r}: {value!r} is not a number") from None
+        if not math.isfinite(changes[key]):
+            raise UserError(f"--set {item!r}: {value!r} is not a finite number")
     try:
         return vehicle.with_(**changes) if changes else vehicle
     except ValueError as exc:
@@ -83,7 +85,6 @@ def _vehicle(args):
 
 def _damper(args):
     from fits.spencer import PRESETS
-
     from workbench.vehicle.control import damper_from_fit, damper_from_preset
 
     spec = args.damper.strip()
@@ -94,21 +95,43 @@ def _damper(args):
     elif spec.lower().endswith(".json") or Path(spec).exists():
         if not Path(spec).is_file():
             raise UserError(f"--damper: fit file {spec} not found")
+        from fits.fitfile import FitFileError
         try:
             damper = damper_from_fit(spec)
+        except FitFileError as exc:
+            raise UserError(f"--damper: {exc}") from None
         except (ValueError, KeyError, OSError) as exc:
             raise UserError(f"--damper {spec}: {exc}") from None
     else:
         raise UserError(f"--damper {spec!r} is not 'passive', a .json fit file or a preset "
                         f"({', '.join(PRESETS)})")
     if args.current_range:
+        from sessions.schema import MAX_CURRENT_A
         try:
             lo, hi = (float(v) for v in args.current_range.split(":"))
+            if not (math.isfinite(lo) and math.isfinite(hi)
+                    and -MAX_CURRENT_A <= lo <= hi <= MAX_CURRENT_A):
+                raise ValueError
             damper = damper.with_range(lo, hi)
         except ValueError:
             raise UserError(f"--current-range {args.current_range!r} must be MIN:MAX with "
-                            "MIN ≤ MAX") from None
+                            f"finite MIN ≤ MAX within ±{MAX_CURRENT_A:g}") from None
     return damper
+
+
+def _check_command(control, damper, option: str, currents=None) -> None:
+    """A constant command (or swept currents) must lie in the damper's range: the law would
+    clip it silently, and the run would not be the one asked for."""
+    if damper is None:
+        return
+    values = list(currents) if currents is not None else (
+        [control.current] if control.law == "constant" else [])
+    tol = 1e-9 * max(1.0, abs(damper.i_max), abs(damper.i_min))
+    for v in values:
+        if not damper.i_min - tol <= v <= damper.i_max + tol:
+            raise UserError(f"{option}: {v:g} {damper.unit} is outside the damper's command range "
+                            f"{damper.i_min:g}–{damper.i_max:g} {damper.unit} (--current-range "
+                            "sets another)")
 
 
 def _parse(fn, spec: str, option: str):
@@ -161,6 +184,19 @@ def run(args) -> int:
     from workbench.vehicle.roads import ISO8608Road, parse_road
     from workbench.vehicle.simulator import simulate
 
+    check_finite(duration=args.duration, dt=args.dt)
+    if args.dt <= 0 or args.substeps < 1 or (args.duration is not None and args.duration <= 0):
+        raise UserError("--dt and --duration must be positive and --substeps at least 1")
+    if 1.0 / args.dt <= 200.0:
+        raise UserError("--dt must be below 5 ms: the Wk weighting needs a rate above 200 Hz")
+    if args.duration is not None and args.duration / args.dt > MAX_OUTPUT_SAMPLES:
+        raise UserError(f"--duration {args.duration:g} s at --dt {args.dt:g} s is "
+                        f"{args.duration / args.dt:.3g} output samples; at most "
+                        f"{MAX_OUTPUT_SAMPLES:.0e}")
+    if args.workers is not None and args.workers < 1:
+        raise UserError("--workers must be at least 1")
+    if args.out:
+        check_output(args.out, "--out", "dir")
     if args.table4:
         return _table4(args)
     vehicle = _vehicle(args)
@@ -169,10 +205,7 @@ def run(args) -> int:
         road = replace(road, duration_s_=args.duration)     # drive a road as long as the run
     control = _parse(parse_control, args.control, "--control")
     damper = _damper(args)
-    if args.dt <= 0 or args.substeps < 1 or (args.duration is not None and args.duration <= 0):
-        raise UserError("--dt and --duration must be positive and --substeps at least 1")
-    if 1.0 / args.dt <= 200.0:
-        raise UserError("--dt must be below 5 ms: the Wk weighting needs a rate above 200 Hz")
+    _check_command(control, damper, f"--control {args.control}")
     if args.sweep:
         return _sweep(args, vehicle, road, damper, control)
     kw = dict(duration_s=args.duration, dt_out_s=args.dt, substeps=args.substeps)
@@ -186,10 +219,9 @@ def run(args) -> int:
         from workbench.vehicle.model import transmissibility_peak
 
         f_res, peak = transmissibility_peak(vehicle)
-        json.dump({"road": road.describe(), "vehicle": vehicle.to_dict(),
-                   "seat_to_head": {"resonance_Hz": f_res, "peak": peak}, "runs": summaries},
-                  sys.stdout, indent=2, default=_jsonable)
-        print()
+        print_json({"road": road.describe(), "vehicle": vehicle.to_dict(),
+                    "seat_to_head": {"resonance_Hz": f_res, "peak": peak}, "runs": summaries},
+                   "simulate", indent=2)
     else:
         _print_text(road, vehicle, summaries)
         if args.out:
@@ -228,8 +260,7 @@ def _table4(args) -> int:
                          label="MR, Table 2 at 0.4 A")]
         _plots(args.out, runs, table4.BUMP)
     if args.json:
-        json.dump(t.to_dict(), sys.stdout, indent=2, default=_jsonable)
-        print()
+        print_json(t.to_dict(), "simulate", indent=2)
     else:
         print(t.markdown())
         if args.out:
@@ -241,6 +272,8 @@ def _sweep(args, vehicle, road, damper, control) -> int:
     from workbench.vehicle.sweep import Case, parse_sweep, run_cases, sweep_cases
 
     param, values = _parse(parse_sweep, args.sweep, "--sweep")
+    if param == "current":
+        _check_command(control, damper, f"--sweep {args.sweep}", currents=values)
     base = Case(road=road, vehicle=vehicle, damper=damper, control=control,
                 duration_s=args.duration)
     try:
@@ -256,8 +289,7 @@ def _sweep(args, vehicle, road, damper, control) -> int:
         raise UserError(f"--sweep {args.sweep}: {exc}") from None
     rows = run_cases(cases, workers=args.workers or os.cpu_count())
     if args.json:
-        json.dump(rows, sys.stdout, indent=2, default=_jsonable)
-        print()
+        print_json(rows, "simulate", indent=2)
         return 0
     print(f"{'case':<24}{'control':<28}{'head a_w':>9}{'head MTVV':>10}{'head VDV':>9}"
           f"{'seat a_w':>9}{'tyre rms/st':>12}")
@@ -266,17 +298,3 @@ def _sweep(args, vehicle, road, damper, control) -> int:
               f"{r['head.vdv']:9.3f}{r['seat.a_w']:9.3f}{r['tyre_load_ratio_rms']:12.3f}")
     return 0
 
-
-def _jsonable(obj):
-    try:
-        import numpy as np
-
-        if isinstance(obj, np.generic):
-            return obj.item()
-        if isinstance(obj, np.ndarray):
-            return obj.tolist()
-    except ImportError:
-        pass
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return str(obj)

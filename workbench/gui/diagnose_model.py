@@ -96,7 +96,7 @@ def fit_result_from_diagnosis(diag, session_id: str = ""):
     """A fits.fitting.FitResult of the diagnosis's current model (Spencer + added effects), so
     it can be saved as a fit file (FitResult.to_json) and driven by the simulator."""
     from fits.fitting import FitResult, LevelFit
-    from fits.spencer import CurrentTable, LEVEL_PARAM_NAMES, SpencerLevel, SpencerParams
+    from fits.spencer import LEVEL_PARAM_NAMES, SpencerLevel, SpencerParams
     model = diag.model
     sp = model.spencer
     last = diag.history[-1]

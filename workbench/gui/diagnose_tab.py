@@ -15,14 +15,30 @@ from pathlib import Path
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QFormLayout, QGroupBox,
-                               QHBoxLayout, QHeaderView, QLabel, QProgressBar, QPushButton,
-                               QSplitter, QTableWidget, QTableWidgetItem, QTabWidget,
-                               QTextBrowser, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QCheckBox,
+    QComboBox,
+    QFormLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QProgressBar,
+    QPushButton,
+    QSplitter,
+    QTableWidget,
+    QTableWidgetItem,
+    QTabWidget,
+    QTextBrowser,
+    QVBoxLayout,
+    QWidget,
+)
 
 from workbench.gui import diagnose_model as dm
 from workbench.gui import workers
 from workbench.gui.plots import HistoryChart, MapImage, PointCloud, styled_plot, thin
+from workbench.gui.signals import on_click
 from workbench.gui.staged import Stages
 from workbench.gui.state import AppState
 
@@ -92,10 +108,10 @@ class DiagnoseTab(QWidget):
         row = QHBoxLayout()
         self.run_button = QPushButton("&Diagnose")
         self.run_button.setShortcut("Ctrl+D")
-        self.run_button.clicked.connect(self.start)
+        on_click(self.run_button.clicked, self.start)
         self.cancel_button = QPushButton("Cancel")
         self.cancel_button.setEnabled(False)
-        self.cancel_button.clicked.connect(self.cancel)
+        on_click(self.cancel_button.clicked, self.cancel)
         row.addWidget(self.run_button)
         row.addWidget(self.cancel_button)
         ll.addLayout(row)
@@ -128,14 +144,14 @@ class DiagnoseTab(QWidget):
         row = QHBoxLayout()
         self.add_button = QPushButton("&Add effect")
         self.add_button.setToolTip("refit with the selected effect added")
-        self.add_button.clicked.connect(self.add_selected)
+        on_click(self.add_button.clicked, self.add_selected)
         self.rank_button = QPushButton("Rank again")
-        self.rank_button.clicked.connect(self.rank_again)
+        on_click(self.rank_button.clicked, self.rank_again)
         row.addWidget(self.add_button)
         row.addWidget(self.rank_button)
         bl.addLayout(row)
         self.use_button = QPushButton("Use this model (to Fit and Simulator)")
-        self.use_button.clicked.connect(self.use_model)
+        on_click(self.use_button.clicked, self.use_model)
         bl.addWidget(self.use_button)
         ll.addWidget(box, 1)
 

@@ -13,14 +13,33 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import (QAbstractItemView, QCheckBox, QComboBox, QFileDialog, QFormLayout,
-                               QGroupBox, QHBoxLayout, QHeaderView, QLabel, QListWidget,
-                               QListWidgetItem, QProgressBar, QPushButton, QSplitter,
-                               QTableWidget, QTableWidgetItem, QTextBrowser, QVBoxLayout, QWidget)
+from PySide6.QtGui import QColor
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QCheckBox,
+    QComboBox,
+    QFileDialog,
+    QFormLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QListWidget,
+    QListWidgetItem,
+    QProgressBar,
+    QPushButton,
+    QSplitter,
+    QTableWidget,
+    QTableWidgetItem,
+    QTextBrowser,
+    QVBoxLayout,
+    QWidget,
+)
 
 import fits.fitting  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
 from workbench.gui import workers
 from workbench.gui.plots import ComparisonPanel
+from workbench.gui.signals import on_click
 from workbench.gui.staged import Stages
 from workbench.gui.state import AppState
 
@@ -95,6 +114,37 @@ def parameter_rows(result, level_index: int) -> list[tuple[str, float, float, st
                     se = lv.stderr.get(f"{name}.{p.name}", lv.stderr.get(f"{name}__{p.name}", se))
                 rows.append((f"{name}.{p.name}", float(params[p.name]), float(se), p.unit))
     return rows
+
+
+#: a relative standard error above this means the data do not determine the parameter
+UNDETERMINED_REL_ERROR = 1.0
+
+
+def undetermined_warnings(rows) -> list[str]:
+    """One warning per parameter whose standard error exceeds its value (or is unknown)."""
+    out = []
+    for name, val, se, _unit in rows:
+        if not math.isfinite(val):
+            continue
+        if not math.isfinite(se):
+            out.append(f"{name}: no standard error (at a bound, or the fit's covariance is "
+                       "singular); treat its value as unconfirmed")
+        elif val and se / abs(val) > UNDETERMINED_REL_ERROR:
+            out.append(f"{name} is not determined by these data (standard error "
+                       f"{100 * se / abs(val):.3g} % of its value): a wide range of values fits "
+                       "equally well")
+    return out
+
+
+def table_caption(result, level_index: int) -> str:
+    if result is None:
+        return "Parameters"
+    if result.global_params is not None:
+        return "Parameters of the law across currents (all levels)"
+    if result.levels:
+        lv = result.levels[min(level_index, len(result.levels) - 1)]
+        return f"Parameters at {level_label(lv.current_A)} A"
+    return "Parameters"
 
 
 def correlation_warnings(result, level_index: int) -> list[str]:
@@ -178,10 +228,10 @@ class FitTab(QWidget):
         row = QHBoxLayout()
         self.fit_button = QPushButton("&Fit")
         self.fit_button.setShortcut("Ctrl+Return")
-        self.fit_button.clicked.connect(self.start_fit)
+        on_click(self.fit_button.clicked, self.start_fit)
         self.cancel_button = QPushButton("Cancel")
         self.cancel_button.setEnabled(False)
-        self.cancel_button.clicked.connect(self.cancel)
+        on_click(self.cancel_button.clicked, self.cancel)
         row.addWidget(self.fit_button)
         row.addWidget(self.cancel_button)
         form.addLayout(row)
@@ -193,10 +243,10 @@ class FitTab(QWidget):
         form.addWidget(self.message)
         row = QHBoxLayout()
         self.save_button = QPushButton("Save parameters…")
-        self.save_button.clicked.connect(self.save_dialog)
+        on_click(self.save_button.clicked, self.save_dialog)
         self.save_button.setEnabled(False)
         self.load_button = QPushButton("Load…")
-        self.load_button.clicked.connect(self.load_dialog)
+        on_click(self.load_button.clicked, self.load_dialog)
         row.addWidget(self.save_button)
         row.addWidget(self.load_button)
         form.addLayout(row)
@@ -220,6 +270,8 @@ class FitTab(QWidget):
             plots.addWidget(p)
         plot_box = QWidget()
         plot_box.setLayout(plots)
+        self.table_caption = QLabel("Parameters")
+        self.table_caption.setStyleSheet("font-weight: bold;")
         self.table = QTableWidget(0, 5)
         self.table.setHorizontalHeaderLabels(["parameter", "value", "std. error", "rel. %",
                                               "unit"])
@@ -238,7 +290,12 @@ class FitTab(QWidget):
         lower = QWidget()
         ll = QHBoxLayout(lower)
         ll.setContentsMargins(0, 0, 0, 0)
-        ll.addWidget(self.table, 3)
+        table_box = QWidget()
+        tl = QVBoxLayout(table_box)
+        tl.setContentsMargins(0, 0, 0, 0)
+        tl.addWidget(self.table_caption)
+        tl.addWidget(self.table)
+        ll.addWidget(table_box, 3)
         ll.addWidget(side, 2)
         split = QSplitter(Qt.Vertical)
         split.addWidget(plot_box)
@@ -361,6 +418,7 @@ class FitTab(QWidget):
 
     def _fill_table(self, result, k: int) -> None:
         rows = parameter_rows(result, k) if result is not None else []
+        self.table_caption.setText(table_caption(result, k))
         self.table.setRowCount(len(rows))
         for i, (name, val, se, unit) in enumerate(rows):
             rel = 100.0 * se / abs(val) if math.isfinite(se) and val else math.nan
@@ -368,8 +426,11 @@ class FitTab(QWidget):
                 item = QTableWidgetItem(text)
                 if j in (1, 2, 3):
                     item.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
+                if not (rel <= 100 * UNDETERMINED_REL_ERROR):
+                    item.setBackground(QColor(255, 224, 178))
                 self.table.setItem(i, j, item)
-        warns = correlation_warnings(result, k) if result is not None else []
+        warns = (correlation_warnings(result, k) + undetermined_warnings(rows)
+                 if result is not None else [])
         self.warnings_list = warns
         self._warnings_html = "".join(f'<p style="color:#a05000">⚠ {html.escape(w)}</p>'
                                       for w in warns)
@@ -418,7 +479,8 @@ class FitTab(QWidget):
             return
         samples = select_levels(session.samples, levels)
         self._start_job(run_fit, samples, session.metadata, mode=self.mode.currentData(),
-                        effects=self.chosen_effects(), holdout=self.holdout.isChecked(), on_done=self._fitted, busy="fitting…")
+                        effects=self.chosen_effects(), holdout=self.holdout.isChecked(),
+                        on_done=self._fitted, busy="fitting…")
 
     def _fitted(self, out) -> None:
         result, samples = out
@@ -466,9 +528,13 @@ class FitTab(QWidget):
         self.state.set_fit_file(Path(path))
 
     def save_dialog(self) -> None:
-        start = self.state.settings.value("fit/last_dir", str(Path.home()))
-        path, _ = QFileDialog.getSaveFileName(self, "Save parameter set", str(Path(start) /
-                                              "fit.json"), "Fit files (*.json)")
+        session = self.state.session
+        if session is not None:        # beside the session, never inside its folder
+            start, name = session.path.parent, f"{session.path.name}-fit.json"
+        else:
+            start, name = self.state.settings.value("fit/last_dir", str(Path.home())), "fit.json"
+        path, _ = QFileDialog.getSaveFileName(self, "Save parameter set", str(Path(start) / name),
+                                              "Fit files (*.json)")
         if path:
             self.state.settings.setValue("fit/last_dir", str(Path(path).parent))
             self.save_fit(path)

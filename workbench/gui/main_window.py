@@ -8,15 +8,16 @@ from pathlib import Path
 import pyqtgraph as pg
 from PySide6.QtCore import QByteArray
 from PySide6.QtGui import QAction, QKeySequence
-from PySide6.QtWidgets import (QFileDialog, QMainWindow, QMessageBox, QTabWidget, QWidget)
+from PySide6.QtWidgets import QFileDialog, QMainWindow, QMessageBox, QTabWidget, QWidget
 
 from workbench.gui import workers
-from workbench.gui.dialogs import AboutDialog
 from workbench.gui.diagnose_tab import DiagnoseTab
+from workbench.gui.dialogs import AboutDialog, QuickStartDialog
 from workbench.gui.fit_tab import FitTab
 from workbench.gui.plots import export_widget, use_qt_svg_export
 from workbench.gui.rig_tab import RigTab
 from workbench.gui.sessions_tab import SessionsTab
+from workbench.gui.signals import on_click
 from workbench.gui.simulator_tab import SimulatorTab
 from workbench.gui.state import AppState
 from workbench.warmup import warm_up
@@ -59,6 +60,8 @@ class MainWindow(QMainWindow):
         self.statusBar().showMessage("ready")
         self.state.status.connect(lambda text: self.statusBar().showMessage(text, 15000))
         self.state.session_changed.connect(self._session_changed)
+        self.sessions_tab.opened_for_fitting.connect(
+            lambda _session: self.tabs.setCurrentWidget(self.fit_tab))
         self._build_menus()
         self._restore()
 
@@ -68,7 +71,10 @@ class MainWindow(QMainWindow):
         if shortcut:
             a.setShortcut(QKeySequence(shortcut))
         a.setCheckable(checkable)
-        a.triggered.connect(slot)
+        if checkable:
+            a.toggled.connect(slot)          # the slot takes the new checked state
+        else:
+            on_click(a.triggered, slot)
         menu.addAction(a)
         return a
 
@@ -88,7 +94,7 @@ class MainWindow(QMainWindow):
         self.tab_actions = []
         for k, name in enumerate(TAB_NAMES):
             self.tab_actions.append(self._action(view, f"&{k + 1} {name}",
-                                                 lambda _=False, k=k: self.tabs.setCurrentIndex(k),
+                                                 lambda k=k: self.tabs.setCurrentIndex(k),
                                                  f"Ctrl+{k + 1}"))
         view.addSeparator()
         self.effects_action = self._action(view, "Simulator hidden effects (demo)",
@@ -96,6 +102,7 @@ class MainWindow(QMainWindow):
                                            checkable=True)
         self._action(view, "Auto-range plots", self._auto_range, "Ctrl+0")
         help_ = bar.addMenu("&Help")
+        self._action(help_, "&Quick start", self.quick_start, "F1")
         self._action(help_, "&About", self.about)
 
     def _fill_recent(self) -> None:
@@ -104,7 +111,8 @@ class MainWindow(QMainWindow):
         if not recent:
             self.recent_menu.addAction("(none)").setEnabled(False)
         for path in recent:
-            self.recent_menu.addAction(path, lambda p=path: self.open_session(p))
+            on_click(self.recent_menu.addAction(path).triggered,
+                     lambda p=path: self.open_session(p))
 
     # --- actions --------------------------------------------------------------------------------
     def open_session_dialog(self) -> None:
@@ -157,6 +165,9 @@ class MainWindow(QMainWindow):
 
     def about(self) -> None:
         AboutDialog(self).exec()
+
+    def quick_start(self) -> None:
+        QuickStartDialog(self).exec()
 
     # --- settings -------------------------------------------------------------------------------
     def _restore(self) -> None:

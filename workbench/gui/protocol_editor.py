@@ -5,12 +5,23 @@ from __future__ import annotations
 from pathlib import Path
 
 from PySide6.QtCore import Signal
-from PySide6.QtWidgets import (QDoubleSpinBox, QFileDialog, QFormLayout, QHBoxLayout,
-                               QHeaderView, QLineEdit, QMessageBox, QPushButton, QTableWidget,
-                               QTableWidgetItem, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QDoubleSpinBox,
+    QFileDialog,
+    QFormLayout,
+    QHBoxLayout,
+    QHeaderView,
+    QLineEdit,
+    QMessageBox,
+    QPushButton,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
-from workbench.protocol import (Protocol, ProtocolError, Step, load_protocol, save_protocol,
-                                standard_protocol)
+from workbench.gui.signals import on_click
+from workbench.protocol import Protocol, ProtocolError, Step, load_protocol, save_protocol, standard_protocol
 
 # (header, Step field, display scale from SI); amplitude shown in mm
 COLUMNS = (("I [A]", "current_A", 1.0), ("f [Hz]", "frequency_Hz", 1.0),
@@ -41,7 +52,7 @@ class ProtocolEditor(QWidget):
                            ("Standard", lambda: self.set_protocol(standard_protocol())),
                            ("Load…", self.load_dialog), ("Save…", self.save_dialog)):
             b = QPushButton(text)
-            b.clicked.connect(slot)
+            on_click(b.clicked, slot)
             buttons.addWidget(b)
         form = QFormLayout()
         row = QHBoxLayout()

@@ -16,19 +16,38 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGridLayout,
-                               QGroupBox, QHBoxLayout, QHeaderView, QLabel, QLineEdit,
-                               QMessageBox, QProgressBar, QPushButton, QScrollArea, QSpinBox,
-                               QSplitter, QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QComboBox,
+    QDoubleSpinBox,
+    QFileDialog,
+    QFormLayout,
+    QGridLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QLineEdit,
+    QMessageBox,
+    QProgressBar,
+    QPushButton,
+    QScrollArea,
+    QSpinBox,
+    QSplitter,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
 from drivers.base import Backend, Block, ChannelCalibration, DaqFault
-from workbench.acquire import Acquisition, BackgroundAcquisition
+from workbench.acquire import Acquisition, BackgroundAcquisition, effective_limits
 from workbench.errors import UserError
 from workbench.gui import workers
 from workbench.gui.dialogs import StartTestDialog
 from workbench.gui.live_plot import LivePlot
 from workbench.gui.protocol_editor import ProtocolEditor
 from workbench.gui.sessions_tab import load_for_fitting, sessions_folder
+from workbench.gui.signals import on_click
 from workbench.gui.state import AppState
 from workbench.protocol import Protocol, ProtocolError
 from workbench.safety import Limits
@@ -53,17 +72,45 @@ class CorrectedBackend(Backend):
         self.corrections = {k: v for k, v in corrections.items() if v != (1.0, 0.0)}
         self.name = inner.name
         self.provides_velocity = inner.provides_velocity
+        self.max_sample_rate_Hz = inner.max_sample_rate_Hz
 
-    def configure(self): self.inner.configure()
-    def start(self): self.inner.start(); self.started = True
-    def set_current(self, current_A): self.inner.set_current(current_A)
-    def set_motion(self, f, a, ramp): self.inner.set_motion(f, a, ramp)
-    def stop_motion(self): self.inner.stop_motion()
-    def safe_state(self): self.inner.safe_state()
-    def stop(self): self.inner.stop(); self.started = False
-    def close(self): self.inner.close()
-    def describe(self): return self.inner.describe()
-    def next_time(self, n): return self.inner.next_time(n)
+    def rig_limits(self):
+        return self.inner.rig_limits()
+
+    def hardware_limits(self):
+        return self.inner.hardware_limits()
+
+    def configure(self):
+        self.inner.configure()
+
+    def start(self):
+        self.inner.start()
+        self.started = True
+
+    def set_current(self, current_A):
+        self.inner.set_current(current_A)
+
+    def set_motion(self, f, a, ramp):
+        self.inner.set_motion(f, a, ramp)
+
+    def stop_motion(self):
+        self.inner.stop_motion()
+
+    def safe_state(self):
+        self.inner.safe_state()
+
+    def stop(self):
+        self.inner.stop()
+        self.started = False
+
+    def close(self):
+        self.inner.close()
+
+    def describe(self):
+        return self.inner.describe()
+
+    def next_time(self, n):
+        return self.inner.next_time(n)
 
     @property
     def samples_read(self):
@@ -134,9 +181,9 @@ class RigTab(QWidget):
         self.replay_source = QLineEdit(str(self.settings.value("rig/replay_source", "") or ""))
         self.replay_source.setPlaceholderText("session directory to play back")
         browse_cfg = QPushButton("…")
-        browse_cfg.clicked.connect(self._browse_rig_config)
+        on_click(browse_cfg.clicked, self._browse_rig_config)
         browse_src = QPushButton("…")
-        browse_src.clicked.connect(self._browse_replay)
+        on_click(browse_src.clicked, self._browse_replay)
         self.effects = QLineEdit()
         self.effects.setPlaceholderText("hidden effect, e.g. thermal_fade:fade_per_kJ=0.05; …")
         self.seed = QSpinBox(minimum=0, maximum=1_000_000)
@@ -168,7 +215,7 @@ class RigTab(QWidget):
         self.channel_table.setMaximumHeight(130)
         self.tare_button = QPushButton("Tare load cell")
         self.tare_button.setToolTip("read the unloaded rig for 0.3 s and zero the force channel")
-        self.tare_button.clicked.connect(self.tare)
+        on_click(self.tare_button.clicked, self.tare)
         ch_layout = QVBoxLayout()
         ch_layout.addWidget(self.channel_table)
         ch_layout.addWidget(self.tare_button, alignment=Qt.AlignLeft)
@@ -177,18 +224,24 @@ class RigTab(QWidget):
 
         # --- limits ------------------------------------------------------------------------------
         d = Limits()
-        self.limit_stroke = QDoubleSpinBox(decimals=1, minimum=0.1, maximum=500, value=d.stroke_m * 1e3, suffix=" mm")
-        self.limit_force = QDoubleSpinBox(decimals=0, minimum=1, maximum=1e6, value=d.force_N, suffix=" N", singleStep=100)
-        self.limit_current = QDoubleSpinBox(decimals=2, minimum=0.0, maximum=20, value=d.current_A, suffix=" A")
-        self.limit_temp = QDoubleSpinBox(decimals=0, minimum=30, maximum=250, value=d.coil_temperature_C, suffix=" °C")
-        self.limit_time = QDoubleSpinBox(decimals=0, minimum=1, maximum=1e6, value=d.max_duration_s, suffix=" s", singleStep=60)
+        self.limit_stroke = QDoubleSpinBox(decimals=1, minimum=0.1, maximum=500,
+                                           value=d.stroke_m * 1e3, suffix=" mm")
+        self.limit_force = QDoubleSpinBox(decimals=0, minimum=1, maximum=1e6, value=d.force_N,
+                                          suffix=" N", singleStep=100)
+        self.limit_current = QDoubleSpinBox(decimals=2, minimum=0.01, maximum=20,
+                                            value=d.current_A, suffix=" A")
+        self.limit_temp = QDoubleSpinBox(decimals=0, minimum=30, maximum=250,
+                                         value=d.coil_temperature_C, suffix=" °C")
+        self.limit_time = QDoubleSpinBox(decimals=0, minimum=1, maximum=7 * 24 * 3600.0,
+                                         value=d.max_duration_s, suffix=" s", singleStep=60)
         lim_grid = QGridLayout()
         for k, (label, w) in enumerate((("stroke", self.limit_stroke), ("force", self.limit_force),
                                         ("current", self.limit_current),
                                         ("coil temp.", self.limit_temp), ("time", self.limit_time))):
             lim_grid.addWidget(QLabel(label), k // 3, 2 * (k % 3))
             lim_grid.addWidget(w, k // 3, 2 * (k % 3) + 1)
-        limit_box = QGroupBox("Safety limits (a protocol's [limits] tighten these)")
+        limit_box = QGroupBox("Safety limits (may only tighten the rig's own; a protocol's "
+                              "[limits] tighten further)")
         limit_box.setLayout(lim_grid)
 
         # --- protocol ----------------------------------------------------------------------------
@@ -216,9 +269,9 @@ class RigTab(QWidget):
         self.pause_button = QPushButton("Pause")
         self.abort_button = QPushButton("Abort")
         self.start_button.setStyleSheet("font-weight: bold;")
-        self.start_button.clicked.connect(lambda: self.start_acquisition())
-        self.pause_button.clicked.connect(self.toggle_pause)
-        self.abort_button.clicked.connect(self.abort)
+        on_click(self.start_button.clicked, lambda: self.start_acquisition())
+        on_click(self.pause_button.clicked, self.toggle_pause)
+        on_click(self.abort_button.clicked, self.abort)
         self.progress = QProgressBar()
         self.progress.setFormat("%p%  ")
         self.step_label = QLabel("idle")
@@ -311,7 +364,8 @@ class RigTab(QWidget):
         self._bform.setRowVisible(self._cfg_row, key == "nidaqmx")
         self._bform.setRowVisible(self._src_row, key == "replay")
         self._bform.setRowVisible(self.pace, key != "nidaqmx")
-        self._bform.setRowVisible(self._effects_row, key == "sim" and getattr(self, "_effects_visible", False))
+        self._bform.setRowVisible(self._effects_row,
+                                  key == "sim" and getattr(self, "_effects_visible", False))
         self.backend_message.setText("")
         if key == "nidaqmx":
             msg = nidaq_driver_problem()
@@ -442,12 +496,13 @@ class RigTab(QWidget):
         self.protocol_summary.setText(f"{len(p.steps)} steps, {p.total_s:.0f} s "
                                       f"({p.recorded_s:.0f} s recorded), {p.n_samples():,} samples")
 
-    def limits(self) -> Limits:
-        return Limits().updated({"stroke_m": self.limit_stroke.value() * 1e-3,
-                                 "force_N": self.limit_force.value(),
-                                 "current_A": self.limit_current.value(),
-                                 "coil_temperature_C": self.limit_temp.value(),
-                                 "max_duration_s": self.limit_time.value()})
+    def limits(self) -> dict[str, float]:
+        """The operator's limits (SI); they may only tighten the rig's ceiling."""
+        return {"stroke_m": self.limit_stroke.value() * 1e-3,
+                "force_N": self.limit_force.value(),
+                "current_A": self.limit_current.value(),
+                "coil_temperature_C": self.limit_temp.value(),
+                "max_duration_s": self.limit_time.value()}
 
     def start_acquisition(self, form: dict[str, str] | None = None) -> bool:
         """Start a run; `form` (operator, damper_id, notes) skips the start-of-test dialog."""
@@ -463,6 +518,8 @@ class RigTab(QWidget):
             else:
                 raw = self._make_raw_backend(protocol)
             backend = CorrectedBackend(raw, self.corrections())
+            # refused here, before the start dialog, the folder and any motion
+            limits_in_use = effective_limits(backend, protocol, self.limits())
         except (UserError, ProtocolError) as exc:
             QMessageBox.warning(self, "Cannot start", str(exc))
             return False
@@ -485,7 +542,7 @@ class RigTab(QWidget):
         self._wall0 = None
         self.backend = raw
         self.result = None
-        self._limits_in_use = acq.limits.updated(protocol.limits)
+        self._limits_in_use = limits_in_use
         self._progress = (0, protocol.n_samples())
         self._last = {}
         self.plot.clear()
@@ -569,7 +626,8 @@ class RigTab(QWidget):
             "stroke": f"stroke {v.get('displacement_m', 0) * 1e3:.1f} / {lim.stroke_m * 1e3:.0f} mm",
             "force": f"force {v.get('force_N', 0) / 1e3:.2f} / {lim.force_N / 1e3:.2f} kN",
             "current": f"current {v.get('current_A', 0):.2f} / {lim.current_A:.2f} A",
-            "coil_temperature": f"coil {v.get('coil_temperature_C', 0):.0f} / {lim.coil_temperature_C:.0f} °C",
+            "coil_temperature": (f"coil {v.get('coil_temperature_C', 0):.0f} / "
+                                 f"{lim.coil_temperature_C:.0f} °C"),
             "time": f"time {v.get('time_s', 0):.0f} / {lim.max_duration_s:.0f} s",
         }
         for kind, text in texts.items():
@@ -669,7 +727,7 @@ def nidaq_driver_problem() -> str:
     try:
         import nidaqmx.system
 
-        nidaqmx.system.System.local().driver_version
+        _ = nidaqmx.system.System.local().driver_version
         return ""
     except ImportError:
         return "the nidaqmx Python package is not installed, so the NI cDAQ backend cannot run"

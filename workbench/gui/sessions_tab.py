@@ -7,12 +7,30 @@ import html
 from pathlib import Path
 
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtWidgets import (QCheckBox, QDialog, QDialogButtonBox, QDoubleSpinBox, QFileDialog,
-                               QFormLayout, QHBoxLayout, QHeaderView, QLabel, QLineEdit,
-                               QListWidget, QMessageBox, QPushButton, QSplitter, QTextBrowser,
-                               QTreeWidget, QTreeWidgetItem, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QDialog,
+    QDialogButtonBox,
+    QDoubleSpinBox,
+    QFileDialog,
+    QFormLayout,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QLineEdit,
+    QListWidget,
+    QMessageBox,
+    QPushButton,
+    QSplitter,
+    QTextBrowser,
+    QTreeWidget,
+    QTreeWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
 from workbench.gui import workers
+from workbench.gui.signals import on_click
 from workbench.gui.state import AppState
 
 QUIROZ_COLUMNS = "time_s,displacement_mm,velocity_mm_s,force_N"
@@ -94,9 +112,9 @@ class ImportDialog(QDialog):
         self.files = QListWidget()
         self.files.addItems([str(f) for f in files])
         add = QPushButton("Add files…")
-        add.clicked.connect(self._add)
+        on_click(add.clicked, self._add)
         clear = QPushButton("Clear")
-        clear.clicked.connect(self.files.clear)
+        on_click(clear.clicked, self.files.clear)
         self.out_name = QLineEdit()
         self.out_name.setPlaceholderText("new session name inside " + str(folder))
         self.folder = folder
@@ -143,6 +161,29 @@ class ImportDialog(QDialog):
                 self.out_name.setText(Path(paths[0]).parent.name)
             if Path(paths[0]).suffix.lower() == ".txt" and not self.columns.text():
                 self.columns.setText(QUIROZ_COLUMNS)
+            self._tick_current_from_names()
+
+    def _tick_current_from_names(self) -> None:
+        """Read the current from the names when every file's name carries one."""
+        from sessions.importers import conditions_from_name
+
+        files = [self.files.item(i).text() for i in range(self.files.count())]
+        if files and all("current_A" in conditions_from_name(Path(f)) for f in files):
+            self.current_from_name.setChecked(True)
+
+    def set_options(self, options: dict) -> None:
+        """Fill the fields from earlier `options()` (the entries survive a failed import)."""
+        self.files.clear()
+        self.files.addItems([str(f) for f in options.get("paths", [])])
+        self.out_name.setText(Path(options["out"]).name if options.get("out") else "")
+        self.columns.setText(options.get("columns") or "")
+        current = options.get("current_A")
+        self.current.setValue(-1 if current is None else current)
+        self.current_from_name.setChecked(bool(options.get("current_from_name")))
+        meta = options.get("metadata") or {}
+        self.operator.setText(meta.get("operator", ""))
+        self.damper_id.setText(meta.get("damper_id", ""))
+        self.notes.setText(meta.get("notes", ""))
 
     def options(self) -> dict:
         """Keyword arguments for `sessions.importers.import_files`."""
@@ -166,6 +207,7 @@ def run_import(options: dict):
 class SessionsTab(QWidget):
     refreshed = Signal()
     job_finished = Signal(str)          # "import", "recover", "open" (for tests and scripts)
+    opened_for_fitting = Signal(object)  # the session the user opened with "Open for fitting"
 
     def __init__(self, state: AppState, parent=None):
         super().__init__(parent)
@@ -173,12 +215,13 @@ class SessionsTab(QWidget):
         self.settings = state.settings
         self._rows: list[tuple[Path, dict, bool]] = []
         self._jobs = []
+        self._failed_import: dict | None = None
         self.folder_edit = QLineEdit(str(sessions_folder(self.settings)))
         self.folder_edit.returnPressed.connect(lambda: self.set_folder(self.folder_edit.text()))
         browse = QPushButton("Folder…")
-        browse.clicked.connect(self._browse)
+        on_click(browse.clicked, self._browse)
         refresh = QPushButton("Refresh")
-        refresh.clicked.connect(self.refresh)
+        on_click(refresh.clicked, self.refresh)
         top = QHBoxLayout()
         top.addWidget(QLabel("Sessions folder"))
         top.addWidget(self.folder_edit, 1)
@@ -194,12 +237,12 @@ class SessionsTab(QWidget):
         self.tree.itemDoubleClicked.connect(lambda *_: self.open_selected())
         self.details = QTextBrowser()
         self.import_button = QPushButton("Import files…")
-        self.import_button.clicked.connect(self.import_dialog)
+        on_click(self.import_button.clicked, self.import_dialog)
         self.recover_button = QPushButton("Recover")
-        self.recover_button.clicked.connect(self.recover_selected)
+        on_click(self.recover_button.clicked, self.recover_selected)
         self.open_button = QPushButton("Open for fitting")
         self.open_button.setStyleSheet("font-weight: bold;")
-        self.open_button.clicked.connect(self.open_selected)
+        on_click(self.open_button.clicked, self.open_selected)
         buttons = QHBoxLayout()
         for b in (self.import_button, self.recover_button, self.open_button):
             buttons.addWidget(b)
@@ -318,6 +361,10 @@ class SessionsTab(QWidget):
 
     def import_dialog(self, files=()) -> None:
         dialog = ImportDialog(self.folder(), self.settings, files, self)
+        if self._failed_import is not None and not files:
+            dialog.set_options(self._failed_import)
+        elif files:
+            dialog._tick_current_from_names()
         if dialog.exec() == QDialog.Accepted:
             self.import_files(dialog.options())
 
@@ -329,9 +376,11 @@ class SessionsTab(QWidget):
         self.folder().mkdir(parents=True, exist_ok=True)
 
         def done(session):
+            self._failed_import = None
             self.refresh(select=session.path)
             self.state.status.emit(f"imported {len(session.segments)} file(s) into {session.path}")
 
+        self._failed_import = options        # kept for the next dialog until it succeeds
         self._run("import", run_import, options, on_done=done)
 
     def recover_selected(self) -> None:
@@ -358,5 +407,6 @@ class SessionsTab(QWidget):
             self.state.set_session(session)
             self.state.status.emit(f"opened {session.session_id} "
                                    f"({len(session.samples):,} samples) for fitting")
+            self.opened_for_fitting.emit(session)
 
         self._run("open", load_for_fitting, Path(path), on_done=done)

@@ -12,17 +12,31 @@ import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import (QAbstractItemView, QComboBox, QDoubleSpinBox, QFileDialog,
-                               QFormLayout, QGroupBox, QHBoxLayout, QHeaderView, QLabel,
-                               QProgressBar, QPushButton, QSplitter, QTableWidget,
-                               QTableWidgetItem, QTabWidget, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QComboBox,
+    QDoubleSpinBox,
+    QFileDialog,
+    QFormLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QProgressBar,
+    QPushButton,
+    QSplitter,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
 import workbench.vehicle  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
 from workbench.gui import workers
 from workbench.gui.plots import MR_PEN, PASSIVE_PEN, export_widget, styled_plot, thin
+from workbench.gui.signals import on_click
 from workbench.gui.state import AppState
 
 PANEL_BODIES = ("head", "upper_torso", "lower_torso", "pelvis")
@@ -72,8 +86,7 @@ def make_damper(source: str, fit_file=None, current_range=None):
 def run_simulation(k1_N_m: float, road_spec: str, control_spec: str, source: str,
                    fit_file=None, context=None) -> SimRun:
     """Passive and (unless passive only) MR runs over one road, with ISO 2631 metrics."""
-    from workbench.vehicle import (VehicleParams, parse_control, parse_road, ride_metrics,
-                                   simulate)
+    from workbench.vehicle import VehicleParams, parse_control, parse_road, ride_metrics, simulate
     vehicle = VehicleParams(k1_N_m=float(k1_N_m))
     road = parse_road(road_spec)
     control = parse_control(control_spec)
@@ -172,7 +185,7 @@ class SimulatorTab(QWidget):
         ll.addLayout(form)
         self.run_button = QPushButton("&Run")
         self.run_button.setShortcut("Ctrl+R")
-        self.run_button.clicked.connect(self.start)
+        on_click(self.run_button.clicked, self.start)
         ll.addWidget(self.run_button)
         self.progress = QProgressBar()
         self.progress.setRange(0, 1000)
@@ -184,9 +197,9 @@ class SimulatorTab(QWidget):
         ll.addWidget(self.message)
         row = QHBoxLayout()
         self.png_button = QPushButton("Export PNG…")
-        self.png_button.clicked.connect(lambda: self.export_dialog("png"))
+        on_click(self.png_button.clicked, lambda: self.export_dialog("png"))
         self.svg_button = QPushButton("Export SVG…")
-        self.svg_button.clicked.connect(lambda: self.export_dialog("svg"))
+        on_click(self.svg_button.clicked, lambda: self.export_dialog("svg"))
         row.addWidget(self.png_button)
         row.addWidget(self.svg_button)
         ll.addLayout(row)

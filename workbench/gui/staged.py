@@ -7,7 +7,7 @@ step starts. A new `run` drops the steps of the previous one that have not run y
 """
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from PySide6.QtCore import QObject, QTimer
 

@@ -18,9 +18,10 @@ import itertools
 import multiprocessing
 import threading
 import traceback
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Callable
+from typing import Any
 
 from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal
 
@@ -160,7 +161,7 @@ class JobProcess:
             if running is not None:
                 running[0].signals.progress.emit(fraction, text)
 
-    def submit(self, job: "ProcessJob") -> None:
+    def submit(self, job: ProcessJob) -> None:
         job_id = next(self._ids)
         self._cancel[job_id % CANCEL_SLOTS] = 0
         job.bind(self, job_id)
@@ -177,7 +178,7 @@ class JobProcess:
     def cancel(self, job_id: int) -> None:
         self._cancel[job_id % CANCEL_SLOTS] = 1
 
-    def _deliver(self, job: "ProcessJob", future: Future) -> None:
+    def _deliver(self, job: ProcessJob, future: Future) -> None:
         exc = future.exception()
         if job.context.should_stop():
             job.signals.cancelled.emit()

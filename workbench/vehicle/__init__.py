@@ -12,8 +12,7 @@ Physics only (numpy/scipy/numba); never imports Qt. Modules, one job each:
     ride_metrics(r).bodies["head"].a_w_m_s2
 """
 from workbench.vehicle.comfort import BodyMetrics, RideMetrics, body_metrics, ride_metrics
-from workbench.vehicle.control import (Control, MRDamper, damper_from_fit, damper_from_preset,
-                                       parse_control)
+from workbench.vehicle.control import Control, MRDamper, damper_from_fit, damper_from_preset, parse_control
 from workbench.vehicle.model import BODIES, VehicleParams, boileau_rakheja, paper, vehicle_preset
 from workbench.vehicle.roads import parse_road
 from workbench.vehicle.simulator import SimResult, simulate

@@ -7,8 +7,9 @@ Wk = band limit (2nd-order high-pass f1 0.4 Hz and low-pass f2 100 Hz, Q 1/√2)
 Two realisations of the analogue Wk:
 - `method="fft"` (default): the record, zero-padded by ≥ 10 s, is multiplied in the frequency
   domain by the analogue response; this is the causal filter's output (the padding takes the
-  impulse response's tail; pre-echo of a step < 1e-4) with no frequency warping, so it matches the tabled factors within
-  0.3 % at any sample rate above 200 Hz (tested with sines at 1 kHz and 500 Hz).
+  impulse response's tail; pre-echo of a step < 1e-4) with no frequency warping, so it matches
+  the tabled factors within 0.3 % at any sample rate above 200 Hz (tested with sines at 1 kHz
+  and 500 Hz).
 - `method="iir"`: second-order sections, each the bilinear transform of an analogue section
   prewarped at its own characteristic frequency, for streaming. Warping of the 100 Hz low-pass
   and the 12.5 Hz transition makes it 1.1 % low at 80 Hz at 1 kHz and 5 % low at 500 Hz;

@@ -43,6 +43,10 @@ class Control:
     def __post_init__(self):
         if self.law not in CONTROL_CODES:
             raise ValueError(f"unknown control law {self.law!r}; use {CONTROL_SPEC_HELP}")
+        for name in ("current", "c_sky_Ns_m", "c_ground_Ns_m", "hybrid_alpha"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"control {name} must be a finite number, got "
+                                 f"{getattr(self, name)!r}")
         if not 0.0 <= self.hybrid_alpha <= 1.0:
             raise ValueError("hybrid alpha must lie in [0, 1]")
         if self.c_sky_Ns_m < 0 or self.c_ground_Ns_m < 0:
@@ -130,7 +134,7 @@ class MRDamper:
             raise ValueError("damper range needs i_max ≥ i_min")
 
     @classmethod
-    def from_spencer(cls, params, *, name: str = "MR", i_range=None, notes=()) -> "MRDamper":
+    def from_spencer(cls, params, *, name: str = "MR", i_range=None, notes=()) -> MRDamper:
         """From `fits.spencer.SpencerParams` (linear law) or `CurrentTable` (per-level)."""
         from fits.spencer import CurrentTable, SpencerParams
 
@@ -149,7 +153,7 @@ class MRDamper:
                    np.ascontiguousarray(table.rows, dtype=np.float64), bool(table.extrapolate),
                    float(eta), float(i_range[0]), float(i_range[1]), unit, name, tuple(notes))
 
-    def with_range(self, i_min: float, i_max: float) -> "MRDamper":
+    def with_range(self, i_min: float, i_max: float) -> MRDamper:
         return replace(self, i_min=float(i_min), i_max=float(i_max))
 
     def describe(self) -> str:

@@ -92,7 +92,7 @@ class VehicleParams:
     def static_tyre_load_N(self) -> float:
         return float(self.masses_kg.sum() * GRAVITY_M_S2)
 
-    def with_(self, **changes) -> "VehicleParams":
+    def with_(self, **changes) -> VehicleParams:
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, float]:

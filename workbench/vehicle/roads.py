@@ -16,6 +16,12 @@ import numpy as np
 ISO8608_GD0_M3 = {c: 16e-6 * 4**i for i, c in enumerate("ABCDEFGH")}
 ISO8608_N0 = 0.1
 SETTLE_S = 3.0
+#: Sanity limits of road inputs: a vehicle on a road, not numbers that only overflow.
+MAX_HEIGHT_M = 1.0           # bump height, pothole depth, sweep amplitude
+MAX_SPEED_M_S = 100.0
+MAX_DURATION_S = 3600.0
+MAX_ROAD_LENGTH_M = 1e5
+MAX_FREQUENCY_HZ = 1000.0
 
 
 @dataclass(frozen=True)
@@ -30,6 +36,10 @@ class _Bump:
 
     def __post_init__(self):
         _positive(self, "length_m", "speed_m_s")
+        _within(self, "height_m", -MAX_HEIGHT_M, MAX_HEIGHT_M)
+        _within(self, "speed_m_s", 0.0, MAX_SPEED_M_S)
+        _within(self, "start_s", 0.0, MAX_DURATION_S)
+        _within(self, "length_m", 0.0, MAX_ROAD_LENGTH_M)
 
     @property
     def passage_s(self) -> float:
@@ -93,6 +103,10 @@ class Pothole:
 
     def __post_init__(self):
         _positive(self, "length_m", "speed_m_s", "edge_m")
+        _within(self, "depth_m", 0.0, MAX_HEIGHT_M)
+        _within(self, "speed_m_s", 0.0, MAX_SPEED_M_S)
+        _within(self, "start_s", 0.0, MAX_DURATION_S)
+        _within(self, "length_m", 0.0, MAX_ROAD_LENGTH_M)
         if 2 * self.edge_m > self.length_m:
             raise ValueError("pothole edges (2·edge) must fit in its length")
 
@@ -134,6 +148,10 @@ class SineSweep:
 
     def __post_init__(self):
         _positive(self, "f0_Hz", "f1_Hz", "sweep_s")
+        _within(self, "amplitude_m", -MAX_HEIGHT_M, MAX_HEIGHT_M)
+        _within(self, "f0_Hz", 0.0, MAX_FREQUENCY_HZ)
+        _within(self, "f1_Hz", 0.0, MAX_FREQUENCY_HZ)
+        _within(self, "sweep_s", 0.0, MAX_DURATION_S)
 
     @property
     def duration_s(self) -> float:
@@ -197,8 +215,18 @@ class ISO8608Road:
         if self.road_class.upper() not in ISO8608_GD0_M3:
             raise ValueError(f"ISO 8608 class must be one of A–H, got {self.road_class!r}")
         _positive(self, "speed_m_s", "duration_s_", "n_max")
+        _within(self, "speed_m_s", 0.0, MAX_SPEED_M_S)
+        _within(self, "duration_s_", 0.0, MAX_DURATION_S)
+        _within(self, "length_m", 0.0, MAX_ROAD_LENGTH_M)
+        _within(self, "n_max", 0.0, 100.0)
         if not 0 < self.n_min < self.n_max:
             raise ValueError("ISO 8608 band needs 0 < n_min < n_max")
+        if self.gd0_m3 is not None:
+            _positive(self, "gd0_m3")
+            _within(self, "gd0_m3", 0.0, 1.0)
+        if self.road_length_m > MAX_ROAD_LENGTH_M:
+            raise ValueError(f"ISO 8608 road of {self.road_length_m:g} m (speed × duration) is "
+                             f"longer than {MAX_ROAD_LENGTH_M:g} m; give a shorter length=")
 
     @property
     def gd_n0_m3(self) -> float:
@@ -269,6 +297,14 @@ def _positive(obj, *names):
             raise ValueError(f"{type(obj).__name__}.{name} must be positive, got {value!r}")
 
 
+def _within(obj, name: str, lo: float, hi: float) -> None:
+    value = getattr(obj, name)
+    if not np.isfinite(value):
+        raise ValueError(f"{type(obj).__name__}.{name} must be a finite number, got {value!r}")
+    if not lo <= value <= hi:
+        raise ValueError(f"{type(obj).__name__}.{name} = {value:g} is outside {lo:g} … {hi:g}")
+
+
 # -- textual specs ---------------------------------------------------------------------------
 _KINDS = {
     "bump": (HalfSineBump, {"height": "height_m", "length": "length_m", "speed": "speed_m_s",
@@ -321,4 +357,6 @@ def parse_road(spec: str):
                 kwargs[attr] = float(value)
         except ValueError:
             raise ValueError(f"road option {key}={value!r} in {spec!r} is not a number") from None
+        if isinstance(kwargs[attr], float) and not math.isfinite(kwargs[attr]):
+            raise ValueError(f"road option {key}={value!r} in {spec!r} is not a finite number")
     return cls(**kwargs)

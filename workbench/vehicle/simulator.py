@@ -9,8 +9,7 @@ from scipy.linalg import expm
 
 from workbench.vehicle import kernel
 from workbench.vehicle.control import Control, MRDamper
-from workbench.vehicle.model import (BODIES, N_BODIES, N_STATES, SPRUNG, UNSPRUNG, VehicleParams,
-                                     state_space)
+from workbench.vehicle.model import BODIES, N_BODIES, N_STATES, SPRUNG, UNSPRUNG, VehicleParams, state_space
 
 DEFAULT_DT_OUT_S = 1e-3
 DEFAULT_SUBSTEPS = 2          # 0.5 ms integration step at 1 kHz output (see docs/results/vehicle.md)

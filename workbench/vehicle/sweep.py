@@ -22,6 +22,7 @@ from workbench.vehicle.model import BODIES, VehicleParams
 from workbench.vehicle.roads import HalfSineBump, ISO8608Road
 from workbench.vehicle.simulator import simulate
 
+MAX_SWEEP_CASES = 1000
 SWEEP_PARAMS = ("speed", "class", "current", "gain", "sky", "ground", "alpha", "k1", "seed",
                 "height")
 
@@ -139,18 +140,25 @@ def parse_sweep(spec: str) -> tuple[str, list]:
     try:
         if ":" in rest:
             parts = [float(p) for p in rest.split(":")]
-            if len(parts) != 3 or parts[2] <= 0 or parts[1] < parts[0]:
+            if len(parts) != 3 or not np.all(np.isfinite(parts)) or parts[2] <= 0 \
+                    or parts[1] < parts[0]:
                 raise ValueError
             start, stop, step = parts
             n = int(np.floor((stop - start) / step + 1e-9)) + 1
+            if n > MAX_SWEEP_CASES:
+                raise ValueError
             values = [round(start + i * step, 12) for i in range(n)]
         else:
             values = [float(v) for v in rest.split(",") if v.strip()]
     except ValueError:
-        raise ValueError(f"sweep values {rest!r} must be start:stop:step (step > 0) or a "
-                         "comma list of numbers") from None
+        raise ValueError(f"sweep values {rest!r} must be start:stop:step (finite, step > 0, "
+                         f"at most {MAX_SWEEP_CASES} values) or a comma list of numbers") from None
     if not values:
         raise ValueError(f"sweep {spec!r} has no values")
+    if not all(np.isfinite(values)):
+        raise ValueError(f"sweep values {rest!r} must be finite numbers")
+    if len(values) > MAX_SWEEP_CASES:
+        raise ValueError(f"sweep {spec!r} has {len(values)} values; at most {MAX_SWEEP_CASES}")
     if key == "seed":
         values = [int(v) for v in values]
     return key, values

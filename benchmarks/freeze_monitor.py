@@ -57,6 +57,11 @@ class FreezeMonitor:
         if gap > self.report_over_ms:
             self.events.append((round((now - self._t0) / 1e9, 2), round(gap), round(freeze)))
 
+    def figures(self) -> dict:
+        return {"worst_gap_ms": round(self.worst_gap_ms, 1),
+                "worst_freeze_ms": round(self.worst_freeze_ms, 1), "ticks": self.ticks,
+                "gaps_over_report_ms": self.events}
+
     def summary(self) -> str:
         return (f"longest event-loop gap {self.worst_gap_ms:.0f} ms, longest freeze net of "
                 f"run-queue wait {self.worst_freeze_ms:.0f} ms over {self.ticks} ticks; "
