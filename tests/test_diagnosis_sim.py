@@ -1,8 +1,9 @@
 """The diagnosis on the simulated rig, effect hidden: it sees only the recorded channels.
 
-CI runs one seed per case on the shorter records of `benchmarks.diagnosis` (`short=True`:
-3 currents × 2 frequencies × 2.5 s at 500 Hz; current steps every 0.75 s at 1 and 4 Hz for
-current_lag; a 25 s hot run at 1 A, 4 Hz for thermal_fade), to stay inside the CI time budget.
+CI runs one seed of one case per kind of effect on the shorter records of
+`benchmarks.diagnosis` (`short=True`: 3 currents × 2 frequencies × 2.5 s at 500 Hz; current
+steps every 0.75 s at 1 and 4 Hz for current_lag; a 25 s hot run at 1 A, 4 Hz for
+thermal_fade), to stay inside the CI time budget.
 The 10-seed sweep on the same protocols is `python -m benchmarks.diagnosis --short`, on the full
 standard protocol `python -m benchmarks.diagnosis`.
 
@@ -29,12 +30,8 @@ SEEDS = (0,)
 #: that came closest to a false alarm on clean sessions there (the lowest ΔBIC in all ten
 #: seeds). The whole-catalogue sweep is `python -m benchmarks.diagnosis`.
 RIVALS = {
-    "fluid_inertia": ("channel_skew", "asymmetric_damping"),
     "coulomb_friction": ("asymmetric_damping", "channel_skew"),
-    "gas_spring": ("asymmetric_damping", "channel_skew"),
-    "asymmetric_damping": ("current_lag", "fluid_inertia"),
     "free_play": ("channel_skew", "thermal_fade"),
-    "current_lag": ("channel_skew", "gas_spring"),
     "thermal_fade": ("channel_skew", "fluid_inertia"),
     "channel_skew": ("free_play", "coulomb_friction"),
 }
@@ -47,13 +44,18 @@ def candidates(case: str):
     return CLOSEST_TO_A_FALSE_ALARM if case == "none" else (case, *RIVALS[case])
 
 
-#: The add is checked on one effect of each kind: an output effect (a local refit from the
-#: ranking's candidate) and an input effect (also the centred and multi-start refits). Every
-#: effect's add is in the benchmark sweep (after / floor ≤ 1.5 in all 90 sessions).
-ADDED = ("coulomb_friction", "free_play")
+#: One case per kind of effect (the four hooks of fits.model: an added force, an input
+#: transform, a parameter modifier, an output transform) and the clean session. Every effect,
+#: ten seeds each, is the benchmark sweep; each effect's physics has its unit tests
+#: (tests/test_effects.py).
+CI_CASES = ("none", "coulomb_friction", "free_play", "thermal_fade", "channel_skew")
+#: The add (refit to the noise floor) on the cheapest: a local refit from the ranking's
+#: candidate. add()'s other starts have their own tests (tests/test_diagnosis.py); every
+#: effect's add is in the benchmark sweep (after / floor ≤ 1.41 in all 90 sessions).
+ADDED = ("coulomb_friction",)
 
 
-@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("case", CI_CASES)
 def test_verdict_names_the_hidden_effect(case):
     add = case in ADDED
     r = diagnose_case(case, SEEDS[0], short=True, add=add, effects=candidates(case))
@@ -61,10 +63,7 @@ def test_verdict_names_the_hidden_effect(case):
     if not add:
         return
     # with the named effect added, the held-out error falls to within 1.5× the floor of the
-    # same seed's effect-free session, or of the true model itself where that is higher: on
-    # these 500 Hz records free play's take-up falls 2 µm after a sample in every 4 Hz cycle
-    # (the stroke is phase-locked to the sample clock), so LVDT noise moves its force step
-    # across the sample (own floor 5.9–7.9 N against 2.2 N; the full protocol: 1.1×)
+    # same seed's effect-free session (or of the true model itself, where that is higher)
     floor = max(r["floor_N"], no_effect_floor(SEEDS[0], short=True))
     assert r["after_validation_rmse_N"] < 1.5 * floor, r
 

@@ -14,7 +14,7 @@ from workbench.gui.state import AppState  # noqa: E402
 
 pytestmark = pytest.mark.xdist_group("gui_analysis")
 
-CANDIDATES = ["coulomb_friction", "fluid_inertia", "gas_spring"]
+CANDIDATES = ["coulomb_friction", "gas_spring"]
 
 
 def friction_protocol():
@@ -107,22 +107,6 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
 
     state.set_diagnosis(None)
     assert tab.view is None and tab.table.rowCount() == 0
-
-
-def test_add_without_reranking_keeps_the_old_ranking_marked(tab, session, qtbot):
-    tab.candidate_effects = ["coulomb_friction"]
-    tab.state.set_session(session)
-    tab.rerank.setChecked(False)
-    click(qtbot, tab.run_button)
-    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
-    assert tab.verdict_effect() == "coulomb_friction"
-    click(qtbot, tab.add_button)
-    qtbot.waitUntil(lambda: tab.idle, timeout=300_000)
-    assert tab.view.ranking is None and tab.verdict_effect() is None
-    assert tab.table.rowCount() == 1                        # the ranking that led here
-    assert "+coulomb_friction added" in tab.verdict.text()
-    assert tab.selected_effect() == "coulomb_friction" and not tab.add_button.isEnabled()
-    assert tab.history.values[1] < tab.history.values[0]
 
 
 def test_point_cloud_draws_its_dots(qtbot):

@@ -85,6 +85,9 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path, freeze_monitor):
     # 3. diagnose: the verdict names the hidden effect
     win.tabs.setCurrentWidget(diag_tab)
     diag_tab.rerank.setChecked(False)
+    # the hidden effect against its two closest rivals (tests/test_diagnosis_sim.py); the
+    # whole catalogue is the benchmark sweep
+    diag_tab.candidate_effects = [HIDDEN[0], "asymmetric_damping", "channel_skew"]
     click(qtbot, diag_tab.run_button)
     qtbot.waitUntil(lambda: diag_tab.idle and diag_tab.view is not None, timeout=WAIT_MS)
     assert diag_tab.verdict_effect() == HIDDEN[0], diag_tab.verdict.text()
@@ -97,6 +100,11 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path, freeze_monitor):
                     timeout=WAIT_MS)
     before, after = diag_tab.history.values
     assert after < 0.6 * before, diag_tab.history.values
+    # not re-ranked: the ranking that led here stays, marked as such
+    assert diag_tab.view.ranking is None and diag_tab.verdict_effect() is None
+    assert diag_tab.table.rowCount() == 3
+    assert f"+{HIDDEN[0]} added" in diag_tab.verdict.text()
+    assert diag_tab.selected_effect() == HIDDEN[0] and not diag_tab.add_button.isEnabled()
 
     # 5. to the simulator: the diagnosed model as the app's parameter set
     click(qtbot, diag_tab.use_button)
