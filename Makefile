@@ -30,7 +30,6 @@ bench: $(STAMP)
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || PY=python3; \
 	if [ ! -x $(BIN)/python ]; then $${PY:-$(PY)} -m venv $(VENV) || python3 -m venv $(VENV); fi
-	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $(STAMP)
 

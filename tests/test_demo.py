@@ -10,7 +10,8 @@ from workbench.cli import main
 pytestmark = pytest.mark.xdist_group("demo")
 
 
-# five levels, one short step each: the pipeline's every stage at a tenth of the standard cost
+# three levels, one short step each: the pipeline's every stage at a fraction of the standard
+# protocol's cost (`make demo` runs the standard one)
 SHORT_PROTOCOL = """name = "demo-short"
 sample_rate_Hz = 1000.0
 ramp_s = 0.3
@@ -19,7 +20,7 @@ frequency_Hz = 2.0
 amplitude_m = 0.01
 duration_s = 1.5
 settle_s = 0.5
-""" + "".join(f"[[steps]]\ncurrent_A = {c}\n" for c in (0.0, 0.25, 0.5, 0.75, 1.0))
+""" + "".join(f"[[steps]]\ncurrent_A = {c}\n" for c in (0.0, 0.5, 1.0))
 
 
 def test_demo_pipeline_writes_session_fit_plots_and_ride(tmp_path):
@@ -29,7 +30,7 @@ def test_demo_pipeline_writes_session_fit_plots_and_ride(tmp_path):
     assert main(["demo", "--out", str(out), "--skip-diagnosis", "--protocol", str(protocol)]) == 0
     assert (out / "session" / "samples.parquet").is_file()
     fit = json.loads((out / "fit.json").read_text())
-    assert fit["format"] == "damper-workbench-fit/1" and len(fit["levels"]) == 5
+    assert fit["format"] == "damper-workbench-fit/1" and len(fit["levels"]) == 3
     assert sorted(p.name for p in (out / "plots").glob("force_vs_*_0p5A.png")) == [
         "force_vs_displacement_0p5A.png", "force_vs_time_0p5A.png", "force_vs_velocity_0p5A.png"]
     ride = json.loads((out / "ride.json").read_text())

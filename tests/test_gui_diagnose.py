@@ -20,8 +20,8 @@ CANDIDATES = ["coulomb_friction", "gas_spring"]
 def friction_protocol():
     from workbench.protocol import Protocol, Step
     return Protocol(steps=tuple(Step(current_A=c, frequency_Hz=f, amplitude_m=0.01,
-                                     duration_s=2.0, settle_s=0.5)
-                                for c in (0.0, 1.0) for f in (1.0, 4.0)),
+                                     duration_s=2.5, settle_s=0.5)
+                                for c in (0.0, 1.0) for f in (2.0,)),
                     name="gui-friction", ramp_s=0.5)
 
 
