@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> None:
     finally:
         for p in hogs:
             p.kill()
-    print(f"load: {args.load} CPU burner(s) on {os.cpu_count()} cores; target {TARGET_MS:.0f} ms")
+    print(f"load: {args.load} CPU burner(s) on {os.cpu_count()} cores, load average "
+          f"{os.getloadavg()[0]:.1f} at the end; target {TARGET_MS:.0f} ms")
     print(f"{'flow':60s} {'gap ms':>8s} {'net ms':>8s} {'ticks':>7s}  verdict")
     for r in rows:
         verdict = "met" if r["worst_freeze_ms"] < TARGET_MS else "NOT MET"
