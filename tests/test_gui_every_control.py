@@ -73,7 +73,7 @@ def tiny_session(folder):
 def busy(w) -> bool:
     return (not w.fit_tab.idle or not w.diagnose_tab.idle or w.simulator_tab.job is not None
             or w.rig_tab.is_running() or w.rig_tab._tare_job is not None
-            or any(not j.finished for j in w.sessions_tab._jobs if hasattr(j, "finished")))
+            or w.sessions_tab.message.text().endswith("…"))        # import, recover or open
 
 
 def wait_quiet(qtbot, w):
