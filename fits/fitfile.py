@@ -88,12 +88,16 @@ def _check_level_params(params, where: str) -> dict[str, float]:
     for name in spencer.LEVEL_PARAM_NAMES:
         if name not in params:
             raise FitFileError(f"{where}: parameter {name} is missing")
-        lo, hi = LEVEL_BOUNDS[name]
-        out[name] = _number(params[name], f"{where}: {name}", lo, hi,
-                            unit=spencer.LEVEL_PARAM_UNITS.get(name, ""),
-                            strict_lo=name in STRICTLY_POSITIVE)
+        out[name] = _level_param(params[name], name, where)
     _check_combinations(out, where)
     return out
+
+
+def _level_param(value, name: str, where: str) -> float:
+    """A Spencer parameter within its physical bounds (LEVEL_BOUNDS), named in the error."""
+    lo, hi = LEVEL_BOUNDS[name]
+    return _number(value, f"{where}: {name}", lo, hi, unit=spencer.LEVEL_PARAM_UNITS.get(name, ""),
+                   strict_lo=name in STRICTLY_POSITIVE)
 
 
 def _check_combinations(p: dict[str, float], where: str) -> None:
@@ -205,10 +209,7 @@ def _check_global(g, eta_file, currents) -> None:
             continue
         if name not in g:
             raise FitFileError(f"global: parameter {name} is missing")
-        lo, hi = LEVEL_BOUNDS[name]
-        rest[name] = _number(g[name], f"global: {name}", lo, hi,
-                             unit=spencer.LEVEL_PARAM_UNITS.get(name, ""),
-                             strict_lo=name in STRICTLY_POSITIVE)
+        rest[name] = _level_param(g[name], name, "global")
     if g.get("eta") is not None:
         _number(g["eta"], "global: eta", 0.0, MAX_ETA_1_S, unit="1/s", strict_lo=True)
     for name in ("command_unit", "source"):

@@ -106,20 +106,6 @@ def S(base, tmp_path):
     return tmp_path / "S", digest(tmp_path / "S")
 
 
-@pytest.fixture
-def no_work(monkeypatch):
-    """Any fit or diagnosis starting fails the test: refusals must come before the work."""
-    import fits.diagnosis
-    import fits.fitting
-    import fits.plots
-
-    def started(*a, **k):
-        raise AssertionError("the work started before the output path was checked")
-    monkeypatch.setattr(fits.fitting, "fit", started)
-    monkeypatch.setattr(fits.diagnosis.Diagnosis, "start", started)
-    monkeypatch.setattr(fits.plots, "save_comparison_plots", started)
-
-
 # --- 2. outputs never go into a session folder ----------------------------------------------------
 
 @pytest.mark.parametrize("argv", [

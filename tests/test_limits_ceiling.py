@@ -359,6 +359,14 @@ CASES = st.tuples(st.sampled_from(CEILINGS), st.sampled_from([100.0, 1000.0, 500
                   ).map(build_case)
 
 
+def assert_inside(lim, ceiling) -> None:
+    """Every limit finite and at or inside the ceiling (towards safety)."""
+    for name in LIMIT_NAMES:
+        got, top = getattr(lim, name), getattr(ceiling, name)
+        assert math.isfinite(got)
+        assert got >= top if name in SAFER_WHEN_HIGHER else 0 < got <= top
+
+
 def test_property_no_protocol_loosens_the_ceiling():
     """250 cases (max_examples=250; run alone, 35 protocols load and 215 are refused — the
     split moves a little with the test order). Either a protocol loads and every effective
@@ -379,10 +387,7 @@ def test_property_no_protocol_loosens_the_ceiling():
             seen["refused"] += 1
             return
         seen["accepted"] += 1
-        for name in LIMIT_NAMES:
-            got, top = getattr(lim, name), getattr(ceiling, name)
-            assert math.isfinite(got)
-            assert got >= top if name in SAFER_WHEN_HIGHER else 0 < got <= top
+        assert_inside(lim, ceiling)
         lo, hi = SAMPLE_RATE_RANGE_HZ
         assert lo <= p.sample_rate_Hz <= hi and math.isfinite(p.ramp_s) and p.ramp_s >= 0
         for s in p.steps:
@@ -421,12 +426,10 @@ def test_property_tightened_never_loosens():
             seen["refused"] += 1
             return
         seen["accepted"] += 1
-        for name in LIMIT_NAMES:
-            got, top = getattr(lim, name), getattr(ceiling, name)
-            assert math.isfinite(got)
-            assert got >= top if name in SAFER_WHEN_HIGHER else 0 < got <= top
-            if name in overrides:          # a tightening asked for is what is used
-                assert got == pytest.approx(overrides[name], rel=1e-9)
+        assert_inside(lim, ceiling)
+        for name, asked in overrides.items():     # a tightening asked for is what is used
+            if name in LIMIT_NAMES:
+                assert getattr(lim, name) == pytest.approx(asked, rel=1e-9)
 
     check()
     assert sum(seen.values()) == 200 and seen["accepted"] >= 40 and seen["refused"] >= 20

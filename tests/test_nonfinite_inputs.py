@@ -68,20 +68,6 @@ def write(path: Path, data) -> Path:
     return path
 
 
-@pytest.fixture
-def no_work(monkeypatch):
-    """A simulation, fit or diagnosis starting fails the test: checks come first."""
-    import fits.diagnosis
-    import fits.fitting
-    import workbench.vehicle.simulator
-
-    def started(*a, **k):
-        raise AssertionError("the work started before the input was checked")
-    monkeypatch.setattr(fits.fitting, "fit", started)
-    monkeypatch.setattr(fits.diagnosis.Diagnosis, "start", started)
-    monkeypatch.setattr(workbench.vehicle.simulator, "simulate", started)
-
-
 # --- 4. fit files ---------------------------------------------------------------------------------
 
 def _set(level: int, name: str, value):
