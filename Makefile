@@ -30,7 +30,8 @@ bench: $(STAMP)
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || PY=python3; \
 	if [ ! -x $(BIN)/python ]; then $${PY:-$(PY)} -m venv $(VENV) || python3 -m venv $(VENV); fi
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q uv && $(BIN)/uv pip install -q -p $(BIN)/python -e '.[test]' \
+	  || $(BIN)/python -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
 # Installs what Qt's xcb platform and Xvfb need, only when something is missing.
