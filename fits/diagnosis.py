@@ -37,8 +37,8 @@ from fits.effects import EFFECTS, get_effect
 from fits.fitting import fit
 from fits.fitting_data import segment_positions
 from fits.model import SEP, DamperModel
-from fits.signals import derivative, smoothed_in_blocks
 from fits.spencer import CurrentTable, SpencerLevel, SpencerParams
+from sessions.signals import derivative, smoothed_in_blocks
 
 BIC_THRESHOLD = -10.0
 MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE

@@ -29,6 +29,7 @@ from typing import Any
 
 from fits import spencer
 from sessions.textfiles import read_json
+from sessions.version import __version__
 
 FORMAT = "damper-workbench-fit/1"
 
@@ -252,14 +253,6 @@ def _check_effects(effects) -> None:
             _number(v, f"effect {name}: {pname}", ep.lower, ep.upper, unit=ep.unit, tol=tol)
 
 
-def software_version() -> str:
-    try:
-        from fits._version import __version__
-        return str(__version__)
-    except Exception:       # noqa: BLE001 - the version is informative only
-        return "unknown"
-
-
 def _clean(obj):
     """JSON-safe copy: NaN/inf → null, numpy scalars → float."""
     if isinstance(obj, dict):
@@ -291,7 +284,7 @@ def fit_to_dict(result) -> dict[str, Any]:
         glob = {k: v for k, v in g.to_dict().items()}
         eta = g.eta if math.isfinite(g.eta) else None
     return _clean({
-        "format": FORMAT, "software_version": software_version(),
+        "format": FORMAT, "software_version": __version__,
         "session_id": result.session_id, "mode": result.mode, "units": _units(result.mode),
         "levels": [{"current_A": lv.current_A, "params": lv.params, "stderr": lv.stderr,
                     "rmse_N": lv.rmse_N, "nrmse": lv.nrmse, "r2": lv.r2,

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from fits.signals import smoothed_in_blocks
 from sessions import schema
+from sessions.signals import smoothed_in_blocks
 
 
 @dataclass

@@ -33,8 +33,8 @@ from numba import njit
 from fits import jit_cache
 from fits import spencer_kernel as _k
 from fits.effects import EFFECTS, KINDS, Effect, Signals, get_effect
-from fits.signals import derivative
 from fits.spencer import LEVEL_PARAM_NAMES, CurrentTable, SpencerLevel, SpencerParams
+from sessions.signals import derivative
 
 jit_cache.drop_if_changed(__file__, _k)      # _spencer_loop inlines the kernel's `advance`
 

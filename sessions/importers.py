@@ -264,7 +264,7 @@ def _check_current(table: FileTable, has_header: bool, source: str) -> None:
 
 
 def _derive_velocity(table: FileTable) -> None:
-    from fits.signals import derivative
+    from sessions.signals import derivative
 
     try:
         table.data[schema.VELOCITY] = derivative(table.data[schema.TIME],

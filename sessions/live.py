@@ -369,7 +369,7 @@ def _segments_from_log(log: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _derive_velocity(time_s: np.ndarray, displacement_m: np.ndarray) -> np.ndarray:
-    from fits.signals import derivative
+    from sessions.signals import derivative
 
     if len(time_s) < 5:
         return np.gradient(displacement_m, time_s) if len(time_s) > 1 else np.zeros_like(time_s)

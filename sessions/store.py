@@ -26,6 +26,7 @@ import pandas as pd
 
 from sessions import schema
 from sessions.textfiles import read_json
+from sessions.version import __version__
 
 SAMPLES_FILE = "samples.parquet"
 METADATA_FILE = "metadata.json"
@@ -74,11 +75,7 @@ def refuse_inside_session(path: str | os.PathLike, what: str = "a new session") 
 
 
 def software_version() -> str:
-    try:
-        from fits._version import __version__
-        return __version__
-    except Exception:  # the store must stay usable without the application layer
-        return "unknown"
+    return __version__
 
 
 def new_session_id() -> str:

@@ -140,7 +140,7 @@ def test_free_play_at_1kHz_is_the_same_physics_as_at_40kHz():
 def test_free_play_force_is_robust_to_lvdt_noise_and_quantisation():
     # 2 µm of noise on a 1.5 µm-LSB displacement, conditioned as every model input is
     # (signals.smoothed), moves the take-up by a fraction of a sample
-    from fits.signals import smoothed
+    from sessions.signals import smoothed
     rec = steady(stroke(1.0, current=1.0))
     t, x, v, c, a = rec
     clean = run({"free_play": {"gap_m": 0.0003}}, rec).force_N

@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[1]
 QT = ("PySide6", "pyqtgraph", "shiboken6")
 FORBIDDEN = {
     "fits": QT + ("workbench", "drivers"),
-    "sessions": QT + ("workbench", "drivers"),
+    "sessions": QT + ("workbench", "drivers", "fits"),
     "drivers": QT + ("workbench",),
     "workbench/vehicle": QT + ("workbench.gui",),
 }

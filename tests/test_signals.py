@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fits import signals
+from sessions import signals
 
 
 def test_savgol_velocity_has_no_phase_lag_and_small_error():

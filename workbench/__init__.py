@@ -1,4 +1,4 @@
 """Damper workbench: application layer (CLI, GUI, acquisition, vehicle simulator)."""
-from fits._version import __version__
+from sessions.version import __version__
 
 __all__ = ["__version__"]
