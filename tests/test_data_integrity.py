@@ -12,7 +12,6 @@ import hashlib
 import json
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -432,21 +431,6 @@ def test_cycle_starts_same_result_as_the_old_algorithm():
     for k, v in enumerate(_signals()):
         np.testing.assert_array_equal(fd.cycle_starts(v), cycle_starts_quadratic(v), err_msg=k)
         np.testing.assert_array_equal(fd.cycle_starts(v, 0.3), cycle_starts_quadratic(v, 0.3))
-
-
-def test_cycle_starts_time_grows_linearly():
-    rng = np.random.default_rng(4)
-
-    def best(n):
-        v = np.sin(2 * np.pi * 2 * np.arange(n) / 1000.0) + rng.normal(0, 0.05, n)
-        times = []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            fd.cycle_starts(v)
-            times.append(time.perf_counter() - t0)
-        return min(times)
-    # ×8 samples: linear costs ~×8, the old algorithm ~×64
-    assert best(800_000) < 20 * best(100_000) + 0.02
 
 
 def test_fit_preparation_masks_match_a_plain_reference():

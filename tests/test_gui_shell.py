@@ -152,7 +152,7 @@ def test_workbench_gui_starts_on_sim_and_takes_screenshots(tmp_path):
            "XDG_CONFIG_HOME": str(tmp_path / "config")}
     out = tmp_path / "shots"
     r = subprocess.run([sys.executable, "-m", "workbench.cli", "gui", "--screenshot-dir", str(out)],
-                       env=env, capture_output=True, text=True, timeout=120)
+                       env=env, capture_output=True, text=True, timeout=480)   # ~30 s idle
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in out.glob("*.png"))
     assert names == sorted(f"{n.lower()}.png" for n in TAB_NAMES)

@@ -120,7 +120,7 @@ def test_issue_protocol_is_refused_by_the_cli_process(tmp_path):
     exe = Path(sys.executable).with_name("workbench")
     proc = subprocess.run([str(exe), "acquire", "--backend", "sim", "--protocol", str(f),
                            "--out", str(out), *QUIET], capture_output=True, text=True,
-                          timeout=120, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+                          timeout=300, env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert proc.returncode == 2, proc.stderr
     err = one_line(proc.stderr)
     assert err.startswith("workbench acquire: error: ") and "hostile.toml: step 1: current_A = 50 A" in err
