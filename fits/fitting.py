@@ -40,6 +40,9 @@ __all__ = ["fit", "FitResult", "LevelFit", "FitCancelled"]
 LEVEL_KEYS = spencer.LEVEL_PARAM_NAMES
 PARALLEL_MIN_SAMPLES = 30_000
 WARMUP_PASSES = 60
+#: scored samples a fit uses at most; longer records are fitted on whole steady cycles of each
+#: segment (`fitting_data.within_budget`). The standard protocol has 90,000.
+FIT_SAMPLE_BUDGET = 240_000
 COARSE_SAMPLES = 3000      # target size of the decimated copy for the multi-start stage
 
 
@@ -261,13 +264,16 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         holdout_fraction: float = 0.2, start: dict | None = None,
         progress: Callable[[float, str], None] | None = None,
         should_stop: Callable[[], bool] | None = None, parallel: bool | None = None,
-        fit_n: bool = False, session_id: str = "") -> FitResult:
+        fit_n: bool = False, session_id: str = "",
+        sample_budget: int = FIT_SAMPLE_BUDGET) -> FitResult:
     """Fit the Spencer model (and optional physical `effects`) to a session's samples.
 
     mode "per_level": one SpencerLevel per current level; "global": one SpencerParams with α, c0,
     c1 linear in current (η fitted when the current varies within a segment). `start` is an SI
     dict used as an extra first start. `progress(fraction, message)` is called along the way;
     `should_stop()` returning True raises FitCancelled. Raises ValueError on unusable input.
+    A record with more than `sample_budget` scored samples is fitted on whole steady cycles
+    of each segment, and a warning says so.
     """
     if mode not in ("per_level", "global"):
         raise ValueError(f"unknown fit mode {mode!r}; use 'per_level' or 'global'")
@@ -288,6 +294,11 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
                      "fits such sessions properly")
     say(0.0, "preparing")
     settle = fd.settle_mask(rec, metadata)
+    chosen, budget_note = fd.within_budget(rec, settle, sample_budget)
+    if budget_note:
+        rec, settle = rec.take(chosen), settle[chosen]
+        warns.append(budget_note)
+        say(0.02, budget_note)
     if mode == "per_level":
         result = _fit_per_level(rec, frac, effect_objs, start, say, should_stop, parallel, fit_n,
                                 settle)

@@ -75,11 +75,40 @@ def conditioned(rec: Record) -> Record:
 
 
 def settle_mask(rec: Record, metadata: dict | None) -> np.ndarray:
-    """True for samples inside a segment's settle interval (simulated, never scored)."""
-    from sessions.store import interval_mask
-    intervals = [(seg.get("settle_start_s"), seg.get("settle_stop_s"))
-                 for seg in (metadata or {}).get("segments", []) or []]
-    return interval_mask(rec.t, intervals)
+    """True for samples that are simulated but never scored: settle intervals and flagged
+    transients (`sessions.store.unscored_intervals`, the rule every consumer shares)."""
+    from sessions.store import interval_mask, unscored_intervals
+    return interval_mask(rec.t, unscored_intervals(metadata))
+
+
+def within_budget(rec: Record, unscored: np.ndarray, budget: int) -> tuple[np.ndarray, str]:
+    """Positions of the samples a fit uses when the record holds more scored samples than
+    `budget`, and one sentence saying which.
+
+    Each segment keeps its last whole steady cycles (scored samples, from a cycle start) up to
+    an equal share of the budget: a long endurance or random-road record is fitted on a
+    representative sample of every segment instead of stalling on millions of rows. Segments
+    under their share are kept whole. Below the budget everything is kept (and the sentence is
+    empty).
+    """
+    scored_total = int((~unscored).sum())
+    if scored_total <= budget:
+        return np.arange(rec.n), ""
+    where = segment_positions(rec.seg)
+    share = max(budget // max(len(where), 1), 2000)
+    keep = []
+    for pos in where.values():
+        pos = pos[~unscored[pos]]
+        if len(pos) > share:
+            tail = pos[-share:]
+            up = cycle_starts(rec.v[tail])
+            if len(up) >= 2:                    # start at a cycle's start: whole cycles only
+                tail = tail[up[0]:]
+            pos = tail
+        keep.append(pos)
+    idx = np.sort(np.concatenate(keep))
+    return idx, (f"fitted on {len(idx):,} of {scored_total:,} scored samples (the budget is "
+                 f"{budget:,}): the last whole steady cycles of each of {len(where)} segment(s)")
 
 
 def segment_positions(seg: np.ndarray) -> dict[int, np.ndarray]:

@@ -10,7 +10,7 @@ nothing is written: the session is built in a temporary directory and renamed at
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,8 +18,11 @@ import numpy as np
 import pandas as pd
 
 from sessions import schema
+from sessions.clock import ClockError, SampleClock, estimate_clock, uniform_clock
 from sessions.names import conditions_from_name
+from sessions.segmenting import Span, Stroke, find_segments, stroke_conditions, transients
 from sessions.store import Session, SessionError, write_session
+from sessions.textread import TextTableError, read_csv_table, read_whitespace_table
 from sessions.units import ColumnUnit, UnknownUnitError, parse_column
 
 TDMS_SUFFIXES = {".tdms"}
@@ -38,6 +41,8 @@ class FileTable:
     sources: dict[str, str]              # schema column → column name in the file
     velocity_derived: bool = False
     header_line: int | None = None       # line of the header naming the columns (CSV)
+    time_optional: bool = False          # the time axis comes from --sample-rate
+    line_of_row: Callable[[int], int | None] | None = None   # data row → file line (text files)
 
 
 def _fail(path: Path, message: str, line: int | None = None) -> ImportFileError:
@@ -47,93 +52,22 @@ def _fail(path: Path, message: str, line: int | None = None) -> ImportFileError:
 
 # --- text files -------------------------------------------------------------------------------
 
-def _data_lines(path: Path) -> list[tuple[int, str]]:
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise _fail(path, "is not a text file (not UTF-8); TDMS files need the .tdms suffix") from None
-    except OSError as exc:
-        raise _fail(path, f"cannot be read ({exc.strerror})") from None
-    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines())
-             if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise _fail(path, "is empty")
-    return lines
-
-
-def _parse_rows(path: Path, rows: list[tuple[int, list[str]]], n_cols: int) -> np.ndarray:
-    """Numbers of every row, or an error naming the first bad line."""
-    for lineno, fields in rows:
-        if len(fields) != n_cols:
-            raise _fail(path, f"has {len(fields)} field(s), expected {n_cols}", lineno)
-    try:
-        values = np.array([f for _, f in rows], dtype=np.float64)
-    except ValueError:
-        for lineno, fields in rows:
-            for f in fields:
-                try:
-                    float(f)
-                except ValueError:
-                    raise _fail(path, f"value {f.strip()!r} is not a number", lineno) from None
-        raise
-    bad = ~np.isfinite(values).all(axis=1)
-    if bad.any():
-        raise _fail(path, "has a missing or non-finite value (NaN row)", rows[int(np.argmax(bad))][0])
-    return values
-
-
-def _all_numbers(fields: Sequence[str]) -> bool:
-    try:
-        [float(f) for f in fields]
-    except ValueError:
-        return False
-    return bool(fields)
-
-
-def _delimiter(header: str) -> str | None:
-    for d in (",", ";", "\t"):
-        if d in header:
-            return d
-    return None
-
-
 def read_csv(path: Path) -> FileTable:
     """CSV with a header of unit-suffixed names (`time_s, displacement_mm, force_kN, ...`)."""
-    lines = _data_lines(path)
-    header_no, header = lines[0]
-    delim = _delimiter(header)
-    if delim is None:
-        if _all_numbers(header.split()):
-            raise _fail(path, "has no header; give the column names with --columns "
-                              "(e.g. time_s,displacement_mm,velocity_mm_s,force_N)", header_no)
-        raise _fail(path, "header is not comma-separated", header_no)
-    if delim != ",":
-        raise _fail(path, f"uses {delim!r} as delimiter; expected ','", header_no)
-    names = [h.strip() for h in header.split(",")]
-    if _all_numbers(names):
-        raise _fail(path, "has no header; give the column names with --columns", header_no)
-    rows = [(k, ln.split(",")) for k, ln in lines[1:]]
-    if not rows:
-        raise _fail(path, "has a header but no data rows", header_no)
-    for k, fields in rows:
-        for f in fields:
-            if not f.strip():
-                raise _fail(path, "has an empty field (NaN row)", k)
-    return _table(path, names, _parse_rows(path, rows, len(names)), header_no)
+    try:
+        text = read_csv_table(path)
+    except TextTableError as exc:
+        raise ImportFileError(str(exc)) from None
+    return _table(path, text.names, text.values, text.header_line, text.line_of_row)
 
 
 def read_columns(path: Path, columns: Sequence[str]) -> FileTable:
     """Headerless whitespace-separated numbers, columns named by the caller."""
-    lines = _data_lines(path)
-    first_no, first = lines[0]
-    if "," in first or ";" in first:
-        raise _fail(path, "uses ',' or ';' as delimiter; --columns expects whitespace-separated "
-                          "numbers (a CSV needs a header instead of --columns)", first_no)
-    if not _all_numbers(first.split()) and not any(f.lower() == "nan" for f in first.split()):
-        raise _fail(path, "starts with a header line; drop --columns to read it as a header",
-                    first_no)
-    rows = [(k, ln.split()) for k, ln in lines]
-    return _table(path, list(columns), _parse_rows(path, rows, len(columns)), None)
+    try:
+        text = read_whitespace_table(path, list(columns))
+    except TextTableError as exc:
+        raise ImportFileError(str(exc)) from None
+    return _table(path, list(columns), text.values, None, text.line_of_row)
 
 
 def _units_of(path: Path, names: Sequence[str], line: int | None) -> list[ColumnUnit | None]:
@@ -146,7 +80,8 @@ def _units_of(path: Path, names: Sequence[str], line: int | None) -> list[Column
     return out
 
 
-def _table(path: Path, names: Sequence[str], values: np.ndarray, line: int | None) -> FileTable:
+def _table(path: Path, names: Sequence[str], values: np.ndarray, line: int | None,
+           line_of_row=None) -> FileTable:
     units = _units_of(path, names, line)
     data: dict[str, np.ndarray] = {}
     sources: dict[str, str] = {}
@@ -155,14 +90,14 @@ def _table(path: Path, names: Sequence[str], values: np.ndarray, line: int | Non
             continue
         if u.column in data:
             raise _fail(path, f"has two {u.quantity} columns ({sources[u.column]}, {u.name})", line)
-        data[u.column] = values[:, k] * u.factor
+        data[u.column] = values[:, k] * u.factor if u.factor != 1.0 else values[:, k].copy()
         sources[u.column] = u.name
-    return FileTable(path, data, sources, header_line=line)
+    return FileTable(path, data, sources, header_line=line, line_of_row=line_of_row)
 
 
 # --- TDMS -------------------------------------------------------------------------------------
 
-def read_tdms(path: Path) -> FileTable:
+def read_tdms(path: Path, *, time_optional: bool = False) -> FileTable:
     """TDMS: channels named with unit suffixes in any group; time from a `time_*` channel or
     from the waveform properties (wf_increment) of the force channel."""
     from nptdms import TdmsFile
@@ -190,7 +125,8 @@ def read_tdms(path: Path) -> FileTable:
             channels[u.column] = ch
     if not data:
         raise _fail(path, "has no channel with a known unit-suffixed name (e.g. force_N)")
-    if schema.TIME not in data:
+    if schema.TIME not in data and not (time_optional and "wf_increment" not in (
+            (channels.get(schema.FORCE) or next(iter(channels.values()))).properties)):
         ref = channels.get(schema.FORCE) or next(iter(channels.values()))
         # Waveform timing: wf_increment (s per sample), wf_start_offset optional (nptdms's
         # time_track insists on both).
@@ -216,42 +152,58 @@ def read_tdms(path: Path) -> FileTable:
 
 # --- assembling a session ---------------------------------------------------------------------
 
-def read_file(path: Path, columns: Sequence[str] | None = None) -> FileTable:
+def read_file(path: Path, columns: Sequence[str] | None = None, *,
+              time_optional: bool = False) -> FileTable:
+    """One file in SI. `time_optional`: the caller rebuilds the time axis (--sample-rate), so
+    a file without time stamps is fine."""
     if path.suffix.lower() in TDMS_SUFFIXES:
-        return read_tdms(path)
-    if columns:
-        return read_columns(path, columns)
-    return read_csv(path)
+        table = read_tdms(path, time_optional=time_optional)
+    elif columns:
+        table = read_columns(path, columns)
+    else:
+        table = read_csv(path)
+    table.time_optional = time_optional
+    return table
 
 
-def _line_of_row(table: FileTable, row: int, has_header: bool) -> int | None:
-    """Best-effort source line of a data row (text files only)."""
-    if table.path.suffix.lower() in TDMS_SUFFIXES:
-        return None
-    lines = _data_lines(table.path)
-    k = row + (1 if has_header else 0)
-    return lines[k][0] if k < len(lines) else None
+def _line_of_row(table: FileTable, row: int) -> int | None:
+    """The source line of a data row (text files), found only when an error needs it."""
+    return table.line_of_row(row) if table.line_of_row else None
 
 
-def _check_table(table: FileTable, has_header: bool) -> float:
-    """Required columns present, time strictly increasing; returns the median interval."""
-    path, data = table.path, table.data
+def _check_columns(table: FileTable) -> None:
     for col, hint in ((schema.TIME, "time_s"), (schema.DISPLACEMENT, "displacement_mm or _m"),
                       (schema.FORCE, "force_N or force_kN")):
-        if col not in data:
-            raise _fail(path, f"lacks a {col.split('_')[0]} column ({hint})", table.header_line)
-    t = data[schema.TIME]
-    if len(t) < 3:
-        raise _fail(path, f"has only {len(t)} sample(s)")
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        row = int(bad[0]) + 1
-        raise _fail(path, f"time is not strictly increasing ({t[row - 1]:g} s then {t[row]:g} s)",
-                    _line_of_row(table, row, has_header))
-    return float(np.round(np.median(np.diff(t)), 12))
+        if col not in table.data and not (col == schema.TIME and table.time_optional):
+            raise _fail(table.path, f"lacks a {col.split('_')[0]} column ({hint})",
+                        table.header_line)
+    n = len(next(iter(table.data.values())))
+    if n < 3:
+        raise _fail(table.path, f"has only {n} sample(s)")
 
 
-def _check_current(table: FileTable, has_header: bool, source: str) -> None:
+def _clock_of(table: FileTable, sample_rate_Hz: float | None) -> SampleClock:
+    """The file's sample clock; rebuilds the time column unless the stamps are uniform (within
+    1 %). `sample_rate_Hz` (from --sample-rate) replaces the file's time altogether."""
+    n = len(table.data[schema.DISPLACEMENT])
+    if sample_rate_Hz is not None:
+        t0 = float(table.data[schema.TIME][0]) if schema.TIME in table.data else 0.0
+        clock = uniform_clock(n, sample_rate_Hz, t0)
+    else:
+        try:
+            clock = estimate_clock(table.data[schema.TIME])
+        except ClockError as exc:
+            line = None if exc.sample is None else _line_of_row(table, exc.sample)
+            raise _fail(table.path, f"{exc}; if the rate is known, --sample-rate HZ rebuilds "
+                                    "the time axis", line) from None
+    if clock.kind != "uniform":
+        table.data[schema.TIME] = clock.time_s(n)
+        table.sources[schema.TIME] = f"{table.sources.get(schema.TIME, 'no time column')} " \
+                                     f"(rebuilt at {clock.rate_Hz:.6g} Hz)"
+    return clock
+
+
+def _check_current(table: FileTable, source: str) -> None:
     """A current beyond what a damper coil carries is a unit mistake (mA) or garbage."""
     cur = table.data[schema.CURRENT]
     bad = np.flatnonzero(np.abs(cur) > schema.MAX_CURRENT_A)
@@ -259,7 +211,7 @@ def _check_current(table: FileTable, has_header: bool, source: str) -> None:
         row = int(bad[0])
         raise _fail(table.path, f"current {cur[row]:g} A (from {source}) is beyond the "
                                 f"±{schema.MAX_CURRENT_A:g} A a damper coil carries; is the "
-                                "column in mA?", _line_of_row(table, row, has_header)
+                                "column in mA?", _line_of_row(table, row)
                     if schema.CURRENT in table.sources else None)
 
 
@@ -275,73 +227,143 @@ def _derive_velocity(table: FileTable) -> None:
     table.velocity_derived = True
 
 
+def _current_of(table: FileTable, named: dict, current_from_name: bool,
+                current_A: float | None) -> str:
+    """Fill the current column if the file has none; returns where the current came from."""
+    n = len(table.data[schema.TIME])
+    if schema.CURRENT in table.data:
+        return f"column {table.sources[schema.CURRENT]}"
+    if current_from_name:
+        if "current_A" not in named:
+            raise _fail(table.path, "name carries no current (expected e.g. 10mm1Hz0x5A.txt)")
+        table.data[schema.CURRENT] = np.full(n, named["current_A"])
+        return "file name"
+    if current_A is not None:
+        table.data[schema.CURRENT] = np.full(n, float(current_A))
+        return "--current"
+    if schema.COMMAND in table.data:
+        table.data[schema.CURRENT] = table.data[schema.COMMAND].copy()
+        return f"command column {table.sources[schema.COMMAND]}"
+    raise _fail(table.path, "has no current column; give the coil current, or read it from "
+                            "the file names")
+
+
+def _spans_of(table: FileTable, current_source: str, split: bool) -> list[Span]:
+    """Where the command (preferred) or the measured current steps; one span otherwise."""
+    n = len(table.data[schema.TIME])
+    whole = [Span(0, n, float(np.median(table.data[schema.CURRENT])), current_source)]
+    if not split:
+        return whole
+    command = table.data.get(schema.COMMAND)
+    if command is None and not current_source.startswith("column"):
+        return whole
+    spans = find_segments(table.data[schema.TIME], table.data[schema.CURRENT], command)
+    return spans or whole
+
+
+def _conditions(t, x, f, named: dict, one_span: bool) -> dict:
+    """Stroke frequency and amplitude (from the name where it says them, else from the
+    displacement), the excitation kind, and the flagged transients, each with its source."""
+    stroke = stroke_conditions(t, x)
+    out = {"excitation": stroke.kind, "stroke_estimate": stroke.how,
+           "frequency_Hz": stroke.frequency_Hz, "amplitude_m": stroke.amplitude_m,
+           "frequency_source": "displacement" if stroke.frequency_Hz else None,
+           "amplitude_source": "displacement" if stroke.amplitude_m else None}
+    for key in ("frequency_Hz", "amplitude_m"):
+        if key in named:
+            out[key] = named[key]
+            out[key.split("_")[0] + "_source"] = "file name"
+    if stroke.kind != "sine" and "frequency_Hz" in named:
+        stroke = Stroke("sine", named["frequency_Hz"], out["amplitude_m"], "from the file name")
+        out["excitation"] = "sine"
+    found = transients(t, x, f, stroke)
+    out["transients"] = [{"kind": kind, "start_s": float(a), "stop_s": float(b)}
+                         for kind, iv in (("run_in", found.run_in), ("stop", found.stop))
+                         if iv is not None for a, b in [iv]]
+    out["transients_how"] = found.how
+    return out
+
+
 def import_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *,
                  columns: Sequence[str] | str | None = None, current_A: float | None = None,
                  current_from_name: bool = False, metadata: dict | None = None,
-                 overwrite: bool = False) -> Session:
-    """Import files into one session at `out` (one segment per file, in the given order).
+                 overwrite: bool = False, sample_rate_Hz: float | None = None,
+                 split: bool = True) -> Session:
+    """Import files into one session at `out`, in the given order.
 
-    Current per file: its `current_A` column if present; else the file name
-    (`current_from_name`); else `current_A`. Amplitude and frequency read from the name also go
-    into the segment metadata when the name carries them.
+    Each file becomes one segment per current level: a file whose current (a `command_A` or
+    `current_A` column) steps is split where it steps (`split=False` keeps one segment per
+    file). Current per file: its column if present; else the file name (`current_from_name`);
+    else `current_A`. Frequency and amplitude come from the name where it carries them, else
+    from the displacement; every segment says where each figure came from. The run-in from rest
+    and the stop of each segment are flagged as `transients` (never deleted). Time stamps that
+    are rounded or jittered about a steady rate are accepted and the time axis rebuilt;
+    `sample_rate_Hz` rebuilds it from a given rate.
     """
     if not paths:
         raise ImportFileError("no input files given")
+    if sample_rate_Hz is not None and not (np.isfinite(sample_rate_Hz) and sample_rate_Hz > 0):
+        raise ImportFileError(f"sample rate {sample_rate_Hz:g} Hz must be a positive number")
     if isinstance(columns, str):
         columns = [c.strip() for c in columns.split(",") if c.strip()]
     out = Path(out)
     if out.exists() and not overwrite:
         raise ImportFileError(f"{out} already exists; choose another --out or remove it")
-    frames, segments = [], []
+    frames, segments, clocks = [], [], []
     next_start = 0.0
-    for k, p in enumerate(Path(p) for p in paths):
+    for p in (Path(p) for p in paths):
         if not p.is_file():
             raise ImportFileError(f"{p}: no such file")
-        table = read_file(p, columns)
-        has_header = not columns
-        dt = _check_table(table, has_header)
+        table = read_file(p, columns, time_optional=sample_rate_Hz is not None)
+        _check_columns(table)
+        clock = _clock_of(table, sample_rate_Hz)
+        dt = 1.0 / clock.rate_Hz
         if schema.VELOCITY not in table.data:
             _derive_velocity(table)
         named = conditions_from_name(p)
-        n = len(table.data[schema.TIME])
-        if schema.CURRENT in table.data:
-            current_source = f"column {table.sources[schema.CURRENT]}"
-        elif current_from_name:
-            if "current_A" not in named:
-                raise _fail(p, "name carries no current (expected e.g. 10mm1Hz0x5A.txt)")
-            table.data[schema.CURRENT] = np.full(n, named["current_A"])
-            current_source = "file name"
-        elif current_A is not None:
-            table.data[schema.CURRENT] = np.full(n, float(current_A))
-            current_source = "--current"
-        else:
-            raise _fail(p, "has no current column; give --current A or --current-from-name")
-        _check_current(table, has_header, current_source)
+        current_source = _current_of(table, named, current_from_name, current_A)
+        _check_current(table, current_source)
         t = table.data[schema.TIME]
         offset = next_start - t[0]
+        spans = _spans_of(table, current_source, split)
+        segment_of_row = np.empty(len(t), dtype=np.int32)
+        for span in spans:
+            k = len(segments)
+            segment_of_row[span.start:span.stop] = k
+            rows = slice(span.start, span.stop)
+            cond = _conditions(t[rows] + offset, table.data[schema.DISPLACEMENT][rows],
+                               table.data[schema.FORCE][rows], named, len(spans) == 1)
+            segments.append({
+                "segment": k, "file": p.name, "source_path": str(p.resolve()),
+                "rows_in_file": [int(span.start), int(span.stop)],
+                "current_A": span.current_A if len(spans) > 1 else float(
+                    np.median(table.data[schema.CURRENT])),
+                "current_source": (f"{current_source}, split where the {span.source} steps"
+                                   if len(spans) > 1 else current_source),
+                **cond,
+                "start_s": float(t[span.start] + offset),
+                "stop_s": float(t[span.stop - 1] + offset),
+                "n_samples": int(span.stop - span.start), "sample_interval_s": dt,
+                "time_offset_s": float(offset), "sample_clock": clock.how,
+                "velocity": "derived (Savitzky-Golay)" if table.velocity_derived else "measured",
+                "columns": dict(table.sources),
+            })
         frame = pd.DataFrame({col: table.data[col] for col in table.data})
         frame[schema.TIME] = t + offset
-        frame[schema.SEGMENT] = np.int32(k)
+        frame[schema.SEGMENT] = segment_of_row
         frames.append(frame)
-        seg = {
-            "segment": k, "file": p.name, "source_path": str(p.resolve()),
-            "current_A": float(np.median(table.data[schema.CURRENT])),
-            "current_source": current_source,
-            "frequency_Hz": named.get("frequency_Hz"), "amplitude_m": named.get("amplitude_m"),
-            "start_s": float(frame[schema.TIME].iloc[0]), "stop_s": float(frame[schema.TIME].iloc[-1]),
-            "n_samples": n, "sample_interval_s": dt, "time_offset_s": float(offset),
-            "velocity": "derived (Savitzky-Golay)" if table.velocity_derived else "measured",
-            "columns": dict(table.sources),
-        }
-        segments.append(seg)
-        next_start = float(frame[schema.TIME].iloc[-1]) + dt
-    samples = pd.concat(frames, ignore_index=True)
+        clocks.append(clock)
+        del table
+        next_start = float(t[-1] + offset) + dt
+    samples = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+    del frames
     order = [c for c in schema.DTYPES if c in samples.columns]
     samples = samples[order]
-    rates = sorted({round(1.0 / s["sample_interval_s"], 6) for s in segments})
+    rates = sorted({round(c.rate_Hz, 6) for c in clocks})
     meta = {
-        "source": "import", "protocol": None, "sample_rate_Hz": rates[0] if len(rates) == 1 else None,
+        "source": "import", "protocol": None, "sample_rate_Hz": max(rates),
         "sample_rates_Hz": rates,
+        "sample_clock": sorted({c.how for c in clocks}),
         "channels": {"time_s": {"units": "s"}, "displacement_m": {"units": "m"},
                      "velocity_m_s": {"units": "m/s"}, "force_N": {"units": "N"},
                      "current_A": {"units": "A"}},
@@ -352,8 +374,6 @@ def import_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *,
         "imported_files": [str(Path(p)) for p in paths],
     }
     meta.update(metadata or {})
-    if meta["sample_rate_Hz"] is None:
-        meta["sample_rate_Hz"] = max(rates)
     try:
         return write_session(out, samples, meta, overwrite=overwrite)
     except SessionError as exc:

@@ -105,42 +105,73 @@ def detect_levels(current_A: np.ndarray, *, min_step_A: float = 0.05, min_sample
         return []
     threshold = max(min_step_A, 8.0 * noise_sigma(i))
     smooth = median_filter(i, size=max(1, min(smooth_samples, n)), mode="nearest")
-    edges = [0]
-    anchor = smooth[0]
-    for k in range(1, n):
-        if abs(smooth[k] - anchor) > threshold:
-            edges.append(k)
-            anchor = smooth[k]
-    edges.append(n)
+    edges = _level_edges(smooth, threshold)
     levels = [Level(a, b, float(np.median(i[a:b]))) for a, b in zip(edges[:-1], edges[1:])]
     return _merge_levels(i, levels, threshold, min_samples)
 
 
+def _level_edges(smooth: np.ndarray, threshold: float) -> list[int]:
+    """Where `smooth` leaves the band ±threshold about the current anchor (the value at the last
+    edge), the anchor moving to each new edge: [0, edges..., n].
+
+    Equivalent to scanning every sample, but the scan runs from edge to edge: each search looks
+    at a block after the anchor with numpy and doubles the block until it finds the next edge,
+    so the work is linear in the record and the Python loop runs once per edge."""
+    n = len(smooth)
+    edges = [0]
+    pos, anchor, block = 0, smooth[0], 256
+    while pos < n - 1:
+        lo, size, found = pos + 1, block, -1
+        while lo < n:
+            hi = min(n, lo + size)
+            out = np.abs(smooth[lo:hi] - anchor) > threshold
+            k = int(np.argmax(out))
+            if out[k]:
+                found = lo + k
+                break
+            lo, size = hi, 2 * size
+        if found < 0:
+            break
+        block = max(16, 2 * (found - pos))
+        edges.append(found)
+        pos, anchor = found, smooth[found]
+    edges.append(n)
+    return edges
+
+
 def _merge_levels(i: np.ndarray, levels: list[Level], threshold: float,
                   min_samples: int) -> list[Level]:
-    changed = True
-    while changed and len(levels) > 1:
-        changed = False
-        for k, lev in enumerate(levels):
-            short = lev.length < min_samples
-            nxt = levels[k + 1] if k + 1 < len(levels) else None
-            close = nxt is not None and abs(nxt.current_A - lev.current_A) <= threshold
-            if short or close:
-                if nxt is None:
-                    j = k - 1
-                elif k == 0 or close:
-                    j = k + 1
-                else:
-                    prev = levels[k - 1]
-                    j = k - 1 if abs(prev.current_A - lev.current_A) < abs(
-                        nxt.current_A - lev.current_A) else k + 1
-                a, b = min(lev.start, levels[j].start), max(lev.stop, levels[j].stop)
-                merged = Level(a, b, float(np.median(i[a:b])))
-                lo, hi = min(k, j), max(k, j)
-                levels = levels[:lo] + [merged] + levels[hi + 1:]
-                changed = True
-                break
-    return levels
+    """Merge, first to last, each level that is shorter than `min_samples` or within the threshold
+    of the next one into a neighbour (into the next one when close or first, the last level into
+    the one before it, else into the neighbour nearer in current) until none is left to merge.
+
+    A merge at positions k, j only changes whether the level just before them merges, so the scan
+    steps back one level after each merge instead of starting again: `done` holds the levels
+    already passed, `todo` (reversed) the level under scan and those after it."""
+    done: list[Level] = []
+    todo = levels[::-1]
+    while todo and len(done) + len(todo) > 1:
+        lev = todo[-1]
+        nxt = todo[-2] if len(todo) > 1 else None
+        short = lev.length < min_samples
+        close = nxt is not None and abs(nxt.current_A - lev.current_A) <= threshold
+        if not (short or close):
+            done.append(todo.pop())
+            continue
+        if nxt is None:
+            take_next = False
+        elif not done or close:
+            take_next = True
+        else:
+            prev = done[-1]
+            take_next = not abs(prev.current_A - lev.current_A) < abs(nxt.current_A - lev.current_A)
+        todo.pop()
+        other = todo.pop() if take_next else done.pop()
+        a, b = min(lev.start, other.start), max(lev.stop, other.stop)
+        todo.append(Level(a, b, float(np.median(i[a:b]))))
+        if done:
+            todo.append(done.pop())
+    return done + todo[::-1]
 
 
 def segment_index(levels: list[Level], n: int) -> np.ndarray:

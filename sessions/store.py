@@ -171,6 +171,15 @@ def check_metadata(data: Any, source: str = "metadata") -> dict[str, Any]:
             v = seg.get(name)
             if v is not None and not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise bad(f"segments[{k}].{name}", "a whole number ≥ 0", v)
+        transients = seg.get("transients")
+        if transients is not None and not isinstance(transients, list):
+            raise bad(f"segments[{k}].transients", "a list", transients)
+        for j, tr in enumerate(transients or []):
+            if not isinstance(tr, dict):
+                raise bad(f"segments[{k}].transients[{j}]", "an object", tr)
+            for name in ("start_s", "stop_s"):
+                if not _is_number(tr.get(name)):
+                    raise bad(f"segments[{k}].transients[{j}].{name}", "a number", tr.get(name))
     for k, ev in enumerate(data.get("events") or []):
         if ev.get("time_s") is not None and not _is_number(ev["time_s"]):
             raise bad(f"events[{k}].time_s", "a number", ev["time_s"])
@@ -277,16 +286,34 @@ class Session:
 
 
 def fit_mask(samples: pd.DataFrame, metadata: Mapping[str, Any]) -> np.ndarray:
-    """True for rows meant for fitting, for any (samples, metadata) pair.
+    """True for rows meant for fitting and scoring, for any (samples, metadata) pair: every row
+    outside `unscored_intervals(metadata)`."""
+    return ~interval_mask(samples[schema.TIME].to_numpy(), unscored_intervals(metadata))
 
-    Acquired segments record their settle time (current/amplitude transients) but flag it in
-    the segment metadata as `settle_start_s`..`settle_stop_s` (end exclusive); those rows are
-    False. Imported files have no settle interval.
+
+def unscored_intervals(metadata: Mapping[str, Any] | None) -> list[tuple[float, float]]:
+    """The [start, stop) time intervals that fits, evaluation and diagnosis simulate but never
+    score. The one rule for every consumer:
+
+    - an acquired step's settle time (`settle_start_s`..`settle_stop_s`: the new current and
+      amplitude taking hold);
+    - a segment's flagged `transients` (the run-in from rest and the stop of an imported
+      record), unless the metadata says `score_transients` (see `with_transients_scored`).
     """
-    t = samples[schema.TIME].to_numpy()
-    intervals = [(seg.get("settle_start_s"), seg.get("settle_stop_s"))
-                 for seg in metadata.get("segments") or []]
-    return ~interval_mask(t, intervals)
+    metadata = metadata or {}
+    keep_transients = bool(metadata.get("score_transients"))
+    out = []
+    for seg in metadata.get("segments") or []:
+        out.append((seg.get("settle_start_s"), seg.get("settle_stop_s")))
+        if not keep_transients:
+            out.extend((tr.get("start_s"), tr.get("stop_s")) for tr in seg.get("transients") or [])
+    return out
+
+
+def with_transients_scored(metadata: Mapping[str, Any], scored: bool = True) -> dict[str, Any]:
+    """A copy of `metadata` whose flagged transients are scored like any other rows (the
+    `--include-transients` option); the flags themselves stay."""
+    return {**metadata, "score_transients": bool(scored)}
 
 
 def interval_mask(t: np.ndarray, intervals) -> np.ndarray:

@@ -82,7 +82,7 @@ def test_tdms(tmp_path):
     ("0,1,2,3\n0.001,1,2,3\n", {"columns": QUIROZ_COLUMNS}, "delimiter"),
     ("0 1 2 3\n0.001 1 nan 3\n0.002 1 2 3\n", {"columns": QUIROZ_COLUMNS}, "line 2"),
     ("0 1 2 3\n0.001 1 2\n", {"columns": QUIROZ_COLUMNS}, "line 2"),
-    ("time_s,displacement_mm,force_N\n0,1,2\n0.001,2,3\n0.002,3,4\n", {}, "give --current"),
+    ("time_s,displacement_mm,force_N\n0,1,2\n0.001,2,3\n0.002,3,4\n", {}, "has no current column"),
 ])
 def test_bad_input_one_line_and_nothing_written(tmp_path, content, kwargs, match):
     f = tmp_path / "in.txt"

@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 
 from workbench.commands._checks import check_output, print_json
+from workbench.commands.fit import add_transients_option
 from workbench.errors import UserError
 
 
@@ -26,6 +27,7 @@ def register(subparsers) -> None:
                    help="rank only these effects (default: the whole catalogue)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--report", metavar="DIR", help="write PNG views and index.html here")
+    add_transients_option(p)
     p.set_defaults(func=run)
 
 
@@ -59,7 +61,7 @@ def run(args) -> int:
             raise UserError(str(exc)) from None
         except (ValueError, KeyError, TypeError) as exc:
             raise UserError(f"{args.fit}: cannot build the model ({exc})") from None
-    samples, meta = open_session_or_fail(args.session)
+    samples, meta = open_session_or_fail(args.session, args.include_transients)
     try:
         check_diagnosable(samples, meta)
     except ValueError as exc:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from workbench.commands._checks import print_json, warn
-from workbench.commands.fit import open_session_or_fail, r2_warnings
+from workbench.commands.fit import add_transients_option, open_session_or_fail, r2_warnings
 from workbench.errors import UserError
 
 
@@ -19,6 +19,7 @@ def register(subparsers) -> None:
     p.add_argument("session")
     p.add_argument("--fit", required=True, help="fit file written by `workbench fit --out`")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    add_transients_option(p)
     p.set_defaults(func=run)
 
 
@@ -31,17 +32,12 @@ def load_fit_or_fail(path):
         raise UserError(str(exc)) from None
 
 
-def scored_rows(samples, meta) -> np.ndarray:
-    """Rows outside the settle intervals."""
-    from sessions.store import fit_mask
-    return fit_mask(samples, meta)
-
-
 def evaluate(result, samples, meta) -> dict:
     from fits import metrics
     from fits.plots import levels_of
+    from sessions.store import fit_mask
     pred = result.predict(samples)
-    rows = scored_rows(samples, meta)
+    rows = fit_mask(samples, meta)
     n_par = int(result.metrics.get("n_params", 0) or 0)
     f = samples["force_N"].to_numpy()
     out = metrics.score(f, pred, n_par, rows)
@@ -57,7 +53,7 @@ def evaluate(result, samples, meta) -> dict:
 
 def run(args) -> int:
     result = load_fit_or_fail(args.fit)
-    samples, meta = open_session_or_fail(args.session)
+    samples, meta = open_session_or_fail(args.session, args.include_transients)
     report = evaluate(result, samples, meta)
     bad_r2 = r2_warnings(report, "saved fit")
     if bad_r2:

@@ -33,15 +33,24 @@ def register(subparsers) -> None:
                    help="fit every cycle (no held-out validation cycles)")
     p.add_argument("--holdout-fraction", type=float, default=0.2,
                    help="fraction of whole cycles per segment held out (default 0.2)")
+    add_transients_option(p)
     p.set_defaults(func=run, mode="per_level")
 
 
-def open_session_or_fail(path):
-    """(samples, metadata) of a session directory; UserError with one sentence otherwise."""
-    from sessions.store import SessionError, open_session
+def add_transients_option(parser) -> None:
+    parser.add_argument("--include-transients", action="store_true",
+                        help="also score the flagged run-in from rest and stop of each segment "
+                             "(left out by default)")
+
+
+def open_session_or_fail(path, include_transients: bool = False):
+    """(samples, metadata) of a session directory; UserError with one sentence otherwise.
+    With `include_transients` the metadata says to score the flagged transients too."""
+    from sessions.store import SessionError, open_session, with_transients_scored
     try:
         s = open_session(path)
-        return s.samples, s.metadata
+        meta = with_transients_scored(s.metadata) if include_transients else s.metadata
+        return s.samples, meta
     except SessionError as exc:
         raise UserError(str(exc)) from None
 
@@ -92,7 +101,7 @@ def run(args) -> int:
         if bad:
             raise UserError(f"unknown effect(s) {', '.join(bad)}; the catalogue has "
                             f"{', '.join(EFFECTS)}")
-    samples, meta = open_session_or_fail(args.session)
+    samples, meta = open_session_or_fail(args.session, args.include_transients)
     progress = None
     if not args.json:
         def progress(fraction, message):

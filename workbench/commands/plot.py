@@ -5,9 +5,10 @@ measured and model, each with the residual panel beneath.
 """
 from __future__ import annotations
 
+from sessions.store import fit_mask
 from workbench.commands._checks import check_finite, check_output
-from workbench.commands.evaluate import load_fit_or_fail, scored_rows
-from workbench.commands.fit import open_session_or_fail
+from workbench.commands.evaluate import load_fit_or_fail
+from workbench.commands.fit import add_transients_option, open_session_or_fail
 from workbench.errors import UserError
 
 
@@ -18,6 +19,7 @@ def register(subparsers) -> None:
     p.add_argument("--fit", required=True, help="fit file written by `workbench fit --out`")
     p.add_argument("--out", required=True, help="directory for the PNG files")
     p.add_argument("--level", type=float, help="only this current level (A)")
+    add_transients_option(p)
     p.set_defaults(func=run)
 
 
@@ -26,11 +28,11 @@ def run(args) -> int:
     check_finite(level=args.level)
     check_output(args.out, "--out", "dir")
     result = load_fit_or_fail(args.fit)
-    samples, meta = open_session_or_fail(args.session)
+    samples, meta = open_session_or_fail(args.session, args.include_transients)
     pred = result.predict(samples)
     try:
         paths = save_comparison_plots(samples, pred, args.out, level=args.level,
-                                      mask=scored_rows(samples, meta))
+                                      mask=fit_mask(samples, meta))
     except ValueError as exc:
         raise UserError(f"cannot plot {args.session}: {exc}") from None
     for p in paths:

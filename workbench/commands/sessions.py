@@ -62,6 +62,7 @@ def _list(root: Path) -> int:
 def _show(args) -> int:
     from sessions.live import needs_recovery
     from sessions.store import open_session, read_metadata
+    from sessions.summary import segment_row
 
     path = Path(args.path)
     meta = read_metadata(path)
@@ -80,17 +81,15 @@ def _show(args) -> int:
     else:
         s = open_session(path)
         print(f"samples   {len(s.samples)} rows, {len(s.samples) - int(s.fit_mask().sum())} "
-              f"in settle intervals, duration {_duration(meta)}")
+              f"not scored (settle intervals and flagged transients), duration {_duration(meta)}")
     for d in meta.get("damaged_chunks") or []:
         print(f"damaged   {d} (the file is kept in the session folder)")
     print("segments")
     for seg in meta.get("segments") or []:
-        number = seg.get("segment")
-        print(f"  {'?' if number is None else number:>3}  {seg.get('current_A') or 0:>5g} A  "
-              f"{seg.get('frequency_Hz') or 0:>5g} Hz  "
-              f"{(seg.get('amplitude_m') or 0) * 1e3:>5g} mm  "
-              f"{seg.get('start_s') or 0:9.3f}-{seg.get('stop_s') or 0:9.3f} s  "
-              f"{seg.get('file') or ''}")
+        row = segment_row(seg)
+        print(f"  {row['segment']:>3}  {row['current']}, {row['frequency']}, {row['amplitude']}, "
+              f"{row['time']}  {row['file']}")
+        print(f"       transients (not scored): {row['transients']}")
     events = meta.get("events") or []
     print(f"events    {len(events)}")
     for ev in events:

@@ -81,8 +81,8 @@ def predict_on(result, samples, metadata, context=None):
     if context:
         context.progress(0.1, "simulating the saved model on the session")
     pred = result.predict(samples)
-    from workbench.commands.evaluate import scored_rows
-    return pred, scored_rows(samples, metadata or {})
+    from sessions.store import fit_mask
+    return pred, fit_mask(samples, metadata or {})
 
 
 def parameter_rows(result, level_index: int) -> list[tuple[str, float, float, str]]:

@@ -29,6 +29,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from sessions.summary import SEGMENT_COLUMNS, segment_row
 from workbench.gui import workers
 from workbench.gui.signals import on_click
 from workbench.gui.state import AppState
@@ -81,15 +82,13 @@ def describe_html(meta: dict, path: Path, live: bool) -> str:
         out.append(f"<p><b>Result:</b> {e(str(result.get('status')))} — "
                    f"{e(str(result.get('message', '')))}</p>")
     segs = meta.get("segments") or []
-    out.append(f"<p><b>Segments ({len(segs)})</b></p><table cellspacing=4><tr><th>#</th>"
-               "<th>current</th><th>freq.</th><th>ampl.</th><th>time</th><th>file</th></tr>")
+    out.append(f"<p><b>Segments ({len(segs)})</b> — where each figure came from in brackets; "
+               "transients are drawn grey and not scored</p><table cellspacing=4><tr>"
+               + "".join(f"<th>{e(head)}</th>" for head, _ in SEGMENT_COLUMNS) + "</tr>")
     for s in segs:
-        amp = s.get("amplitude_m")
-        out.append(f"<tr><td>{s.get('segment')}</td><td>{s.get('current_A', 0):g} A</td>"
-                   f"<td>{(s.get('frequency_Hz') or 0):g} Hz</td>"
-                   f"<td>{'' if amp is None else f'{amp * 1e3:g} mm'}</td>"
-                   f"<td>{s.get('start_s', 0):.1f}–{s.get('stop_s', 0):.1f} s</td>"
-                   f"<td>{e(str(s.get('file', '')))}</td></tr>")
+        row = segment_row(s)
+        out.append("<tr>" + "".join(f"<td>{e(row[key])}</td>" for _, key in SEGMENT_COLUMNS)
+                   + "</tr>")
     out.append("</table>")
     events = [ev for ev in (meta.get("events") or []) if ev.get("kind") != "current_step"]
     out.append(f"<p><b>Events ({len(events)})</b></p><ul>")
