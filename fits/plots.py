@@ -59,6 +59,13 @@ def comparison_figure(samples, predicted, *, kind: str = "time", level: float | 
     xs, ms, mo = (np.insert(a[::step].astype(float), gaps, np.nan) for a in (xval, meas, model))
     fig = Figure(figsize=(8.0, 6.0), dpi=100)
     ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    if mask is not None:         # rows left out of scoring (transients, settle), drawn grey
+        grey = np.flatnonzero(level_rows(samples, level) & ~np.asarray(mask, bool))[::step]
+        if grey.size:
+            cut = np.flatnonzero(np.diff(grey) > step) + 1
+            ax.plot(np.insert(samples[col].to_numpy()[grey] * scale, cut, np.nan),
+                    np.insert(samples["force_N"].to_numpy()[grey], cut, np.nan), "-",
+                    color="0.75", lw=0.8, label="not scored (transients)")
     ax.plot(xs, ms, "-", color="0.2", lw=1.0, label="measured")
     ax.plot(xs, mo, "-", color="tab:red", lw=1.0, alpha=0.85, label="model")
     ax.set_ylabel("force [N]")

@@ -79,6 +79,13 @@ def test_fit_off_thread_fills_table_curves_and_metrics_then_save_and_load(tab, s
     _, res = panel.residual.getData()
     ok = np.isfinite(res)
     assert np.allclose(res[ok], (meas - model)[ok])
+    # the settle intervals (not scored) are drawn grey, and only there
+    t_scored, _ = panel.measured.getData()
+    t_grey, _ = panel.unscored.getData()
+    settle = [(seg["settle_start_s"], seg["settle_stop_s"]) for seg in session.segments]
+    inside = [any(a <= t < b for a, b in settle) for t in t_grey[np.isfinite(t_grey)]]
+    assert len(inside) > 100 and all(inside)
+    assert not any(a <= t < b for t in t_scored[np.isfinite(t_scored)] for a, b in settle)
     tab.show_level.setCurrentIndex(1)
     assert "1 A" in tab.metrics.toPlainText() and tab.table_caption.text() == "Parameters at 1 A"
 

@@ -393,21 +393,25 @@ class FitTab(QWidget):
             return
         level = self.show_level.currentData()
         s = self._samples
-        rows = np.isfinite(self._pred)
-        if self._scored is not None:
-            rows &= self._scored
-        if level is not None:
-            rows &= np.abs(s["current_A"].to_numpy() - level) <= LEVEL_TOL_A
-        idx = np.flatnonzero(rows)
-        meas = s["force_N"].to_numpy()[idx]
-        model = self._pred[idx]
-        seg = s["segment"].to_numpy()[idx]
-        # a new piece wherever rows were skipped (settle) or the segment changes
-        breaks = np.r_[False, (np.diff(idx) > 1) | (np.diff(seg) != 0)]
+        in_level = np.ones(len(s), bool) if level is None else (
+            np.abs(s["current_A"].to_numpy() - level) <= LEVEL_TOL_A)
+        scored = self._scored if self._scored is not None else np.ones(len(s), bool)
+        idx = np.flatnonzero(in_level & scored & np.isfinite(self._pred))
+        grey = np.flatnonzero(in_level & ~scored)          # transients and settle, drawn grey
+        force, seg = s["force_N"].to_numpy(), s["segment"].to_numpy()
+        meas, model = force[idx], self._pred[idx]
+
+        def breaks_of(ii):
+            # a new piece wherever rows were skipped or the segment changes
+            if len(ii) == 0:
+                return np.zeros(0, bool)
+            return np.r_[False, (np.diff(ii) > 1) | (np.diff(seg[ii]) != 0)]
+        breaks, grey_breaks = breaks_of(idx), breaks_of(grey)
 
         def panel(kind, col, scale):
-            return lambda: self.panels[kind].set_data(s[col].to_numpy()[idx] * scale, meas,
-                                                      model, breaks)
+            x = s[col].to_numpy() * scale
+            return lambda: self.panels[kind].set_data(x[idx], meas, model, breaks,
+                                                      unscored=(x[grey], force[grey], grey_breaks))
         # one panel per event-loop turn: painting all three in one pass freezes the window
         self.stages.run([panel(kind, col, scale) for kind, col, _label, scale in PANELS])
 

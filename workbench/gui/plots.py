@@ -22,6 +22,7 @@ MAX_POINTS = 8000
 MEASURED_PEN = pg.mkPen((40, 40, 40), width=1.2)
 MODEL_PEN = pg.mkPen((214, 39, 40), width=1.4)
 RESIDUAL_PEN = pg.mkPen((31, 119, 180), width=1.0)
+UNSCORED_PEN = pg.mkPen((185, 185, 185), width=1.0)     # transients and settle: kept, not scored
 PASSIVE_PEN = pg.mkPen((90, 90, 90), width=1.3)
 MR_PEN = pg.mkPen((214, 39, 40), width=1.5)
 
@@ -33,6 +34,24 @@ def thin(*arrays, max_points: int = MAX_POINTS):
     n = len(arrays[0])
     step = max(1, int(np.ceil(n / max_points)))
     return tuple(np.asarray(a)[::step] for a in arrays)
+
+
+def pieces(x, *ys, breaks=None):
+    """Finite, thinned arrays with a NaN wherever a new continuous piece starts (`breaks`
+    True), so that a line drawn with connect="finite" never joins two pieces."""
+    x = np.asarray(x, float)
+    ys = [np.asarray(y, float) for y in ys]
+    ok = np.isfinite(x)
+    for y in ys:
+        ok &= np.isfinite(y)
+    brk = np.zeros(len(x), bool) if breaks is None else np.asarray(breaks, bool)
+    # a break survives thinning: mark every kept sample whose piece differs from the last
+    piece = np.cumsum(brk)[ok]
+    x, *ys, piece = thin(x[ok], *(y[ok] for y in ys), piece)
+    if len(piece) > 1:
+        cut = np.flatnonzero(np.diff(piece) != 0) + 1
+        x, *ys = (np.insert(a, cut, np.nan) for a in (x, *ys))
+    return (x, *ys)
 
 
 class PointCloud(pg.PlotCurveItem):
@@ -87,6 +106,7 @@ class ComparisonPanel(QWidget):
         self.view.ci.layout.setRowStretchFactor(1, 1)
         self.bottom.setXLink(self.top)
         self.top.addLegend(offset=(5, 5), brush=pg.mkBrush(255, 255, 255, 210))
+        self.unscored = self.top.plot([], [], pen=UNSCORED_PEN, name="not scored (transients)")
         self.measured = self.top.plot([], [], pen=MEASURED_PEN, name="measured")
         self.model = self.top.plot([], [], pen=MODEL_PEN, name="model")
         self.residual = self.bottom.plot([], [], pen=RESIDUAL_PEN)
@@ -95,25 +115,24 @@ class ComparisonPanel(QWidget):
     def set_title(self, text: str) -> None:
         self.top.setTitle(text, size="10pt")
 
-    def set_data(self, x, measured, model, breaks=None) -> None:
-        """`breaks`: True where a new continuous piece starts (no line is drawn into it)."""
-        x, measured, model = (np.asarray(a, float) for a in (x, measured, model))
-        ok = np.isfinite(x) & np.isfinite(measured) & np.isfinite(model)
-        brk = np.zeros(len(x), bool) if breaks is None else np.asarray(breaks, bool)
-        # a break survives thinning: mark every kept sample whose piece differs from the last
-        piece = np.cumsum(brk)[ok]
-        x, measured, model, piece = thin(x[ok], measured[ok], model[ok], piece)
-        if len(piece) > 1:
-            cut = np.flatnonzero(np.diff(piece) != 0) + 1
-            x, measured, model = (np.insert(a, cut, np.nan) for a in (x, measured, model))
+    def set_data(self, x, measured, model, breaks=None, unscored=None) -> None:
+        """`breaks`: True where a new continuous piece starts (no line is drawn into it).
+        `unscored`: (x, measured, breaks) of the rows left out of scoring (flagged transients,
+        settle intervals), drawn grey behind the rest."""
+        x, measured, model = pieces(x, measured, model, breaks=breaks)
         self.measured.setData(x, measured, connect="finite")
         self.model.setData(x, model, connect="finite")
         self.residual.setData(x, measured - model, connect="finite")
+        if unscored is not None and len(unscored[0]):
+            ux, uf = pieces(unscored[0], unscored[1], breaks=unscored[2])
+            self.unscored.setData(ux, uf, connect="finite")
+        else:
+            self.unscored.setData([], [])
         self.top.enableAutoRange()
         self.bottom.enableAutoRange()
 
     def clear(self) -> None:
-        for c in (self.measured, self.model, self.residual):
+        for c in (self.measured, self.model, self.residual, self.unscored):
             c.setData([], [])
 
     def curve_lengths(self) -> tuple[int, int, int]:
