@@ -90,7 +90,8 @@ class DiagnosisData:
         seg = samples[S.SEGMENT].to_numpy(int)
         if separate_segments is None:
             separate_segments = bool(metadata) and metadata.get("source") == "import"
-        blocks = continuous_blocks(t, seg if separate_segments else None)
+        blocks = continuous_blocks(t, recording_of_rows(seg, metadata) if separate_segments
+                                   else None)
         # LVDT noise would make a contact decision (free play) flicker near every reversal
         x = smoothed_in_blocks(t, x, blocks)
         a = np.empty_like(v)
@@ -105,7 +106,8 @@ class DiagnosisData:
             # simulated but not scored, as in the fit (sessions.store.fit_mask)
             from sessions.store import fit_mask
             scored &= fit_mask(samples, metadata)
-        valid = holdout_mask(t, seg, scored, holdout_fraction)
+        follow_on = any(seg[lo] != seg[hi - 1] for lo, hi in blocks)
+        valid = holdout_mask(t, seg, scored, holdout_fraction, steps_inside_blocks=follow_on)
         train = scored & ~valid
         return cls(t, x, v, cmd, a, f, seg, blocks, scored, train, valid)
 
@@ -132,17 +134,36 @@ def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
 SHORT_SEGMENT_S = 3.0
 
 
-def holdout_mask(t, seg, scored, fraction: float) -> np.ndarray:
+def recording_of_rows(seg: np.ndarray, metadata: dict | None) -> np.ndarray:
+    """Per row, the number of the recording (imported file) it comes from: segments split
+    from one file follow on from each other, so the damper's state carries across them.
+    Without that metadata every segment is its own recording."""
+    source = {s["segment"]: s.get("source_path") or s.get("file")
+              for s in (metadata or {}).get("segments") or [] if isinstance(s.get("segment"), int)}
+    ids = np.unique(seg)
+    numbers, number, previous = [], -1, None
+    for k in ids:                  # a new recording wherever the next segment's file differs
+        key = source.get(int(k)) or ("segment", int(k))
+        number += key != previous
+        numbers.append(number)
+        previous = key
+    return np.asarray(numbers)[np.searchsorted(ids, seg)]
+
+
+def holdout_mask(t, seg, scored, fraction: float, *, steps_inside_blocks: bool = True
+                 ) -> np.ndarray:
     """Held-out samples: the last `fraction` of every segment; when segments are short (current
-    steps every second or so, median under SHORT_SEGMENT_S) whole segments instead, every
-    round(1/fraction)-th one, so that held-out data contains the step transients too."""
+    steps every second or so, median under SHORT_SEGMENT_S) and follow on from each other
+    inside one recording (`steps_inside_blocks`), whole segments instead, every
+    round(1/fraction)-th one, so that held-out data contains the step transients too. Separate
+    files have no steps between them: each keeps its own last cycles for the hold-out."""
     valid = np.zeros(len(t), bool)
     where = {s: pos for s, pos in segment_positions(seg).items() if scored[pos].any()}
     ids = list(where)                      # increasing segment id, as np.unique
     lengths = [float(np.ptp(t[where[s]])) for s in ids]
     if fraction <= 0 or not ids:
         return valid
-    if len(ids) >= 4 and np.median(lengths) < SHORT_SEGMENT_S:
+    if steps_inside_blocks and len(ids) >= 4 and np.median(lengths) < SHORT_SEGMENT_S:
         every = max(2, int(round(1.0 / fraction)))
         for k, s in enumerate(ids):
             if k % every == every - 1:

@@ -58,6 +58,24 @@ def test_holdout_last_part_of_long_segments_and_whole_short_segments():
     assert held == [3, 7, 11, 15, 19]
 
 
+def test_separate_files_keep_their_own_holdout_and_split_files_one_block():
+    s = session_table(seconds=1.0, freqs=(1.0, 2.0, 3.0), currents=(0.0, 0.5))   # 6 × 1 s
+    seg = s["segment"].to_numpy()
+    separate = {"source": "import", "segments": [
+        {"segment": k, "source_path": f"/lab/file{k}.csv"} for k in range(6)]}
+    d = D.DiagnosisData.from_samples(s, metadata=separate)
+    assert len(d.blocks) == 6                        # each file starts at rest
+    assert all(d.valid[seg == k].any() for k in range(6))   # no file held out whole
+    one_file = {"source": "import", "segments": [
+        {"segment": k, "source_path": "/lab/protocol.csv"} for k in range(6)]}
+    d = D.DiagnosisData.from_samples(s, metadata=one_file)
+    assert len(d.blocks) == 1                        # the state carries across the steps
+    assert sorted({int(k) for k in seg[d.valid]}) == [3]   # short steps: a whole one held out
+    assert list(D.recording_of_rows(seg, {"segments": [
+        {"segment": k, "file": "a" if k < 3 else "b"} for k in range(6)]})[::1000]) == \
+        [0, 0, 0, 1, 1, 1]
+
+
 def test_verdict_rule_needs_both_bic_and_validation():
     assert D.is_significant(-50.0, 0.2)
     assert not D.is_significant(-50.0, 0.01)         # better BIC, no better on held-out data
