@@ -11,11 +11,13 @@ from tests.rig_exports import LEVELS_A, protocol_record, write_csv
 from workbench.cli import main
 
 pytestmark = pytest.mark.xdist_group("lab_files")
+LEVEL_S = 4.0                      # each current held 4 s after 0.5 s of rest
+END_S = 0.5 + len(LEVELS_A) * LEVEL_S   # the press stops 0.5 s before the record ends
 
 
 @pytest.fixture(scope="module")
 def record():
-    return protocol_record()
+    return protocol_record(level_s=LEVEL_S)
 
 
 @pytest.fixture(scope="module")
@@ -28,9 +30,9 @@ def test_one_file_is_split_where_the_measured_current_steps(one_file):
     segs = one_file.segments
     assert [round(s["current_A"], 2) for s in segs] == list(LEVELS_A)
     assert all("split where the measured current steps" in s["current_source"] for s in segs)
-    # boundaries within the coil's rise (20 ms) of the true steps at 0.5 + 6k s
+    # boundaries within the coil's rise (20 ms) of the true steps
     for k, s in enumerate(segs[1:], start=1):
-        assert s["start_s"] == pytest.approx(0.5 + 6.0 * k, abs=0.1)
+        assert s["start_s"] == pytest.approx(0.5 + LEVEL_S * k, abs=0.1)
     for s in segs:
         assert s["excitation"] == "sine" and s["frequency_source"] == "displacement"
         assert s["frequency_Hz"] == pytest.approx(2.0, rel=0.005)
@@ -46,11 +48,11 @@ def test_run_in_from_rest_and_stop_are_flagged_not_deleted(one_file, record):
     # the press ramps up over 0.5–1.5 s: the run-in covers the rest and the ramp
     assert 1.4 <= kinds["run_in"]["stop_s"] <= 2.6
     stop = {tr["kind"]: tr for tr in last["transients"]}["stop"]
-    assert 30.5 - 1.6 <= stop["start_s"] <= 30.5 - 0.9     # the ramp-down starts at 29.5 s
+    assert END_S - 1.6 <= stop["start_s"] <= END_S - 0.9   # the ramp-down starts 1 s before
     assert len(one_file.samples) == len(record["time_s"])   # every row kept
     scored = fit_mask(one_file.samples, one_file.metadata)
     t = one_file.samples["time_s"].to_numpy()
-    assert not scored[t < 1.4].any() and not scored[t > 29.6].any()
+    assert not scored[t < 1.4].any() and not scored[t > END_S - 0.9].any()
     assert with_transients_scored(one_file.metadata)["score_transients"] is True
     assert fit_mask(one_file.samples, with_transients_scored(one_file.metadata)).all()
 
@@ -60,8 +62,8 @@ def test_per_level_fit_of_one_file_matches_the_levels_as_separate_files(one_file
     t = record["time_s"]
     files = []
     for k in range(len(LEVELS_A)):
-        lo, hi = np.searchsorted(t, [0.5 + 6.0 * k - (0.5 if k == 0 else 0),
-                                     0.5 + 6.0 * (k + 1) + (0.5 if k == 4 else 0)])
+        lo, hi = np.searchsorted(t, [0.5 + LEVEL_S * k - (0.5 if k == 0 else 0),
+                                     0.5 + LEVEL_S * (k + 1) + (0.5 if k == 4 else 0)])
         files.append(write_csv(tmp_path / f"level{k}.csv", record, slice(lo, hi)))
     separate = import_files(files, tmp_path / "separate")
     rms_one = fit(one_file.samples, metadata=one_file.metadata, parallel=False).metrics["rmse_N"]
@@ -76,7 +78,7 @@ def test_per_level_fit_of_one_file_matches_the_levels_as_separate_files(one_file
 
 def test_names_win_where_they_carry_the_conditions(record, tmp_path):
     t = record["time_s"]
-    lo, hi = np.searchsorted(t, [6.5, 12.5])
+    lo, hi = np.searchsorted(t, [0.5 + LEVEL_S, 0.5 + 2 * LEVEL_S])
     s = import_files([write_csv(tmp_path / "10mm2Hz0x25A.csv", record, slice(lo, hi))],
                      tmp_path / "s")
     seg, = s.segments
@@ -129,3 +131,16 @@ def test_fit_leaves_transients_out_and_the_option_puts_them_back(one_file, capsy
     assert main(["fit", str(one_file.path), "--json", "--no-holdout", "--include-transients"]) == 0
     included = json.loads(capsys.readouterr().out)
     assert included["metrics"]["n_samples"] > default["metrics"]["n_samples"]
+
+
+def test_replay_of_an_imported_protocol_keeps_its_levels_and_run_in(one_file, tmp_path):
+    from sessions.store import open_session
+    assert main(["acquire", "--backend", "replay", "--source", str(one_file.path), "--out",
+                 str(tmp_path / "r"), "--no-progress", "--operator", "", "--damper-id", "",
+                 "--notes", ""]) == 0
+    replayed = open_session(tmp_path / "r")
+    assert [round(s["current_A"], 2) for s in replayed.segments] == list(LEVELS_A)
+    run_in = one_file.segments[0]["transients"][0]
+    first = replayed.segments[0]
+    assert first["settle_stop_s"] - first["settle_start_s"] == pytest.approx(
+        run_in["stop_s"] - run_in["start_s"], abs=0.01)

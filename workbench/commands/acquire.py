@@ -86,8 +86,13 @@ def protocol_from_session(session):
         if n == 0:
             continue
         settle = float(seg.get("settle_s") or 0.0)
+        for tr in seg.get("transients") or []:      # an imported run-in is replayed as settle
+            if tr.get("kind") == "run_in":
+                settle = max(settle, float(tr["stop_s"]) - float(tr["start_s"]))
+        settle = min(settle, 0.9 * n / rate)
         record = n / rate - settle
-        steps.append(Step(current_A=float(seg.get("current_A") or 0.0),
+        # a measured 0 A level reads a little below zero (noise); the replay commands nothing
+        steps.append(Step(current_A=max(0.0, float(seg.get("current_A") or 0.0)),
                           frequency_Hz=float(seg.get("frequency_Hz") or 1.0),
                           amplitude_m=float(seg.get("amplitude_m") or 0.0),
                           duration_s=record, settle_s=settle))
