@@ -55,15 +55,24 @@ def load_files(paths):
 
 
 def fit_file(path: Path) -> dict:
+    """The file fitted as the reference did (every sample scored), and as a user's import
+    fits it by default (its flagged run-in and stop left out of scoring)."""
+    from fits import metrics
     from fits.fitting import fit
+    from sessions.store import with_transients_scored
     samples, meta = load_files([path])
     t0 = time.perf_counter()
-    full = fit(samples, holdout=None, parallel=False)
+    full = fit(samples, metadata=with_transients_scored(meta), holdout=None, parallel=False)
     t_full = time.perf_counter() - t0
-    held = fit(samples, holdout="last_cycles", parallel=False)
+    held = fit(samples, metadata=with_transients_scored(meta), holdout="last_cycles",
+               parallel=False)
+    steady = fit(samples, metadata=meta, holdout=None, parallel=False)
+    f = samples["force_N"].to_numpy()
     return {"file": path.name, "nrmse": full.metrics["nrmse"], "rmse_N": full.metrics["rmse_N"],
             "seconds": t_full, "val_nrmse": held.validation.get("nrmse", float("nan")),
-            "train_nrmse": held.metrics["nrmse"], "warnings": full.levels[0].warnings}
+            "train_nrmse": held.metrics["nrmse"], "warnings": full.levels[0].warnings,
+            "steady_nrmse": steady.metrics["nrmse"],
+            "steady_whole_nrmse": metrics.nrmse(f, steady.fitted_force)}
 
 
 def table(workers: int = 2) -> list[dict]:
@@ -96,6 +105,17 @@ def table(workers: int = 2) -> list[dict]:
         cells = [f"{100 * o['val_nrmse']:.2f}" for o in out if o["row"] == row]
         print(f"| {ROW_LABEL[row]} | " + " | ".join(cells) + " |")
     print(f"\nmedian held-out {100 * np.nanmedian([o['val_nrmse'] for o in out]):.2f} %")
+    print("\n### As imported: run-in and stop flagged and left out of scoring (the default), "
+          "NRMSE % on the steady cycles / on the whole file\n")
+    print("| stroke, frequency | " + " | ".join(f"{c:g} A" for c in CURRENTS) + " |")
+    print("|---|" + "---|" * len(CURRENTS))
+    for row in ROWS:
+        cells = [f"{100 * o['steady_nrmse']:.2f} / {100 * o['steady_whole_nrmse']:.2f}"
+                 for o in out if o["row"] == row]
+        print(f"| {ROW_LABEL[row]} | " + " | ".join(cells) + " |")
+    print(f"\nmedian {100 * np.median([o['steady_nrmse'] for o in out]):.2f} % on the steady "
+          f"cycles, {100 * np.median([o['steady_whole_nrmse'] for o in out]):.2f} % on the whole "
+          "file")
     return out
 
 

@@ -38,6 +38,9 @@ def test_import_real_files_then_open_for_fitting(qtbot, tab, quiroz_dir, tmp_pat
     text = tab.details.toPlainText()
     assert "UTFSM" in text and "real data" in text and "Segments (5)" in text
     assert "10mm1Hz0x5A.txt" in text
+    # each figure says where it came from, and the flagged transients are listed
+    assert "0.5 A (file name)" in text and "1 Hz (file name)" in text and "10 mm (file name)" in text
+    assert "run_in 0.00–" in text and "stop " in text
     with qtbot.waitSignal(tab.state.session_changed, timeout=300_000) as sig:
         tab.open_selected()
     s = sig.args[0]

@@ -144,3 +144,10 @@ def test_replay_of_an_imported_protocol_keeps_its_levels_and_run_in(one_file, tm
     first = replayed.segments[0]
     assert first["settle_stop_s"] - first["settle_start_s"] == pytest.approx(
         run_in["stop_s"] - run_in["start_s"], abs=0.01)
+
+
+def test_sessions_show_lists_each_segment_and_where_its_figures_came_from(one_file, capsys):
+    assert main(["sessions", "show", str(one_file.path)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("split where the measured current steps") == len(LEVELS_A)
+    assert "2 Hz (displacement)" in out and "run_in 0.00–" in out and "stop " in out
