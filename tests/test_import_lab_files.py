@@ -151,3 +151,21 @@ def test_sessions_show_lists_each_segment_and_where_its_figures_came_from(one_fi
     out = capsys.readouterr().out
     assert out.count("split where the measured current steps") == len(LEVELS_A)
     assert "2 Hz (displacement)" in out and "run_in 0.00–" in out and "stop " in out
+
+
+def test_a_tdms_protocol_with_a_command_channel_is_split_where_the_command_steps(record,
+                                                                                  tmp_path):
+    from nptdms import ChannelObject, TdmsWriter
+    t = record["time_s"]
+    command = np.array(LEVELS_A)[np.clip(((t - 0.5) // LEVEL_S).astype(int), 0, 4)]
+    wf = {"wf_increment": float(t[1] - t[0])}
+    path = tmp_path / "protocol.tdms"
+    with TdmsWriter(path) as w:
+        w.write_segment([ChannelObject("rig", name, values, properties=wf) for name, values in (
+            ("displacement_mm", 1e3 * record["displacement_m"]), ("force_N", record["force_N"]),
+            ("current_A", record["current_A"]), ("command_A", command))])
+    s = import_files([path], tmp_path / "s")
+    assert [s_["current_A"] for s_ in s.segments] == pytest.approx(list(LEVELS_A), abs=0.02)
+    assert all("split where the command steps" in s_["current_source"] for s_ in s.segments)
+    for k, seg in enumerate(s.segments[1:], start=1):
+        assert seg["start_s"] == pytest.approx(0.5 + LEVEL_S * k, abs=0.002)   # on the step
