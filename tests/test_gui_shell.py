@@ -157,3 +157,15 @@ def test_workbench_gui_starts_on_sim_and_takes_screenshots(tmp_path):
     names = sorted(p.name for p in out.glob("*.png"))
     assert names == sorted(f"{n.lower()}.png" for n in TAB_NAMES)
     assert all(p.stat().st_size > 10_000 for p in out.glob("*.png"))
+
+
+def test_startup_window_shows_each_loading_step(qtbot):
+    from workbench.gui.startup import STEPS, StartupWindow, load_with_progress
+    w = StartupWindow()
+    qtbot.addWidget(w)
+    w.show()
+    warmed = []
+    load_with_progress(w, warm_up=lambda: warmed.append(w.progress.value()))
+    assert w.messages == [f"loading the {what}…" for _, what in STEPS] + [
+        "running each kernel once…", "opening the window…"]
+    assert warmed == [len(STEPS)] and w.progress.value() == w.progress.maximum()

@@ -5,7 +5,6 @@ measured and model, each with the residual panel beneath.
 """
 from __future__ import annotations
 
-from sessions.store import fit_mask
 from workbench.commands._checks import check_finite, check_output
 from workbench.commands.evaluate import load_fit_or_fail
 from workbench.commands.fit import add_transients_option, open_session_or_fail
@@ -25,6 +24,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from fits.plots import save_comparison_plots
+    from sessions.store import fit_mask
     check_finite(level=args.level)
     check_output(args.out, "--out", "dir")
     result = load_fit_or_fail(args.fit)

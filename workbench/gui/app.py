@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 
@@ -37,15 +38,32 @@ def screenshot_tabs(window, folder: str | Path) -> list[Path]:
 def main(argv=None, *, session: str | None = None, backend: str = "sim",
          screenshot_dir: str | None = None, settle_ms: int = 1500) -> int:
     """Run the GUI. With `screenshot_dir`, grab every tab after `settle_ms` and quit."""
+    import os
+
     from PySide6.QtCore import QTimer
 
+    from workbench.gui.startup import StartupWindow, load_with_progress
+
+    app = make_app(argv)
+    startup = StartupWindow()
+    startup.show()         # drawn before anything heavy loads
+    startup.show_step(0, "starting…")
+    report = os.environ.get("WORKBENCH_STARTUP_REPORT")      # benchmarks.startup reads it
+    if report:
+        print(f"startup-window-drawn {time.time():.3f}", flush=True)
+    load_with_progress(startup)
     from workbench.gui.main_window import MainWindow
     from workbench.gui.state import AppState
 
-    app = make_app(argv)
-    state = AppState()
-    window = MainWindow(state, backend=backend)
-    window.show()          # MainWindow has already loaded the heavy modules (workbench.warmup)
+    window = MainWindow(AppState(), backend=backend)
+    window.show()
+    startup.close()
+    if report:
+        def drawn_and_quit():
+            print(f"main-window-drawn {time.time():.3f}", flush=True)
+            window.close()
+            app.quit()
+        QTimer.singleShot(0, drawn_and_quit)
     if session:
         window.open_session(session)
     if screenshot_dir:
