@@ -283,6 +283,7 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         raise ValueError("holdout_fraction must be in [0, 0.9)")
     t0 = time.perf_counter()
     say = progress or (lambda f, m: None)
+    say(0.0, "preparing")        # before the passes over the whole record (seconds on a long one)
     rec = fd.record_from_samples(samples)
     frac = holdout_fraction if holdout else 0.0
     effect_objs = _effect_objects(effects)
@@ -292,7 +293,6 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
     if mode == "per_level" and fd.current_varies(rec):
         warns.append("the current varies within a segment: the global mode (with field lag η) "
                      "fits such sessions properly")
-    say(0.0, "preparing")
     settle = fd.settle_mask(rec, metadata)
     chosen, budget_note = fd.within_budget(rec, settle, sample_budget)
     if budget_note:
@@ -372,9 +372,21 @@ def _run_level(problem: Problem, extra: dict | None, progress=None, should_stop=
                        should_stop=should_stop)
 
 
-def _level_job(problem: Problem, extra: dict | None):
-    """Top-level for worker processes."""
-    return _run_level(problem, extra)
+_LEVEL_PROGRESS = None       # a worker process's view of the parent's shared progress array
+
+
+def _init_level_worker(shared) -> None:
+    global _LEVEL_PROGRESS
+    _LEVEL_PROGRESS = shared
+
+
+def _level_job(problem: Problem, extra: dict | None, slot: int):
+    """Top-level for worker processes: writes its progress into slot `slot` of the shared
+    array, which the parent reads to move the bar while the levels fit."""
+    def report(fraction, _message):
+        if _LEVEL_PROGRESS is not None:
+            _LEVEL_PROGRESS[slot] = fraction
+    return _run_level(problem, extra, report)
 
 
 def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel, fit_n,
@@ -409,11 +421,14 @@ def _pool_context():
 
 def _fit_levels_in_pool(problems, start, say, should_stop) -> list[EngineResult]:
     workers = min(len(problems), max(1, min(2, os.cpu_count() or 1)))
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context())
+    context = _pool_context()
+    shared = context.Array("d", len(problems), lock=False)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                               initializer=_init_level_worker, initargs=(shared,))
     try:
         # longest first (stiffer high-current levels cost more): balances the two workers
         order = sorted(range(len(problems)), key=lambda k: -problems[k].i_hi)
-        by_k = {k: pool.submit(_level_job, problems[k], start) for k in order}
+        by_k = {k: pool.submit(_level_job, problems[k], start, k) for k in order}
         futures = [by_k[k] for k in range(len(problems))]
         done = 0
         while done < len(futures):
@@ -422,7 +437,8 @@ def _fit_levels_in_pool(problems, start, say, should_stop) -> list[EngineResult]
                 for proc in list((getattr(pool, "_processes", None) or {}).values()):
                     proc.terminate()
                 raise FitCancelled("fit cancelled")
-            say(0.05 + 0.9 * done / len(futures), f"{done} of {len(futures)} levels fitted")
+            moved = sum(1.0 if f.done() else min(1.0, shared[k]) for k, f in enumerate(futures))
+            say(0.05 + 0.9 * moved / len(futures), f"{done} of {len(futures)} levels fitted")
             time.sleep(0.05)
         return [f.result() for f in futures]
     finally:

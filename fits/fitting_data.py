@@ -50,9 +50,18 @@ def record_from_samples(samples: pd.DataFrame) -> Record:
     if missing:
         raise ValueError(f"sample table lacks column(s) {', '.join(missing)}")
     cols = [schema.TIME, schema.DISPLACEMENT, schema.VELOCITY, schema.FORCE, schema.CURRENT]
-    data = samples[cols].to_numpy(dtype=float)
+    columns = [samples[c].to_numpy(dtype=float) for c in cols]
     seg = samples[schema.SEGMENT].to_numpy()
     rows = np.arange(len(samples))
+    if _finite_and_increasing(columns):
+        # Every session the store validated: nothing to drop or sort, so the columns are used
+        # as they are (no table-sized copies, no sort of a long record).
+        if len(rows) < 20:
+            raise ValueError("fewer than 20 finite samples to fit")
+        return conditioned(Record(*(np.ascontiguousarray(c) for c in columns),
+                                  np.asarray(seg, dtype=np.int64), rows))
+    data = np.column_stack(columns)
+    del columns
     ok = np.all(np.isfinite(data), axis=1)
     data, seg, rows = data[ok], seg[ok], rows[ok]
     if len(data) < 20:
@@ -63,6 +72,16 @@ def record_from_samples(samples: pd.DataFrame) -> Record:
     data, seg, rows = data[keep], seg[keep], rows[keep]
     return conditioned(Record(*(np.ascontiguousarray(data[:, k]) for k in range(5)),
                               np.asarray(seg, dtype=np.int64), rows))
+
+
+def _finite_and_increasing(columns: list[np.ndarray], chunk: int = 1 << 20) -> bool:
+    """True when every value is finite and the first column (time) strictly increases."""
+    n = len(columns[0])
+    for a in range(0, n, chunk):
+        if not all(np.isfinite(c[a:a + chunk]).all() for c in columns):
+            return False
+    t = columns[0]
+    return all(bool(np.all(np.diff(t[a:a + chunk + 1]) > 0)) for a in range(0, n - 1, chunk))
 
 
 def conditioned(rec: Record) -> Record:

@@ -52,13 +52,22 @@ REFINE_NFEV = 40        # budget per free parameter to converge the best coarse 
 
 
 def _minimize(problem: Problem, params: lmfit.Parameters, *, max_nfev: int, rtol: float,
-              tol: float, should_stop) -> lmfit.minimizer.MinimizerResult:
+              tol: float, should_stop, on_eval: Callable[[float], None] | None = None
+              ) -> lmfit.minimizer.MinimizerResult:
+    """least_squares on `problem`. `on_eval(fraction)` hears every 5th evaluation how much
+    of the evaluation budget (finite-difference Jacobians included) is spent: a bound, as the
+    optimiser usually stops earlier, but it moves with the work."""
     counter = {"n": 0}
+    n_var = sum(1 for q in params.values() if q.vary)
+    budget = max(1, max_nfev * (n_var + 1))
 
     def fcn(p):
         counter["n"] += 1
-        if should_stop is not None and counter["n"] % 5 == 0 and should_stop():
-            raise FitCancelled("fit cancelled")
+        if counter["n"] % 5 == 0:
+            if should_stop is not None and should_stop():
+                raise FitCancelled("fit cancelled")
+            if on_eval is not None:
+                on_eval(min(1.0, counter["n"] / budget))
         return problem.residual(p, rtol=rtol)
 
     mini = lmfit.Minimizer(fcn, params, nan_policy="omit")
@@ -121,14 +130,20 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     # 2. local fits of the best few on the coarse copy.
     tried = []
     nfev = 0
+    n_try = max(1, min(n_local, len(ranked)))
+
+    def within(lo: float, hi: float, message: str):
+        return lambda fr: say(lo + (hi - lo) * fr, message)
+
     for j, (_, k, p) in enumerate(ranked[:n_local]):
         n_par = sum(1 for q in p.values() if q.vary)
         res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4, tol=LOCAL_TOL,
-                        should_stop=should_stop)
+                        should_stop=should_stop,
+                        on_eval=within(0.1 + 0.5 * j / n_try, 0.1 + 0.5 * (j + 1) / n_try,
+                                       f"local fit {j + 1} of {n_try}"))
         nfev += res.nfev
         tried.append((float(np.mean(res.residual ** 2)), k, res.params))
-        say(0.1 + 0.5 * (j + 1) / max(1, min(n_local, len(ranked))),
-            f"local fit {j + 1} of {min(n_local, len(ranked))}")
+        say(0.1 + 0.5 * (j + 1) / n_try, f"local fit {j + 1} of {n_try}")
         if math.sqrt(tried[-1][0]) < NOISE_STOP * noise_floor:
             break          # at the noise level already: other basins cannot be much better
         if len(tried) >= 2:
@@ -140,13 +155,16 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     # decimation (coarse stops at LOCAL_TOL; stderr from an unconverged fit would mislead)
     if REFINE_NFEV and coarse is not problem:
         ref = _minimize(coarse, tried[0][2], max_nfev=REFINE_NFEV * (n_par + 1), rtol=1e-5,
-                        tol=1e-8, should_stop=should_stop)
+                        tol=1e-8, should_stop=should_stop,
+                        on_eval=within(0.6, 0.65, "converging the best start"))
         nfev += ref.nfev
         tried[0] = (float(np.mean(ref.residual ** 2)), tried[0][1], ref.params)
     stages["local"] = {"nfev": nfev, "seconds": time.perf_counter() - t_stage}
     t_stage = time.perf_counter()
     # 3. polish the best on all samples.
-    best = _polish(problem, tried[0][2], polish_nfev, should_stop)
+    say(0.65, "polishing on all samples")
+    best = _polish(problem, tried[0][2], polish_nfev, should_stop,
+                   within(0.65, 0.8, "polishing on all samples"))
     nfev += best.nfev
     stages["polish"] = {"nfev": best.nfev, "seconds": time.perf_counter() - t_stage,
                         "samples": problem.n_samples}
@@ -190,10 +208,10 @@ def _diversified(ranked, starts):
     return firsts + rest
 
 
-def _polish(problem, params, polish_nfev, should_stop):
+def _polish(problem, params, polish_nfev, should_stop, on_eval=None):
     n_par = sum(1 for q in params.values() if q.vary)
     return _minimize(problem, params.copy(), max_nfev=polish_nfev or POLISH_NFEV * (n_par + 1),
-                     rtol=1e-5, tol=1e-8, should_stop=should_stop)
+                     rtol=1e-5, tol=1e-8, should_stop=should_stop, on_eval=on_eval)
 
 
 def _summarise(problem: Problem, res, nfev: int, seconds: float) -> EngineResult:

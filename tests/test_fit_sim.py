@@ -193,3 +193,17 @@ def test_fit_inputs_carry_the_smoothed_displacement_without_smearing_breaks():
     inner = np.r_[20:980, 1020:1980]
     assert np.std((rec.x - clean)[inner]) < 0.6 * np.std((df.displacement_m - clean)[inner])
     assert abs(rec.x[1000] - rec.x[999]) > 0.003
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_progress_moves_inside_each_stage_and_never_back(parallel):
+    """The bar moves with the optimiser's evaluations (not only between stages or levels):
+    serially, and from the pool's workers through the shared progress array."""
+    df = sine_session(currents=(0.0, 1.0), freqs=(2.0,), dur=3.0, seed=8)
+    seen = []
+    fit(df, progress=lambda f, m: seen.append((f, m)), parallel=parallel)
+    fractions = [f for f, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    inside = [f for f, m in seen if "local fit" in m or "polishing" in m] if not parallel else [
+        f for f, m in seen if m.startswith("0 of 2") and f > 0.06]
+    assert len({round(f, 3) for f in inside}) >= 5
