@@ -486,7 +486,8 @@ class Candidate:
     model: DamperModel | None = None
 
     def to_dict(self) -> dict:
-        return {"effect": self.effect, "rmse_N": self.score.rmse_N,
+        return {"effect": self.effect, "size": size_text(self), "note": candidate_note(self),
+                "rmse_N": self.score.rmse_N,
                 "validation_rmse_N": self.score.validation_rmse_N,
                 "delta_bic": self.delta_bic, "validation_gain": self.validation_gain,
                 "significant": self.significant, "params": self.values,
@@ -520,6 +521,57 @@ def _score_dict(s: Score) -> dict:
 
 def is_significant(delta_bic: float, validation_gain: float) -> bool:
     return delta_bic < BIC_THRESHOLD and validation_gain > MIN_VALIDATION_GAIN
+
+
+#: a fitted magnitude below this fraction of its range counts as "fitted to zero size"
+ZERO_SIZE_FRACTION = 1e-3
+
+
+def fitted_to_zero(c: Candidate) -> bool:
+    """True when the refit shrank the effect to (almost) nothing: the data do not want it."""
+    par = next(p for p in EFFECTS[c.effect].params if p.name == EFFECTS[c.effect].magnitude)
+    value = c.values.get(par.name)
+    span = max(abs(par.lower), abs(par.upper))
+    return value is not None and abs(value) <= ZERO_SIZE_FRACTION * span
+
+
+def size_text(c: Candidate) -> str:
+    """The fitted magnitude with its unit, e.g. "7.1 N", "−12.4 ms"."""
+    eff = EFFECTS[c.effect]
+    par = next(p for p in eff.params if p.name == eff.magnitude)
+    value = c.values.get(par.name)
+    if value is None:
+        return "?"
+    if par.unit == "s" and abs(value) < 1:
+        return f"{1e3 * value:.3g} ms"
+    if par.unit == "m" and abs(value) < 1:
+        return f"{1e3 * value:.3g} mm"
+    return f"{value:.3g} {par.unit}".strip()
+
+
+def candidate_note(c: Candidate) -> str:
+    """Why a candidate is or is not significant, in one line (the two tests can disagree)."""
+    if fitted_to_zero(c):
+        return "fitted to zero size: the data do not want it"
+    if c.significant:
+        return "better on the held-out cycles and worth its parameters"
+    bic_wants = c.delta_bic < BIC_THRESHOLD
+    if bic_wants and c.validation_gain <= 0:
+        return ("fits the training cycles better but the held-out ones worse: it fits noise "
+                "or stands in for another effect")
+    if bic_wants:
+        return (f"fits the training cycles better, but the held-out ones by only "
+                f"{100 * c.validation_gain:.1f} % (needs > {100 * MIN_VALIDATION_GAIN:g} %)")
+    if c.validation_gain > MIN_VALIDATION_GAIN:
+        return "better on the held-out cycles, but too little to be worth its parameters (ΔBIC)"
+    return "no better than the base"
+
+
+def ranked_for_display(ranking: Ranking) -> list[Candidate]:
+    """Significant candidates first (best first), then the rest by held-out error, those
+    fitted to zero size last."""
+    return sorted(ranking.candidates, key=lambda c: (not c.significant, fitted_to_zero(c),
+                                                     c.score.validation_rmse_N))
 
 
 def rank_effects(data: DiagnosisData, base: RefitResult, *,

@@ -51,7 +51,9 @@ def click(qtbot, button):
     qtbot.mouseClick(button, Qt.LeftButton)
 
 
-def test_diagnose_add_and_use_model(tab, session, qtbot):
+def test_diagnose_add_and_use_model(tab, session, qtbot, monkeypatch):
+    from workbench.gui import diagnose_tab
+    from workbench.gui.diagnose_tab import REFERENCE_LABEL
     state = tab.state
     assert not tab.run_button.isEnabled()
     state.set_session(session)
@@ -67,13 +69,34 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
     assert said[-1].startswith("Diagnose: model base: validation RMSE"), said
     # ranked candidates, verdict preselected and explained
     names = [tab.table.item(i, 0).text() for i in range(tab.table.rowCount())]
-    assert sorted(names) == sorted(CANDIDATES)
-    assert names[0] == "coulomb_friction" and tab.verdict_effect() == "coulomb_friction"
+    # the first row is the yardstick: the base refitted as the candidates were, whose error
+    # the verdict quotes
+    assert names[0] == REFERENCE_LABEL and sorted(names[1:]) == sorted(CANDIDATES)
+    ref = float(tab.table.item(0, 2).text())
+    assert f"{ref:.2f} N" in tab.verdict.text()
+    assert names[1] == "coulomb_friction" and tab.verdict_effect() == "coulomb_friction"
     assert "coulomb_friction" in tab.verdict.text()
     assert tab.selected_effect() == "coulomb_friction"
     assert "seals" in tab.explanation.toPlainText()          # the catalogue's explanation
-    assert tab.table.item(0, 4).text() == "yes"
-    assert float(tab.table.item(0, 2).text()) < -10           # ΔBIC column
+    assert tab.table.item(1, 5).text() == "yes"
+    assert float(tab.table.item(1, 3).text()) < -10           # ΔBIC column
+    assert tab.table.item(1, 1).text().endswith(" N")         # its fitted size
+    assert "held-out" in tab.table.item(1, 6).text()         # why it is significant
+    # significant first, then the rest; each says why it is not
+    sig = [tab.table.item(i, 5).text() for i in range(1, tab.table.rowCount())]
+    assert sig == sorted(sig, key=lambda t: t != "yes")
+    assert all(tab.table.item(i, 6).text() for i in range(2, tab.table.rowCount()))
+
+    # adding a candidate that is not significant asks first; "No" adds nothing
+    asked = []
+    monkeypatch.setattr(diagnose_tab.QMessageBox, "question",
+                        staticmethod(lambda *a: asked.append(a[2]) or diagnose_tab.QMessageBox.No))
+    tab.table.selectRow(2)
+    other = tab.selected_effect()
+    click(qtbot, tab.add_button)
+    assert asked and other in asked[0] and "not significant" in asked[0]
+    assert tab.job is None and len(tab.view.diagnosis.history) == 1
+    tab.table.selectRow(1)
     # residual views drawn from fits.residuals
     views = tab.view.views
     assert 1000 < tab.vs_plots["velocity"].dots.point_count() <= min(len(views.residual_N), 6000)
@@ -90,7 +113,7 @@ def test_diagnose_add_and_use_model(tab, session, qtbot):
     before, after = tab.history.values
     assert after < 0.7 * before
     assert "+coulomb_friction" in tab.message.text()
-    assert tab.table.rowCount() == len(CANDIDATES) - 1
+    assert tab.table.rowCount() == len(CANDIDATES)            # the reference + the rest
     assert tab.verdict_effect() is None and "no missing effect" in tab.verdict.text()
 
     # the model to the other tabs, as a fit file the simulator loads

@@ -102,12 +102,17 @@ def run(args) -> int:
 
 
 def _print_human(result: dict) -> None:
-    b = result["base"]
-    print(f"base model: RMSE {b['rmse_N']:.2f} N, validation {b['validation_rmse_N']:.2f} N")
-    print(f"{'effect':20s} {'valid. RMSE [N]':>15s} {'ΔBIC':>12s} {'gain':>7s}  significant")
-    for c in result.get("candidates", []):
-        print(f"{c['effect']:20s} {c['validation_rmse_N']:15.2f} {c['delta_bic']:12.1f} "
-              f"{100 * c['validation_gain']:6.1f}%  {'yes' if c['significant'] else 'no'}")
+    b, ref = result["base"], result["reference"]
+    print(f"base model: RMSE {b['rmse_N']:.2f} N, validation {b['validation_rmse_N']:.2f} N; "
+          f"refitted as the candidates are (the yardstick below): validation "
+          f"{ref['validation_rmse_N']:.2f} N")
+    print(f"{'effect':20s} {'size':>10s} {'valid. RMSE [N]':>15s} {'ΔBIC':>10s} {'gain':>7s}  "
+          "significant  why")
+    cands = sorted(result.get("candidates", []), key=lambda c: not c["significant"])
+    for c in cands:
+        print(f"{c['effect']:20s} {c['size']:>10s} {c['validation_rmse_N']:15.2f} "
+              f"{c['delta_bic']:10.1f} {100 * c['validation_gain']:6.1f}%  "
+              f"{'yes' if c['significant'] else 'no ':11s}  {c['note']}")
     v = result.get("verdict")
     print(f"verdict: {v}" if v else "verdict: no missing effect found")
     print(result["where"]["summary"])

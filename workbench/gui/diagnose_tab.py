@@ -10,11 +10,12 @@ from __future__ import annotations
 import html
 import math
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Qt
+from PySide6.QtCore import Qt, QTimer
 from PySide6.QtWidgets import (
     QAbstractItemView,
     QCheckBox,
@@ -24,6 +25,7 @@ from PySide6.QtWidgets import (
     QHBoxLayout,
     QHeaderView,
     QLabel,
+    QMessageBox,
     QProgressBar,
     QPushButton,
     QSplitter,
@@ -35,6 +37,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from fits.diagnosis import candidate_note, ranked_for_display, size_text
 from workbench.gui import diagnose_model as dm
 from workbench.gui import workers
 from workbench.gui.plots import HistoryChart, MapImage, PointCloud, styled_plot, thin
@@ -47,7 +50,9 @@ VS_VIEWS = (("time", "time_s", "time_s", "time [s]", 1.0),
             ("velocity", "velocity_m_s", "velocity_m_s", "velocity [mm/s]", 1e3),
             ("acceleration", "acceleration_m_s2", "acceleration_m_s2", "acceleration [m/s²]",
              1.0))
-CANDIDATE_COLUMNS = ("effect", "valid. RMSE [N]", "ΔBIC", "gain %", "significant")
+CANDIDATE_COLUMNS = ("effect", "size", "held-out RMSE [N]", "ΔBIC", "gain %", "significant",
+                     "why")
+REFERENCE_LABEL = "(none: the base, refitted alike)"
 
 
 class ResidualVsPlot(pg.PlotWidget):
@@ -118,6 +123,10 @@ class DiagnoseTab(QWidget):
         self.progress = QProgressBar()
         self.progress.setRange(0, 1000)
         ll.addWidget(self.progress)
+        self._clock = QTimer(self)
+        self._clock.setInterval(1000)
+        self._clock.timeout.connect(self._tick)
+        self._busy_text, self._job_t0 = "", 0.0
         self.message = QLabel("open a session to diagnose")
         self.message.setWordWrap(True)
         ll.addWidget(self.message)
@@ -251,6 +260,8 @@ class DiagnoseTab(QWidget):
     def _start_job(self, fn, *args, on_done, busy: str, **kw):
         self.progress.setValue(0)
         self.message.setText(busy)
+        self._busy_text, self._job_t0 = busy, time.monotonic()
+        self._clock.start()
         self.state.status.emit(f"Diagnose: {busy}")
         self.job = workers.start(fn, *args, on_done=on_done, on_error=self._failed,
                                  on_progress=self._progress, on_cancel=self._cancelled,
@@ -275,8 +286,18 @@ class DiagnoseTab(QWidget):
 
     def add_selected(self) -> None:
         name = self.selected_effect()
-        if name and self.view is not None:
-            self.add_effect(name)
+        if not name or self.view is None:
+            return
+        ranking = self.view.ranking or self._stale
+        cand = next((c for c in ranking.candidates if c.effect == name), None) if ranking else None
+        if cand is not None and not cand.significant:
+            answer = QMessageBox.question(
+                self, "Add an effect that is not significant?",
+                f"{name} is not significant: {candidate_note(cand)}.\n\nAdding it may raise "
+                "the held-out error. Add it anyway?")
+            if answer != QMessageBox.Yes:
+                return
+        self.add_effect(name)
 
     def add_effect(self, name: str) -> None:
         self._adding = True
@@ -292,6 +313,7 @@ class DiagnoseTab(QWidget):
 
     def _finished(self, view: dm.DiagnosisView) -> None:
         self.job = None
+        self._clock.stop()
         adding, self._adding = self._adding, False
         if view.ranking is None and self.view is not None and adding:
             # added without re-ranking: keep the ranking that led here on screen, marked stale
@@ -301,7 +323,13 @@ class DiagnoseTab(QWidget):
         self.view = view
         self.progress.setValue(1000)
         last = view.diagnosis.history[-1]
-        self._report(f"model {last.label}: validation RMSE {last.validation_rmse_N:.2f} N")
+        note = ""
+        if adding and len(view.diagnosis.history) >= 2:
+            before = view.diagnosis.history[-2].validation_rmse_N
+            if last.validation_rmse_N > before:
+                note = (f"; the held-out error rose ({before:.2f} → {last.validation_rmse_N:.2f}"
+                        " N): this effect does not help on cycles it was not fitted to")
+        self._report(f"model {last.label}: validation RMSE {last.validation_rmse_N:.2f} N{note}")
         self._draw()
         self._update_buttons()
         self.state.set_diagnosis(view.diagnosis)
@@ -309,7 +337,16 @@ class DiagnoseTab(QWidget):
     def _progress(self, fraction: float, message: str) -> None:
         self.progress.setValue(int(1000 * max(0.0, min(fraction, 1.0))))
         if message:
-            self.message.setText(message)
+            self._busy_text = message
+        self._tick()
+
+    def _tick(self) -> None:
+        """The job's stage and elapsed time, every second while it runs (a long refit sends
+        no progress for a while; the clock shows it is alive)."""
+        if self.job is None:
+            self._clock.stop()
+            return
+        self.message.setText(f"{self._busy_text} ({time.monotonic() - self._job_t0:.0f} s)")
 
     def _failed(self, message: str) -> None:
         self._job_stopped(f"failed: {message}")
@@ -319,6 +356,7 @@ class DiagnoseTab(QWidget):
 
     def _job_stopped(self, message: str) -> None:
         self.job = None
+        self._clock.stop()
         self._adding = False
         self.progress.setValue(0)
         self._report(message)
@@ -358,7 +396,7 @@ class DiagnoseTab(QWidget):
         if not rows:
             return None
         item = self.table.item(rows[0].row(), 0)
-        return item.text() if item else None
+        return item.text() if item and item.text() != REFERENCE_LABEL else None
 
     def _clear(self) -> None:
         self.stages.run([])
@@ -445,24 +483,32 @@ class DiagnoseTab(QWidget):
             return
         if stale:
             ranking = self._stale
-        cands = ranking.candidates
-        self.table.setRowCount(len(cands))
+        cands = ranked_for_display(ranking)
+        ref = ranking.reference.validation_rmse_N
+        # the first row is what every candidate is compared with: the base refitted by the
+        # same stages as the candidates (the history's "base" is the base's own fit)
+        rows = [(REFERENCE_LABEL, "", f"{ref:.2f}", "0", "0", "", "the yardstick of the "
+                 "columns; the error history shows the base's own fit")]
+        for c in cands:
+            rows.append((c.effect, size_text(c), f"{c.score.validation_rmse_N:.2f}",
+                         f"{c.delta_bic:.1f}", f"{100 * c.validation_gain:.1f}",
+                         "yes" if c.significant else "no", candidate_note(c)))
+        self.table.setRowCount(len(rows))
         verdict_row = None
-        for i, c in enumerate(cands):
-            vals = (c.effect, f"{c.score.validation_rmse_N:.2f}", f"{c.delta_bic:.1f}",
-                    f"{100 * c.validation_gain:.1f}", "yes" if c.significant else "no")
+        for i, vals in enumerate(rows):
             for j, text in enumerate(vals):
                 item = QTableWidgetItem(text)
-                if j in (1, 2, 3):
+                if j in (1, 2, 3, 4):
                     item.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
-                if c.effect == ranking.verdict:
+                if i == 0:
+                    item.setForeground(Qt.darkGray)
+                if vals[0] == ranking.verdict:
                     font = item.font()
                     font.setBold(True)
                     item.setFont(font)
                 self.table.setItem(i, j, item)
-            if c.effect == ranking.verdict:
+            if vals[0] == ranking.verdict:
                 verdict_row = i
-        ref = ranking.reference.validation_rmse_N
         if stale:
             h0, h1 = diag.history[-2], diag.history[-1]
             self.verdict.setText(f"<b>{h1.label} added</b>: validation RMSE "
@@ -479,7 +525,7 @@ class DiagnoseTab(QWidget):
             self.verdict.setText(f"<b>Verdict: no missing effect found</b> (reference "
                                  f"validation RMSE {ref:.2f} N).")
         self.verdict.setToolTip(ranking_rule())
-        self.table.selectRow(verdict_row if verdict_row is not None else 0)
+        self.table.selectRow(verdict_row if verdict_row is not None else 1)
         self._explain_selected()
 
     def verdict_effect(self) -> str | None:

@@ -150,7 +150,8 @@ class HistoryChart(pg.PlotWidget):
     def __init__(self, parent=None):
         super().__init__(parent)
         styled_plot(self.getPlotItem(), left="RMSE [N]", title="error history")
-        self.getPlotItem().addLegend(offset=(-5, 5))
+        # two columns at the top right, above the headroom left over the bars and their labels
+        self.getPlotItem().addLegend(offset=(-5, 5), colCount=2)
         self._bars: list = []
         self.values: list[float] = []          # validation RMSE per entry, as shown
 
@@ -179,7 +180,7 @@ class HistoryChart(pg.PlotWidget):
         plot.setXRange(-0.6, max(n - 0.4, 0.6))
         top = max([0.0] + [float(v) for v in list(train_rmse) + list(validation_rmse)
                            if np.isfinite(v)])
-        plot.setYRange(0.0, 1.15 * top if top > 0 else 1.0)
+        plot.setYRange(0.0, 1.45 * top if top > 0 else 1.0)
         self.values = [float(v) for v in validation_rmse]
 
 
