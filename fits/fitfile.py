@@ -276,6 +276,24 @@ def _units(mode: str) -> dict[str, str]:
     return units
 
 
+#: what the fitted data spanned, per channel: [min, max] in SI
+RANGE_CHANNELS = (("displacement_m", "m"), ("velocity_m_s", "m/s"), ("current_A", "A"),
+                  ("force_N", "N"))
+
+
+def data_range(**channels) -> dict[str, list[float]]:
+    """{channel: [min, max]} of the samples a model was fitted on (finite values only), for
+    the fit file: a model driven beyond it (the ride simulator) is extrapolating."""
+    import numpy as np
+    out = {}
+    for name, _unit in RANGE_CHANNELS:
+        values = np.asarray(channels.get(name, ()), dtype=float)
+        values = values[np.isfinite(values)]
+        if values.size:
+            out[name] = [float(values.min()), float(values.max())]
+    return out
+
+
 def fit_to_dict(result) -> dict[str, Any]:
     g = result.global_params
     glob = None
@@ -292,7 +310,7 @@ def fit_to_dict(result) -> dict[str, Any]:
                    for lv in result.levels],
         "global": glob, "global_stderr": result.global_stderr or {}, "eta_1_s": eta,
         "effects": result.effects, "metrics": result.metrics, "validation": result.validation,
-        "warnings": result.warnings,
+        "warnings": result.warnings, "data_range": getattr(result, "data_range", {}) or {},
     })
 
 
@@ -361,4 +379,21 @@ def read_fit(path):
                      global_params=model if data["mode"] == "global" else None,
                      global_stderr=data.get("global_stderr") or {},
                      warnings=list(data.get("warnings") or []),
-                     session_id=data.get("session_id") or "")
+                     session_id=data.get("session_id") or "",
+                     data_range=_range_of(data, path))
+
+
+def _range_of(data: dict, path) -> dict[str, list[float]]:
+    """The fit file's `data_range` (absent in files of earlier versions: empty)."""
+    rng = data.get("data_range") or {}
+    if not isinstance(rng, dict):
+        raise FitFileError(f"{path}: 'data_range' must be an object of [min, max] pairs")
+    out = {}
+    for name, pair in rng.items():
+        ok = (isinstance(pair, list) and len(pair) == 2
+              and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair)
+              and pair[0] <= pair[1])
+        if not ok:
+            raise FitFileError(f"{path}: data_range.{name} must be [min, max], not {pair!r}")
+        out[name] = [float(pair[0]), float(pair[1])]
+    return out

@@ -29,9 +29,9 @@ from multiprocessing import get_context
 import numpy as np
 import pandas as pd
 
+from fits import fitfile, metrics, spencer
 from fits import fitting_data as fd
 from fits import initial_guess as ig
-from fits import metrics, spencer
 from fits.fitting_engine import EngineResult, FitCancelled, fit_problem
 from fits.fitting_model import Block, Problem
 
@@ -77,6 +77,8 @@ class FitResult:
     warnings: list[str] = field(default_factory=list)
     session_id: str = ""
     seconds: float = 0.0
+    #: {channel: [min, max]} of the scored samples (fitfile.data_range): the model's domain
+    data_range: dict[str, list[float]] = field(default_factory=dict)
 
     @property
     def fitted_force(self) -> np.ndarray | None:
@@ -312,6 +314,9 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         setattr(result, name, full)
     result.warnings = warns + result.warnings
     result.session_id = session_id
+    used = ~settle
+    result.data_range = fitfile.data_range(displacement_m=rec.x[used], velocity_m_s=rec.v[used],
+                                           current_A=rec.i[used], force_N=rec.f[used])
     result.seconds = time.perf_counter() - t0
     say(1.0, "done")
     return result

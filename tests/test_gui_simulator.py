@@ -20,11 +20,13 @@ def tab(qtbot, tmp_path):
     from workbench.gui.simulator_tab import SimulatorTab
     w = SimulatorTab(AppState(QSettings(str(tmp_path / "s.ini"), QSettings.IniFormat)))
     qtbot.addWidget(w)
+    w.show()
     return w
 
 
 def run(tab, qtbot):
-    tab.start()
+    from tests.gui_helpers import click
+    click(qtbot, tab.run_button)
     assert tab.job is not None
     qtbot.waitUntil(lambda: tab.job is None, timeout=300_000)
 
@@ -55,10 +57,44 @@ def test_passive_only_and_bad_road(tab, qtbot):
     run(tab, qtbot)
     assert tab.run.mr is None and tab.table.item(0, 2).text() == "–"
     assert len(tab.curves["pelvis"][1].getData()[0] or []) == 0
-    tab.road.setEditText("bump:height=oops")
+    assert tab.table4_box.isVisible()                # the default road is the bump
+
+
+def test_road_and_control_fields_build_the_run(tab, qtbot):
+    tab.damper.setCurrentIndex(tab.damper.findData("sim-rig"))
+    tab.road.kind.setCurrentIndex(tab.road.kind.findData("pothole"))
+    tab.road.field("depth").setValue(0.08)
+    tab.control.kind.setCurrentIndex(tab.control.kind.findData("constant"))
+    tab.control.field("").setValue(0.7)
+    assert "--road pothole:depth=0.08" in tab.as_cli.text()
+    assert "--control constant:0.7" in tab.as_cli.text()
     run(tab, qtbot)
-    assert tab.message.text().startswith("failed:") and "oops" in tab.message.text()
-    assert tab.run_button.isEnabled()
+    assert "pothole" in tab.run.road and "0.08" in tab.run.road
+    assert "constant" in tab.run.mr.label and "0.7" in tab.run.mr.label
+    assert not tab.table4_box.isVisible()          # the paper's figures are for its bump
+    tab.road.kind.setCurrentIndex(tab.road.kind.findData("bump"))
+    run(tab, qtbot)
+    assert tab.table4_box.isVisible()
+
+
+def test_a_run_beyond_the_fitted_data_says_so(tab, qtbot, tmp_path):
+    from fits.fitting import FitResult, LevelFit
+    from fits.spencer import sim_rig_damper
+    sp = sim_rig_damper()
+    levels = [LevelFit(c, sp.at(c).to_dict()) for c in (0.0, 0.5, 1.0)]
+    path = tmp_path / "narrow.json"
+    FitResult("per_level", levels, data_range={"velocity_m_s": [-0.063, 0.063],
+                                                "force_N": [-900.0, 900.0]}).to_json(path)
+    tab.state.set_fit_file(path)
+    run(tab, qtbot)
+    text = tab.extrapolation.text()
+    assert "stroke velocity reaches" in text and "±63 mm/s" in text and "extrapolation" in text
+    wide = tmp_path / "wide.json"
+    FitResult("per_level", levels, data_range={"velocity_m_s": [-50.0, 50.0],
+                                                "force_N": [-1e6, 1e6]}).to_json(wide)
+    tab.state.set_fit_file(wide)
+    run(tab, qtbot)
+    assert tab.extrapolation.text() == ""
 
 
 def test_parameter_set_from_the_state_drives_the_mr_run(tab, qtbot, tmp_path):
@@ -72,7 +108,7 @@ def test_parameter_set_from_the_state_drives_the_mr_run(tab, qtbot, tmp_path):
     tab.state.set_fit_file(path)
     assert tab.damper_choice() == ("fit file", str(path))
     assert str(path) in tab.fit_label.text()
-    tab.control.setEditText("skyhook")
+    tab.control.kind.setCurrentIndex(tab.control.kind.findData("skyhook"))
     run(tab, qtbot)
     assert "fit.json" in tab.run.damper and "skyhook" in tab.run.mr.label
     red = float(tab.table.item(0, 3).text())

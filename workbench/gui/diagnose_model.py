@@ -95,6 +95,7 @@ def add_effect_job(diag, effect: str, *, rerank: bool = False, effects=None,
 def fit_result_from_diagnosis(diag, session_id: str = ""):
     """A fits.fitting.FitResult of the diagnosis's current model (Spencer + added effects), so
     it can be saved as a fit file (FitResult.to_json) and driven by the simulator."""
+    from fits.fitfile import data_range
     from fits.fitting import FitResult, LevelFit
     from fits.spencer import LEVEL_PARAM_NAMES, SpencerLevel, SpencerParams
     model = diag.model
@@ -107,11 +108,14 @@ def fit_result_from_diagnosis(diag, session_id: str = ""):
     metrics = {"rmse_N": last.rmse_N, "bic": last.bic, "n_params": last.n_params,
                "nrmse": last.rmse_N / max(float(np.ptp(data.force_N[data.scored])), 1e-12)}
     validation = {"rmse_N": last.validation_rmse_N}
+    m = data.scored
+    fitted_on = data_range(displacement_m=data.displacement_m[m], velocity_m_s=data.velocity_m_s[m],
+                           current_A=data.command_A[m], force_N=data.force_N[m])
     if isinstance(sp, SpencerParams):
         levels = [LevelFit(float(c), sp.at(float(c)).to_dict()) for c in reps]
         return FitResult("global", levels, effects=dict(model.effects), metrics=metrics,
                          validation=validation, global_params=sp, session_id=session_id,
-                         warnings=["from the diagnosis: " + " → ".join(h.label for h in
+                         data_range=fitted_on, warnings=["from the diagnosis: " + " → ".join(h.label for h in
                                                                      diag.history)])
     if isinstance(sp, SpencerLevel):
         table = {float(np.median(cur)): sp}
@@ -120,7 +124,7 @@ def fit_result_from_diagnosis(diag, session_id: str = ""):
                  for c, row in zip(sp.levels, sp.rows)}
     levels = [LevelFit(c, lv.to_dict()) for c, lv in sorted(table.items())]
     res = FitResult("per_level", levels, effects=dict(model.effects), metrics=metrics,
-                    validation=validation, session_id=session_id,
+                    validation=validation, session_id=session_id, data_range=fitted_on,
                     warnings=["from the diagnosis: " + " → ".join(h.label for h in diag.history)])
     if math.isfinite(getattr(model, "eta", math.inf)):
         res.warnings.append(f"field lag η = {model.eta:g} 1/s of the per-level model is not "

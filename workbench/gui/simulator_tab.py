@@ -37,14 +37,10 @@ import workbench.vehicle  # noqa: F401 - at start-up, not first in a worker (imp
 from workbench.gui import workers
 from workbench.gui.plots import MR_PEN, PASSIVE_PEN, export_widget, styled_plot, thin
 from workbench.gui.signals import on_click
+from workbench.gui.spec_fields import CONTROL_KINDS, ROAD_KINDS, SpecFields
 from workbench.gui.state import AppState
 
 PANEL_BODIES = ("head", "upper_torso", "lower_torso", "pelvis")
-ROADS = ("bump:height=0.1,length=1,speed=10", "haversine:height=0.05,length=2,speed=10",
-         "pothole:depth=0.05,length=0.5,speed=10", "iso8608:C,speed=20,duration=10",
-         "sweep:amp=0.01,f0=0.5,f1=20,duration=20")
-CONTROLS = ("constant:0.4", "constant:1.0", "skyhook", "skyhook-onoff", "groundhook",
-            "groundhook-onoff", "hybrid:sky=4000,ground=2000,alpha=0.5")
 PASSIVE, FIT_FILE, PICK = "passive", "fit file", "pick"
 K1_PRESETS = (("paper (10000 N/m)", 10000.0), ("Boileau–Rakheja (310000 N/m)", 310000.0))
 
@@ -60,6 +56,8 @@ class SimRun:
     mr_metrics: object | None
     damper: str
     notes: tuple = ()
+    extrapolation: tuple = ()     # where the MR run leaves the fitted data (vehicle.domain)
+    is_bump: bool = False         # the paper's Table 4 figures are for a bump only
 
 
 def make_damper(source: str, fit_file=None, current_range=None):
@@ -103,9 +101,15 @@ def run_simulation(k1_N_m: float, road_spec: str, control_spec: str, source: str
         mm = ride_metrics(mr)
     if context:
         context.progress(1.0, "done")
+    beyond = ()
+    if mr is not None and source == FIT_FILE:
+        from fits.fitfile import read_dict
+        from workbench.vehicle.domain import extrapolation_notes
+        beyond = tuple(extrapolation_notes(read_dict(fit_file).get("data_range"), mr))
     return SimRun(road.describe(), vehicle, passive, mr, pm, mm,
                   damper.describe() if damper is not None else label,
-                  tuple(damper.notes) if damper is not None else ())
+                  tuple(damper.notes) if damper is not None else (), beyond,
+                  road_spec.strip().lower().startswith(("bump", "haversine")))
 
 
 def comparison_rows(run: SimRun) -> list[dict]:
@@ -156,18 +160,19 @@ class SimulatorTab(QWidget):
         self.fit_label = QLabel("no parameter set yet")
         self.fit_label.setWordWrap(True)
         form.addRow("", self.fit_label)
-        self.control = QComboBox()
-        self.control.setEditable(True)
-        self.control.addItems(CONTROLS)
-        self.control.setToolTip("constant:I | skyhook[:gain=N·s/m] | skyhook-onoff | "
-                                "groundhook[:gain=] | groundhook-onoff | hybrid[:sky=,ground=,alpha=]")
+        self.control = SpecFields(CONTROL_KINDS)
+        self.control.set_kind("skyhook")
         form.addRow("control", self.control)
-        self.road = QComboBox()
-        self.road.setEditable(True)
-        self.road.addItems(ROADS)
-        self.road.setToolTip("bump | haversine | pothole | sweep | iso8608 specs as in "
-                             "`workbench simulate --road`")
+        self.road = SpecFields(ROAD_KINDS)
         form.addRow("road", self.road)
+        self.as_cli = QLabel("")
+        self.as_cli.setWordWrap(True)
+        self.as_cli.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        self.as_cli.setStyleSheet("color: #555")
+        form.addRow("as CLI", self.as_cli)
+        for w in (self.control, self.road):
+            w.changed.connect(self._show_cli)
+        self._show_cli()
         k1row = QHBoxLayout()
         self.k1 = QDoubleSpinBox()
         self.k1.setRange(100.0, 1e7)
@@ -211,9 +216,7 @@ class SimulatorTab(QWidget):
             p = styled_plot(self.plots.addPlot(row=k // 2, col=k % 2),
                             left="acceleration [m/s²]", bottom="time [s]",
                             title=body.replace("_", " "))
-            p.addLegend(offset=(-5, 5))
-            self.curves[body] = (p.plot([], [], pen=PASSIVE_PEN, name="passive"),
-                                 p.plot([], [], pen=MR_PEN, name="MR"))
+            self.curves[body] = (p.plot([], [], pen=PASSIVE_PEN), p.plot([], [], pen=MR_PEN))
             if k:
                 p.setXLink(self.plots.getItem(0, 0))
 
@@ -241,25 +244,40 @@ class SimulatorTab(QWidget):
         tables = QWidget()
         tl = QVBoxLayout(tables)
         tl.setContentsMargins(0, 0, 0, 0)
-        for title, t in (("Table 4-style comparison (peak |a|)", self.table),
+        for title, t in (("Table 4-style comparison (peak |a|), for bump roads: the paper's "
+                          "figures are for its bump", self.table),
                          ("ISO 2631-1 comfort (Wk-weighted)", self.iso)):
             box = QGroupBox(title)
             bl = QVBoxLayout(box)
             bl.setContentsMargins(2, 2, 2, 2)
             bl.addWidget(t)
             tl.addWidget(box)
+            if t is self.table:
+                self.table4_box = box
         self.iso.setToolTip("Wk-weighted: a_w and MTVV in m/s², VDV in m/s^1.75; comfort from "
                             "a_w (ISO 2631-1 Annex C)")
         self.tables = tables
         self.summary = QLabel("")
         self.summary.setWordWrap(True)
+        self.extrapolation = QLabel("")
+        self.extrapolation.setWordWrap(True)
+        self.extrapolation.setStyleSheet("color: #b71c1c")
         lower = QWidget()
         lo = QVBoxLayout(lower)
         lo.setContentsMargins(0, 0, 0, 0)
         lo.addWidget(self.summary)
+        lo.addWidget(self.extrapolation)
         lo.addWidget(tables)
+        # one key for all four panels: a legend inside each covered the traces
+        key = QLabel("<span style='color:#5a5a5a'>━━ passive</span> &nbsp;&nbsp; "
+                     "<span style='color:#d62728'>━━ MR</span>")
+        top = QWidget()
+        kl = QVBoxLayout(top)
+        kl.setContentsMargins(0, 0, 0, 0)
+        kl.addWidget(key)
+        kl.addWidget(self.plots, 1)
         right = QSplitter(Qt.Vertical)
-        right.addWidget(self.plots)
+        right.addWidget(top)
         right.addWidget(lower)
         right.setSizes([540, 360])
         outer = QSplitter(Qt.Horizontal)
@@ -305,10 +323,13 @@ class SimulatorTab(QWidget):
         self.run_button.setEnabled(False)
         self.progress.setValue(0)
         self.message.setText("simulating…")
-        self.job = workers.start(run_simulation, self.k1.value(), self.road.currentText(),
-                                 self.control.currentText(), source, fit_file,
+        self.job = workers.start(run_simulation, self.k1.value(), self.road.spec(),
+                                 self.control.spec(), source, fit_file,
                                  on_done=self._done, on_error=self._failed,
                                  on_progress=self._progress, on_cancel=self._failed)
+
+    def _show_cli(self, *_) -> None:
+        self.as_cli.setText(f"--road {self.road.spec()} --control {self.control.spec()}")
 
     def _progress(self, fraction: float, message: str) -> None:
         self.progress.setValue(int(1000 * fraction))
@@ -366,6 +387,8 @@ class SimulatorTab(QWidget):
                 if 0 < j < 7:
                     item.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
                 self.iso.setItem(i, j, item)
+        self.table4_box.setVisible(run.is_bump)
+        self.extrapolation.setText("<br>".join(f"⚠ {n}" for n in run.extrapolation))
         pm, mm = run.passive_metrics, run.mr_metrics
         text = (f"<b>{run.road}</b>, k1 = {run.vehicle.k1_N_m:g} N/m. Damper force peak: passive "
                 f"{pm.damper_force_peak_N:.0f} N")
