@@ -4,6 +4,8 @@ errors with those transients left out (default) and put back (`--include-transie
 
     python -m benchmarks.quiroz_sessions            # all six sessions (several minutes)
     python -m benchmarks.quiroz_sessions 10mm1Hz    # one
+    python -m benchmarks.quiroz_sessions --diagnose # also the whole diagnosis of each (verdict,
+                                                    # the best candidates and why)
 
 Prints a Markdown table; the target of the import issue is held-out / training ≤ 1.25.
 """
@@ -33,10 +35,33 @@ def base_errors(session, include_transients: bool) -> tuple[float, float, float]
     return base.rmse_N, base.validation_rmse_N, time.perf_counter() - t0
 
 
+def diagnosis_row(session) -> str:
+    """Verdict and the three best candidates (size, held-out gain, why) of a whole diagnosis."""
+    from fits.diagnosis import Diagnosis, candidate_note, ranked_for_display, size_text
+    t0 = time.perf_counter()
+    diag = Diagnosis.start(session.samples, metadata=session.metadata, mode="global")
+    ranking = diag.rank()
+    best = "; ".join(f"{c.effect} {size_text(c)} ({100 * c.validation_gain:+.1f} %, ΔBIC "
+                     f"{c.delta_bic:.0f}: {candidate_note(c)})"
+                     for c in ranked_for_display(ranking)[:3])
+    return (f"{ranking.verdict or 'none'} | {ranking.reference.validation_rmse_N:.1f} N | {best} | "
+            f"{time.perf_counter() - t0:.0f} s")
+
+
 def main(argv=()) -> int:
     if not DATA.is_dir():
         print(f"real data not found at {DATA}")
         return 1
+    argv = list(argv)
+    if "--diagnose" in argv:
+        argv.remove("--diagnose")
+        print("| session | verdict | reference held-out | best three candidates | wall |")
+        print("|---|---|---|---|---|")
+        with tempfile.TemporaryDirectory() as tmp:
+            for row in argv or list(ROW_LABEL):
+                s = import_session(row, Path(tmp) / row)
+                print(f"| {ROW_LABEL[row]} | {diagnosis_row(s)} |", flush=True)
+        return 0
     rows = list(argv) or list(ROW_LABEL)
     print("| session | flagged (run-in + stop, of all samples) | base train / held-out [N], "
           "transients left out | ratio | same with transients scored | ratio |")

@@ -37,3 +37,18 @@ def type_into(qtbot, line_edit: QLineEdit, text: str) -> None:
     line_edit.setFocus()
     line_edit.selectAll()
     qtbot.keyClicks(line_edit, text)
+
+
+def click_tab(qtbot, tabs, name: str) -> None:
+    """A click on the tab bar's tab called `name`."""
+    names = [tabs.tabText(k).replace("&", "") for k in range(tabs.count())]
+    bar = tabs.tabBar()
+    qtbot.mouseClick(bar, Qt.LeftButton, pos=bar.tabRect(names.index(name)).center())
+    assert tabs.currentIndex() == names.index(name)
+
+
+def click_row(qtbot, table, row: int) -> None:
+    """A click on the first cell of `row` of a QTableWidget."""
+    table.scrollToItem(table.item(row, 0))
+    rect = table.visualItemRect(table.item(row, 0))
+    qtbot.mouseClick(table.viewport(), Qt.LeftButton, pos=rect.center())
