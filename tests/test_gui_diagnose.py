@@ -81,11 +81,15 @@ def test_diagnose_add_and_use_model(tab, session, qtbot, monkeypatch):
     assert tab.table.item(1, 5).text() == "yes"
     assert float(tab.table.item(1, 3).text()) < -10           # ΔBIC column
     assert tab.table.item(1, 1).text().endswith(" N")         # its fitted size
-    assert "held-out" in tab.table.item(1, 6).text()         # why it is significant
+    assert "held-out" in tab.table.item(1, 0).toolTip()      # why it is significant
+    assert "Significant:" in tab.explanation.toPlainText()
     # significant first, then the rest; each says why it is not
     sig = [tab.table.item(i, 5).text() for i in range(1, tab.table.rowCount())]
     assert sig == sorted(sig, key=lambda t: t != "yes")
-    assert all(tab.table.item(i, 6).text() for i in range(2, tab.table.rowCount()))
+    assert all(tab.table.item(i, 0).toolTip() for i in range(2, tab.table.rowCount()))
+    ref_value = float(tab.table.item(0, 2).text())
+    verdict_value = float(tab.table.item(1, 2).text())
+    assert f"{ref_value:.2f} N → {verdict_value:.2f} N" in tab.verdict.text()
 
     # adding a candidate that is not significant asks first; "No" adds nothing
     asked = []

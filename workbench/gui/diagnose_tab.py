@@ -50,8 +50,7 @@ VS_VIEWS = (("time", "time_s", "time_s", "time [s]", 1.0),
             ("velocity", "velocity_m_s", "velocity_m_s", "velocity [mm/s]", 1e3),
             ("acceleration", "acceleration_m_s2", "acceleration_m_s2", "acceleration [m/s²]",
              1.0))
-CANDIDATE_COLUMNS = ("effect", "size", "held-out RMSE [N]", "ΔBIC", "gain %", "significant",
-                     "why")
+CANDIDATE_COLUMNS = ("effect", "size", "held-out [N]", "ΔBIC", "gain %", "signif.")
 REFERENCE_LABEL = "(none: the base, refitted alike)"
 
 
@@ -213,7 +212,7 @@ class DiagnoseTab(QWidget):
         left.setMaximumWidth(520)
         outer.addWidget(left)
         outer.addWidget(right)
-        outer.setSizes([470, 1130])
+        outer.setSizes([560, 1040])          # the candidate table's six columns fit
         layout = QHBoxLayout(self)
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addWidget(outer)
@@ -487,17 +486,19 @@ class DiagnoseTab(QWidget):
         ref = ranking.reference.validation_rmse_N
         # the first row is what every candidate is compared with: the base refitted by the
         # same stages as the candidates (the history's "base" is the base's own fit)
-        rows = [(REFERENCE_LABEL, "", f"{ref:.2f}", "0", "0", "", "the yardstick of the "
-                 "columns; the error history shows the base's own fit")]
+        rows = [(REFERENCE_LABEL, "", f"{ref:.2f}", "0", "0", "")]
+        why = ["the yardstick of the columns; the error history shows the base's own fit"]
         for c in cands:
             rows.append((c.effect, size_text(c), f"{c.score.validation_rmse_N:.2f}",
                          f"{c.delta_bic:.1f}", f"{100 * c.validation_gain:.1f}",
-                         "yes" if c.significant else "no", candidate_note(c)))
+                         "yes" if c.significant else "no"))
+            why.append(candidate_note(c))
         self.table.setRowCount(len(rows))
         verdict_row = None
         for i, vals in enumerate(rows):
             for j, text in enumerate(vals):
                 item = QTableWidgetItem(text)
+                item.setToolTip(why[i])
                 if j in (1, 2, 3, 4):
                     item.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
                 if i == 0:
@@ -519,7 +520,7 @@ class DiagnoseTab(QWidget):
                     self.table.item(i, j).setForeground(Qt.gray)
         elif ranking.verdict:
             self.verdict.setText(f"<b>Verdict: {ranking.verdict}</b> is missing (validation "
-                                 f"RMSE {ref:.2f} N → {cands[verdict_row].score.validation_rmse_N:.2f}"
+                                 f"RMSE {ref:.2f} N → {cands[verdict_row - 1].score.validation_rmse_N:.2f}"
                                  f" N).")
         else:
             self.verdict.setText(f"<b>Verdict: no missing effect found</b> (reference "
@@ -543,11 +544,13 @@ class DiagnoseTab(QWidget):
         from fits.effects import get_effect
         eff = get_effect(name)
         cand = next((c for c in ranking.candidates if c.effect == name), None)
-        params = ""
+        params, why = "", ""
         if cand is not None:
             params = ", ".join(f"{k} = {val:.4g}" for k, val in cand.values.items())
+            why = (f"<p><i>{'Significant' if cand.significant else 'Not significant'}:</i> "
+                   f"{html.escape(candidate_note(cand))}</p>")
         self.explanation.setHtml(f"<p><b>{html.escape(name)}</b>: {html.escape(eff.explanation)}"
-                                 f"</p><p><i>Signature:</i> {html.escape(eff.signature)}</p>"
+                                 f"</p>{why}<p><i>Signature:</i> {html.escape(eff.signature)}</p>"
                                  f"<p><i>Fitted:</i> {html.escape(params)}</p>")
 
 

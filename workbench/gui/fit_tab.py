@@ -38,7 +38,7 @@ from PySide6.QtWidgets import (
 
 import fits.fitting  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
 from workbench.gui import workers
-from workbench.gui.plots import ComparisonPanel
+from workbench.gui.plots import COMPARISON_KEY, ComparisonPanel
 from workbench.gui.signals import on_click
 from workbench.gui.staged import Stages
 from workbench.gui.state import AppState
@@ -260,6 +260,7 @@ class FitTab(QWidget):
         self.show_level.currentIndexChanged.connect(self.redraw)
         top.addWidget(self.show_level)
         top.addStretch(1)
+        top.addWidget(QLabel(COMPARISON_KEY))       # one key for the three panels
         rl.addLayout(top)
         plots = QHBoxLayout()
         self.panels = {}

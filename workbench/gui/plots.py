@@ -90,6 +90,13 @@ def styled_plot(plot: pg.PlotItem, *, left: str = "", bottom: str = "", title: s
     return plot
 
 
+#: the colours of ComparisonPanel's curves, as rich text for a label above the panels
+COMPARISON_KEY = ("<span style='color:#282828'>━━ measured</span> &nbsp; "
+                  "<span style='color:#d62728'>━━ model</span> &nbsp; "
+                  "<span style='color:#b9b9b9'>━━ not scored (transients, settle)</span> &nbsp; "
+                  "<span style='color:#1f77b4'>━━ residual (measured − model)</span>")
+
+
 class ComparisonPanel(QWidget):
     """Force against one variable, measured vs model, with the residual (measured − model) below."""
 
@@ -105,10 +112,10 @@ class ComparisonPanel(QWidget):
         self.view.ci.layout.setRowStretchFactor(0, 3)
         self.view.ci.layout.setRowStretchFactor(1, 1)
         self.bottom.setXLink(self.top)
-        self.top.addLegend(offset=(5, 5), brush=pg.mkBrush(255, 255, 255, 210))
-        self.unscored = self.top.plot([], [], pen=UNSCORED_PEN, name="not scored (transients)")
-        self.measured = self.top.plot([], [], pen=MEASURED_PEN, name="measured")
-        self.model = self.top.plot([], [], pen=MODEL_PEN, name="model")
+        # no legend inside: it covered the loops' corners (the tab shows COMPARISON_KEY once)
+        self.unscored = self.top.plot([], [], pen=UNSCORED_PEN)
+        self.measured = self.top.plot([], [], pen=MEASURED_PEN)
+        self.model = self.top.plot([], [], pen=MODEL_PEN)
         self.residual = self.bottom.plot([], [], pen=RESIDUAL_PEN)
         self.bottom.addLine(y=0, pen=pg.mkPen((150, 150, 150), style=Qt.DashLine))
 

@@ -252,8 +252,8 @@ class SessionsTab(QWidget):
         split = QSplitter()
         split.addWidget(self.tree)
         split.addWidget(self.details)
-        split.setStretchFactor(0, 3)
-        split.setStretchFactor(1, 2)
+        split.setStretchFactor(0, 2)
+        split.setStretchFactor(1, 3)   # the details table needs the room
         layout = QVBoxLayout(self)
         layout.addLayout(top)
         layout.addWidget(split, 1)
