@@ -21,6 +21,10 @@ _SHOWN = {"velocity_m_s": ("stroke velocity", 1e3, "mm/s"),
           "force_N": ("damper force", 1e-3, "kN")}
 
 
+def _figure(value: float) -> str:
+    return f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3g}"
+
+
 def stroke_of(run) -> dict[str, np.ndarray]:
     """The damper's stroke, stroke velocity and force over a run (SimResult)."""
     s = run.states
@@ -48,7 +52,7 @@ def extrapolation_notes(data_range: Mapping[str, list[float]] | None, run) -> li
         peak = float(np.max(np.abs(values)))
         if peak > (1.0 + MARGIN) * span:
             what, scale, unit = _SHOWN[name]
-            notes.append(f"the {what} reaches {scale * peak:.3g} {unit}, {peak / span:.1f}× the "
-                         f"±{scale * span:.3g} {unit} of the data the damper was fitted on: "
-                         "the forces there are the model's extrapolation")
+            notes.append(f"the {what} reaches {_figure(scale * peak)} {unit}, {peak / span:.1f}× "
+                         f"the ±{_figure(scale * span)} {unit} of the data the damper was fitted "
+                         "on: the forces there are the model's extrapolation")
     return notes
