@@ -13,6 +13,8 @@ FORBIDDEN = {
     "sessions": QT + ("workbench", "drivers", "fits"),
     "drivers": QT + ("workbench",),
     "workbench/vehicle": QT + ("workbench.gui",),
+    # the window is a thin layer over the same library the CLI calls, never over the CLI
+    "workbench/gui": ("workbench.commands",),
 }
 
 

@@ -10,23 +10,6 @@ EXIT_BREACH = 3
 EXIT_FAULT = 4
 
 
-def parse_effect(text: str) -> tuple[str, dict[str, float]]:
-    """`NAME[:p=v,...]` → (name, {p: v})."""
-    name, _, rest = text.partition(":")
-    params = {}
-    for item in filter(None, (s.strip() for s in rest.split(","))):
-        key, eq, value = item.partition("=")
-        if not eq:
-            raise UserError(f"--effect {text!r}: parameters are written p=v (got {item!r})")
-        try:
-            params[key.strip()] = float(value)
-        except ValueError:
-            raise UserError(f"--effect {text!r}: {value!r} is not a number") from None
-    if not name.strip():
-        raise UserError(f"--effect {text!r} has no effect name")
-    return name.strip(), params
-
-
 def register(subparsers) -> None:
     p = subparsers.add_parser("acquire", help="run a test protocol on the rig and record a session",
                               description=__doc__)
@@ -70,70 +53,20 @@ def _protocol(args, replay_backend=None):
     except ProtocolError as exc:
         raise UserError(str(exc)) from None
     if replay_backend is not None:
+        from workbench.backends import protocol_from_session
         return protocol_from_session(replay_backend.session)
     return standard_protocol()
 
 
-def protocol_from_session(session):
-    """The steps a recorded session ran (one per segment), for replaying it."""
-    from workbench.protocol import Protocol, Step
-
-    rate = float(session.metadata.get("sample_rate_Hz") or 1000.0)
-    counts = session.samples.groupby("segment").size()
-    steps = []
-    for seg in session.segments:
-        n = int(counts.get(seg["segment"], 0))
-        if n == 0:
-            continue
-        settle = float(seg.get("settle_s") or 0.0)
-        for tr in seg.get("transients") or []:      # an imported run-in is replayed as settle
-            if tr.get("kind") == "run_in":
-                settle = max(settle, float(tr["stop_s"]) - float(tr["start_s"]))
-        settle = min(settle, 0.9 * n / rate)
-        record = n / rate - settle
-        # a measured 0 A level reads a little below zero (noise); the replay commands nothing
-        steps.append(Step(current_A=max(0.0, float(seg.get("current_A") or 0.0)),
-                          frequency_Hz=float(seg.get("frequency_Hz") or 1.0),
-                          amplitude_m=float(seg.get("amplitude_m") or 0.0),
-                          duration_s=record, settle_s=settle))
-    if not steps:
-        raise UserError(f"{session.path} has no segments to replay")
-    return Protocol(steps=tuple(steps), name=f"replay of {session.session_id}",
-                    sample_rate_Hz=rate, ramp_s=0.0)
-
-
 def make_backend(args, sample_rate_Hz: float | None):
-    if args.backend == "sim":
-        from drivers.simbackend import SimBackend
+    """The CLI's options → workbench.backends.make_backend (the Rig tab builds the same)."""
+    from workbench.backends import make_backend as build
+    from workbench.backends import parse_effects
 
-        effects = dict(parse_effect(e) for e in args.effect)
-        try:
-            return SimBackend(sample_rate_Hz or 1000.0, realtime=args.realtime, effects=effects,
-                              seed=args.seed)
-        except ValueError as exc:
-            raise UserError(f"--effect: {exc}") from None
-    if args.effect:
-        raise UserError("--effect only applies to the simulated rig (--backend sim)")
-    if args.backend == "replay":
-        from drivers.replay import ReplayBackend
-        from sessions.store import SessionError
-
-        if not args.source:
-            raise UserError("--backend replay needs --source SESSION")
-        speed = args.speed if args.speed is not None else (1.0 if args.realtime else 0.0)
-        try:
-            return ReplayBackend(args.source, speed=speed)
-        except SessionError as exc:
-            raise UserError(str(exc)) from None
-    from drivers.nidaq import NiDaqBackend, RigConfigError, load_rig_config
-
-    if not args.rig_config:
-        raise UserError("--backend nidaqmx needs --rig-config FILE (see docs/results/rig.md)")
-    try:
-        config = load_rig_config(args.rig_config)
-    except RigConfigError as exc:
-        raise UserError(str(exc)) from None
-    return NiDaqBackend(config)
+    speed = args.speed if args.speed is not None else (1.0 if args.realtime else 0.0)
+    return build(args.backend, sample_rate_Hz=sample_rate_Hz, realtime=args.realtime,
+                 effects=parse_effects(args.effect), seed=args.seed, source=args.source,
+                 speed=speed, rig_config=args.rig_config)
 
 
 def run(args) -> int:

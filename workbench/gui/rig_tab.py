@@ -413,44 +413,17 @@ class RigTab(QWidget):
 
     def _make_raw_backend(self, protocol: Protocol | None = None, *, probe: bool = False):
         """The backend the user chose (the same constructors `workbench acquire` uses)."""
+        from workbench.backends import make_backend, parse_effects
+
         key = self.backend_key()
-        rate = protocol.sample_rate_Hz if protocol else 1000.0
-        if key == "sim":
-            from drivers.simbackend import SimBackend
-            from workbench.commands.acquire import parse_effect
-
-            effects = {}
-            if self._effects_visible or not probe:
-                for text in filter(None, (s.strip() for s in self.effects.text().split(";"))):
-                    name, params = parse_effect(text)
-                    effects[name] = params
-            try:
-                return SimBackend(rate, realtime=self.pace.currentData() == 1.0, effects=effects,
-                                  seed=self.seed.value())
-            except (ValueError, KeyError) as exc:
-                raise UserError(f"simulator effects: {exc}") from None
-        if key == "replay":
-            from drivers.replay import ReplayBackend
-            from sessions.store import SessionError
-
-            src = self.replay_source.text().strip()
-            if not src:
-                raise UserError("choose the session to replay")
-            try:
-                return ReplayBackend(src, speed=self.pace.currentData())
-            except SessionError as exc:
-                raise UserError(str(exc)) from None
-        from drivers.nidaq import NiDaqBackend, RigConfigError, example_rig_config, load_rig_config
-
-        path = self.rig_config.text().strip()
-        if not path:
-            if probe:
-                return NiDaqBackend(example_rig_config())
-            raise UserError("the NI cDAQ backend needs a rig configuration file")
-        try:
-            return NiDaqBackend(load_rig_config(path))
-        except RigConfigError as exc:
-            raise UserError(str(exc)) from None
+        effects = {}
+        if key == "sim" and (self._effects_visible or not probe):
+            effects = parse_effects(self.effects.text().split(";"))
+        return make_backend(key, sample_rate_Hz=protocol.sample_rate_Hz if protocol else 1000.0,
+                            realtime=self.pace.currentData() == 1.0, effects=effects,
+                            seed=self.seed.value(), source=self.replay_source.text().strip(),
+                            speed=self.pace.currentData(), rig_config=self.rig_config.text().strip(),
+                            probe=probe)
 
     # --- tare ------------------------------------------------------------------------------------
     def tare(self) -> None:
@@ -511,7 +484,7 @@ class RigTab(QWidget):
         try:
             protocol = self.editor.protocol()
             if self.backend_key() == "replay":        # as the CLI: the recording's own steps
-                from workbench.commands.acquire import protocol_from_session
+                from workbench.backends import protocol_from_session
 
                 raw = self._make_raw_backend()
                 protocol = protocol_from_session(raw.session)
