@@ -146,20 +146,31 @@ def run_measured(cmd: list[str], *, cwd: Path | None = None) -> Run:
     def read_out():
         out_chunks.append(proc.stdout.read())
 
+    def note(when: float, piece: bytes):
+        m = _PROGRESS.match(piece.decode("utf-8", "replace").strip())
+        if m and (not progress or progress[-1][1] != f"{m[1]} % {m[2] or ''}"):
+            progress.append((when, f"{m[1]} % {m[2] or ''}"))
+
     def read_err():
-        pending = b""
+        # A progress message starts with '\r' and is ended only by the next one: each is
+        # timed by the arrival of its first bytes, not by the message after it.
+        pending, pending_t = b"", 0.0
         while True:
             data = proc.stderr.read1(65536)
+            now = time.perf_counter() - start
             if not data:
                 break
             err_chunks.append(data)
-            pending += data
-            *done, pending = re.split(rb"[\r\n]", pending)
-            now = time.perf_counter() - start
-            for piece in done:
-                m = _PROGRESS.match(piece.decode("utf-8", "replace").strip())
-                if m and (not progress or progress[-1][1] != f"{m[1]} % {m[2] or ''}"):
-                    progress.append((now, f"{m[1]} % {m[2] or ''}"))
+            if not pending:
+                pending_t = now
+            first, *rest = re.split(rb"[\r\n]", data)
+            pending += first
+            if rest:
+                note(pending_t, pending)
+                for piece in rest[:-1]:
+                    note(now, piece)
+                pending, pending_t = rest[-1], now
+        note(pending_t, pending)
 
     readers = [threading.Thread(target=read_out), threading.Thread(target=read_err)]
     for r in readers:

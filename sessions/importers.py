@@ -90,7 +90,12 @@ def _table(path: Path, names: Sequence[str], values: np.ndarray, line: int | Non
             continue
         if u.column in data:
             raise _fail(path, f"has two {u.quantity} columns ({sources[u.column]}, {u.name})", line)
-        data[u.column] = values[:, k] * u.factor if u.factor != 1.0 else values[:, k].copy()
+        # A view of the reader's array, scaled in place: a copy per column would double the
+        # file's memory (the values are the same as `values[:, k] * factor`).
+        column = values[:, k]
+        if u.factor != 1.0:
+            column *= u.factor
+        data[u.column] = column
         sources[u.column] = u.name
     return FileTable(path, data, sources, header_line=line, line_of_row=line_of_row)
 
@@ -206,7 +211,7 @@ def _clock_of(table: FileTable, sample_rate_Hz: float | None) -> SampleClock:
 def _check_current(table: FileTable, source: str) -> None:
     """A current beyond what a damper coil carries is a unit mistake (mA) or garbage."""
     cur = table.data[schema.CURRENT]
-    bad = np.flatnonzero(np.abs(cur) > schema.MAX_CURRENT_A)
+    bad = np.flatnonzero((cur > schema.MAX_CURRENT_A) | (cur < -schema.MAX_CURRENT_A))
     if bad.size:
         row = int(bad[0])
         raise _fail(table.path, f"current {cur[row]:g} A (from {source}) is beyond the "
@@ -250,15 +255,17 @@ def _current_of(table: FileTable, named: dict, current_from_name: bool,
 
 def _spans_of(table: FileTable, current_source: str, split: bool) -> list[Span]:
     """Where the command (preferred) or the measured current steps; one span otherwise."""
-    n = len(table.data[schema.TIME])
-    whole = [Span(0, n, float(np.median(table.data[schema.CURRENT])), current_source)]
+    def whole() -> list[Span]:         # (a median over the whole file: only when it is used)
+        n = len(table.data[schema.TIME])
+        return [Span(0, n, float(np.median(table.data[schema.CURRENT])), current_source)]
+
     if not split:
-        return whole
+        return whole()
     command = table.data.get(schema.COMMAND)
     if command is None and not current_source.startswith("column"):
-        return whole
+        return whole()
     spans = find_segments(table.data[schema.TIME], table.data[schema.CURRENT], command)
-    return spans or whole
+    return spans or whole()
 
 
 def _conditions(t, x, f, named: dict, one_span: bool) -> dict:
@@ -282,6 +289,28 @@ def _conditions(t, x, f, named: dict, one_span: bool) -> dict:
                          if iv is not None for a, b in [iv]]
     out["transients_how"] = found.how
     return out
+
+
+def _joined(frames: list[dict[str, np.ndarray]]) -> pd.DataFrame:
+    """The files' columns as one table in the schema's column order, as `pd.concat` would
+    join them (a column some file lacks is NaN in its rows), without holding two copies of the
+    record: one file's columns are used as they are; several files are copied into the joined
+    columns one file at a time, each file's arrays freed once copied (`frames` ends empty)."""
+    names = [c for c in schema.DTYPES if any(c in f for f in frames)]
+    if len(frames) == 1:
+        return pd.DataFrame({c: frames[0][c] for c in names}, copy=False)
+    total = sum(len(f[schema.SEGMENT]) for f in frames)
+    dtypes = {c: np.result_type(*(f[c].dtype for f in frames if c in f)) for c in names}
+    joined = {c: np.empty(total, dtype=dtypes[c]) for c in names}   # pages taken as filled
+    at = 0
+    while frames:
+        frame = frames.pop(0)
+        n = len(frame[schema.SEGMENT])
+        for c in names:
+            joined[c][at:at + n] = frame[c] if c in frame else np.nan
+        at += n
+        del frame
+    return pd.DataFrame(joined, copy=False)
 
 
 def import_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *,
@@ -325,13 +354,14 @@ def import_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *,
         _check_current(table, current_source)
         t = table.data[schema.TIME]
         offset = next_start - t[0]
+        t += offset                  # the session's time, in place (no second time column)
         spans = _spans_of(table, current_source, split)
         segment_of_row = np.empty(len(t), dtype=np.int32)
         for span in spans:
             k = len(segments)
             segment_of_row[span.start:span.stop] = k
             rows = slice(span.start, span.stop)
-            cond = _conditions(t[rows] + offset, table.data[schema.DISPLACEMENT][rows],
+            cond = _conditions(t[rows], table.data[schema.DISPLACEMENT][rows],
                                table.data[schema.FORCE][rows], named, len(spans) == 1)
             segments.append({
                 "segment": k, "file": p.name, "source_path": str(p.resolve()),
@@ -341,24 +371,22 @@ def import_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *,
                 "current_source": (f"{current_source}, split where the {span.source} steps"
                                    if len(spans) > 1 else current_source),
                 **cond,
-                "start_s": float(t[span.start] + offset),
-                "stop_s": float(t[span.stop - 1] + offset),
+                "start_s": float(t[span.start]),
+                "stop_s": float(t[span.stop - 1]),
                 "n_samples": int(span.stop - span.start), "sample_interval_s": dt,
                 "time_offset_s": float(offset), "sample_clock": clock.how,
                 "velocity": "derived (Savitzky-Golay)" if table.velocity_derived else "measured",
                 "columns": dict(table.sources),
             })
-        frame = pd.DataFrame({col: table.data[col] for col in table.data})
-        frame[schema.TIME] = t + offset
+        # the file's columns as they are (views of the reader's array, no copy)
+        frame = {col: table.data[col] for col in table.data}
         frame[schema.SEGMENT] = segment_of_row
         frames.append(frame)
         clocks.append(clock)
         del table
-        next_start = float(t[-1] + offset) + dt
-    samples = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
-    del frames
-    order = [c for c in schema.DTYPES if c in samples.columns]
-    samples = samples[order]
+        next_start = float(t[-1]) + dt
+        del t, segment_of_row, frame  # `frames` holds the file's arrays now, and nothing else
+    samples = _joined(frames)
     rates = sorted({round(c.rate_Hz, 6) for c in clocks})
     meta = {
         "source": "import", "protocol": None, "sample_rate_Hz": max(rates),

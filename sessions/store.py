@@ -356,8 +356,25 @@ def open_session(path: str | os.PathLike) -> Session:
     return Session(path=path, metadata=read_metadata(path))
 
 
+#: rows per Parquet row group: the writer converts one row group at a time (bounded memory
+#: however long the record), and readers can take a long file a row group at a time.
+ROW_GROUP_ROWS = 1_000_000
+
+
 def write_samples_parquet(samples: pd.DataFrame, file: Path) -> None:
-    samples.to_parquet(file, index=False, engine="pyarrow", compression="zstd")
+    """The sample table as Parquet (zstd), in row groups of `ROW_GROUP_ROWS` rows; the file
+    reads back with plain `pandas.read_parquet` as the same table (dtypes, a fresh index)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rows = max(1, int(ROW_GROUP_ROWS))
+    schema = pa.Schema.from_pandas(samples.iloc[:0], preserve_index=False)
+    with pq.ParquetWriter(file, schema, compression="zstd") as writer:
+        for a in range(0, len(samples), rows):
+            part = pa.Table.from_pandas(samples.iloc[a:a + rows], schema=schema,
+                                        preserve_index=False)
+            writer.write_table(part, row_group_size=rows)
+            del part
 
 
 def write_session(path: str | os.PathLike, samples: pd.DataFrame, metadata: Mapping[str, Any],
