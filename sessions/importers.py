@@ -20,7 +20,14 @@ import pandas as pd
 from sessions import schema
 from sessions.clock import ClockError, SampleClock, estimate_clock, uniform_clock
 from sessions.names import conditions_from_name
-from sessions.segmenting import Span, Stroke, find_segments, stroke_conditions, transients
+from sessions.segmenting import (
+    Span,
+    Stroke,
+    current_settling,
+    find_segments,
+    stroke_conditions,
+    transients,
+)
 from sessions.store import Session, SessionError, write_session
 from sessions.textread import TextTableError, read_csv_table, read_whitespace_table
 from sessions.units import ColumnUnit, UnknownUnitError, parse_column
@@ -268,9 +275,10 @@ def _spans_of(table: FileTable, current_source: str, split: bool) -> list[Span]:
     return spans or whole()
 
 
-def _conditions(t, x, f, named: dict, one_span: bool) -> dict:
+def _conditions(t, x, f, i, level_A: float, named: dict) -> dict:
     """Stroke frequency and amplitude (from the name where it says them, else from the
-    displacement), the excitation kind, and the flagged transients, each with its source."""
+    displacement), the excitation kind, and the flagged transients (run-in from rest, a
+    current still settling after a step, the stop), each with its source."""
     stroke = stroke_conditions(t, x)
     out = {"excitation": stroke.kind, "stroke_estimate": stroke.how,
            "frequency_Hz": stroke.frequency_Hz, "amplitude_m": stroke.amplitude_m,
@@ -284,10 +292,14 @@ def _conditions(t, x, f, named: dict, one_span: bool) -> dict:
         stroke = Stroke("sine", named["frequency_Hz"], out["amplitude_m"], "from the file name")
         out["excitation"] = "sine"
     found = transients(t, x, f, stroke)
+    rise = current_settling(t, i, level_A)
     out["transients"] = [{"kind": kind, "start_s": float(a), "stop_s": float(b)}
-                         for kind, iv in (("run_in", found.run_in), ("stop", found.stop))
+                         for kind, iv in (("run_in", found.run_in), ("current_step", rise),
+                                          ("stop", found.stop))
                          if iv is not None for a, b in [iv]]
-    out["transients_how"] = found.how
+    out["transients_how"] = found.how + ("" if rise is None else
+                                         f"; the current settles {rise[1] - rise[0]:.3f} s "
+                                         "after the segment starts (rise and field lag)")
     return out
 
 
@@ -361,13 +373,15 @@ def import_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *,
             k = len(segments)
             segment_of_row[span.start:span.stop] = k
             rows = slice(span.start, span.stop)
+            level_A = span.current_A if len(spans) > 1 else float(
+                np.median(table.data[schema.CURRENT]))
             cond = _conditions(t[rows], table.data[schema.DISPLACEMENT][rows],
-                               table.data[schema.FORCE][rows], named, len(spans) == 1)
+                               table.data[schema.FORCE][rows], table.data[schema.CURRENT][rows],
+                               level_A, named)
             segments.append({
                 "segment": k, "file": p.name, "source_path": str(p.resolve()),
                 "rows_in_file": [int(span.start), int(span.stop)],
-                "current_A": span.current_A if len(spans) > 1 else float(
-                    np.median(table.data[schema.CURRENT])),
+                "current_A": level_A,
                 "current_source": (f"{current_source}, split where the {span.source} steps"
                                    if len(spans) > 1 else current_source),
                 **cond,

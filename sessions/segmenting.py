@@ -529,3 +529,30 @@ def _random_transients(t, x, dt: float, end: float) -> Transients:
                     f" {motion_s:.2g} s, less than {RANDOM_RUN_IN_S} s)")
     stop_note = "no stop" if stop is None else f"stop {_s(stop[0])}–{_s(stop[1])} s (rest)"
     return Transients(run_in, stop, f"random stroke: {note}, {stop_note}")
+
+
+#: after a current step the field keeps moving (the coil's rise, then the fluid's response)
+#: for about as long again as the current takes to settle; that much more is flagged
+FIELD_LAG_FACTOR = 1.0
+CURRENT_SETTLED_A = 0.01      # ... the current is settled once within this of its level
+
+
+def current_settling(time_s, current_A, level_A: float) -> tuple[float, float] | None:
+    """The [start, stop) interval at the start of a segment while its current is still rising
+    or falling to its level (a current step), None when it starts at its level.
+
+    A per-level model holds the current constant: the samples of a coil's rise and of the
+    field following it are a transient for it, as a run-in from rest is."""
+    t, i = _as_arrays(time_s, current_A)
+    if t.size < 3:
+        return None
+    head = int(min(t.size, max(3, np.searchsorted(t, t[0] + 2.0))))   # a step's rise: < 2 s
+    tol = max(CURRENT_SETTLED_A, 4.0 * _smooth_noise(i[:head]))
+    # a short median filter: one noisy sample is not a current still moving
+    off = np.abs(median_filter(i[:head], size=min(9, head), mode="nearest") - level_A) > tol
+    if not off.any():
+        return None
+    last = int(np.flatnonzero(off)[-1])
+    settled = t[min(last + 1, t.size - 1)]
+    stop = settled + FIELD_LAG_FACTOR * (settled - t[0])
+    return float(t[0]), float(min(stop, t[-1]))

@@ -380,3 +380,14 @@ def test_quiroz_files_run_in_covers_the_start_up_and_frequency_is_measured(name)
     full = np.abs(x - centre) >= 0.99 * s.amplitude_m
     last_full = t[len(t) - 1 - np.argmax(full[::-1])]
     assert tr.stop[0] <= last_full + 0.3 * period
+
+
+def test_current_settling_flags_a_rise_at_the_start_and_nothing_at_its_level():
+    from sessions.segmenting import current_settling
+    t = np.arange(3000) / 1000.0
+    rng = np.random.default_rng(3)
+    rise = 0.5 - 0.25 * np.exp(-t / 0.02) + rng.normal(0, 0.003, t.size)   # 0.25 → 0.5 A
+    a, b = current_settling(t, rise, 0.5)
+    assert a == 0.0 and 0.12 <= b <= 0.3          # settled within 0.01 A after ~0.06 s, ×2
+    steady = 0.5 + rng.normal(0, 0.003, t.size)
+    assert current_settling(t, steady, 0.5) is None
