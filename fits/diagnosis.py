@@ -341,14 +341,17 @@ def _jacobian(obj: _Objective, q: np.ndarray, r0: np.ndarray, columns: Sequence[
 def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
                         ftol: float = 1e-5, frozen: np.ndarray | None = None,
                         full_every: int = 3, pool: ThreadPoolExecutor | None = None,
-                        should_stop: Callable[[], bool] | None = None):
+                        should_stop: Callable[[], bool] | None = None,
+                        on_iter: Callable[[int], None] | None = None):
     """Bounded LM (projected steps, Marquardt scaling) on the training residual.
 
     The Jacobian is recomputed by finite differences every `full_every` accepted steps and
     updated by Broyden's rank-one formula in between (each full Jacobian costs one simulation
     per parameter). `frozen` (N × k) supplies fixed columns instead (NaN columns are
     recomputed every step): the candidates' shared Spencer columns. Stops when a step gains
-    less than `ftol` of the cost. Returns (q, force, rss, J)."""
+    less than `ftol` of the cost. `on_iter(k)` hears each finished iteration (for a progress
+    bar: one iteration with full Jacobians costs one simulation per parameter). Returns
+    (q, force, rss, J)."""
     own_pool = pool is None
     pool = pool or ThreadPoolExecutor(THREADS)
     try:
@@ -404,6 +407,8 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
                 refresh = live
             q, f, r, cost = qn, fn, rn, cn
             lam = max(lam / 5.0, 1e-9)
+            if on_iter is not None:
+                on_iter(it + 1)
             if gain < ftol:
                 break
             if refresh:
@@ -417,7 +422,7 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
 def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[str] = (),
           fit_spencer: bool = True, max_iter: int = 30, frozen_spencer: np.ndarray | None = None,
           magnitude_only: Iterable[str] = (), full_every: int = 3, pool=None,
-          should_stop=None) -> RefitResult:
+          should_stop=None, on_iter: Callable[[int], None] | None = None) -> RefitResult:
     """Refit `model`'s Spencer numbers and the named effects' numbers on the training samples.
 
     Effects named but absent from `model` are added at their defaults (zero magnitude).
@@ -442,7 +447,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[s
         frozen[:, :n_sp] = frozen_spencer[:, :n_sp]
     q, f, rss, J = levenberg_marquardt(obj, q0, max_iter=max_iter, frozen=frozen,
                                        full_every=full_every, pool=pool,
-                                       should_stop=should_stop)
+                                       should_stop=should_stop, on_iter=on_iter)
     return RefitResult(obj.model(q), f, rss, len(params), J, params, obj.evaluations,
                        time.perf_counter() - tic)
 
@@ -816,7 +821,9 @@ class Diagnosis:
                 0.8 * f, f"base model: {m}")) or initial_model(data, mode)
         say(0.8, "base model: refit on the training cycles")
         base = refit(data, with_field_lag(start, data), max_iter=base_iter,
-                     should_stop=should_stop)
+                     should_stop=should_stop,
+                     on_iter=lambda k: say(0.8 + 0.2 * min(1.0, k / base_iter),
+                                           f"base model: refit, iteration {k}"))
         say(1.0, "base model ready")
         return cls(data, base, samples=samples, metadata=metadata, mode=mode)
 
@@ -856,13 +863,20 @@ class Diagnosis:
             for c in self.last_ranking.candidates:
                 if c.effect == effect and c.model is not None:
                     start = c.model
+        def iterations(lo: float, hi: float, what: str):
+            return lambda k: say(lo + (hi - lo) * min(1.0, k / max_iter),
+                                 f"{what}: iteration {k}")
+
+        warm_share = 0.2 if fresh else 1.0
         say(0.0, f"refitting with {effect} from the ranking's candidate")
         res = refit(self.data, start, effects_to_fit=[effect], max_iter=max_iter,
-                    full_every=1, should_stop=should_stop)
+                    full_every=1, should_stop=should_stop,
+                    on_iter=iterations(0.0, warm_share, f"refitting with {effect}"))
         if fresh:
             say(0.2, f"refitting with {effect}, loop shape centred")
             alt = refit(self.data, with_centred_loop_shape(start), effects_to_fit=[effect],
-                        max_iter=max_iter, full_every=1, should_stop=should_stop)
+                        max_iter=max_iter, full_every=1, should_stop=should_stop,
+                        on_iter=iterations(0.2, 0.4, f"{effect}, loop shape centred"))
             if alt.rss_train < res.rss_train:
                 res = alt
         samples, metadata, mode = self._source
@@ -875,7 +889,8 @@ class Diagnosis:
                 say(0.9, f"refitting the multi-start fit with {effect}")
                 alt = refit(self.data, with_field_lag(other, self.data),
                             effects_to_fit=[effect], max_iter=max_iter, full_every=1,
-                            should_stop=should_stop)
+                            should_stop=should_stop,
+                            on_iter=iterations(0.9, 1.0, f"the multi-start fit with {effect}"))
                 if alt.rss_train < res.rss_train:
                     res = alt
         say(1.0, f"{effect} added")

@@ -180,6 +180,9 @@ def test_add_reports_each_start_and_stops_when_asked():
     assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
     assert any("loop shape centred" in m for _, m in heard)
     assert any("multi-start fit with free_play" in m for _, m in heard)
+    # within each refit, every LM iteration moves the bar (a long refit is not a frozen bar)
+    assert any("refitting with free_play: iteration 1" in m for _, m in heard)
+    assert any("loop shape centred: iteration" in m for _, m in heard)
     # stopped at once: no start is refitted, the engine's multi-start is not run
     stopped = D.Diagnosis.start(s, base_model=DamperModel(sim_rig_damper()), base_iter=3)
     heard.clear()

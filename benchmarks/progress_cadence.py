@@ -1,0 +1,57 @@
+"""How often the long jobs report progress: the largest gap between two progress calls, for
+the fits (per level in the worker pool, global) and the diagnosis (base, ranking, add) of the
+simulated standard protocol with Coulomb friction hidden. The window's target: the bar moves
+at least every 2 s of a job.
+
+    python -m benchmarks.progress_cadence
+"""
+from __future__ import annotations
+
+import os
+import time
+
+
+class Clock:
+    """A progress callback that keeps the time of each call."""
+
+    def __init__(self):
+        self.times = [time.perf_counter()]
+
+    def __call__(self, fraction, message=""):
+        self.times.append(time.perf_counter())
+
+    def report(self, name: str) -> str:
+        self.times.append(time.perf_counter())
+        gaps = [b - a for a, b in zip(self.times, self.times[1:])]
+        return (f"| {name} | {self.times[-1] - self.times[0]:.1f} | {len(self.times) - 2} | "
+                f"{max(gaps):.2f} | {'yes' if max(gaps) <= 2.0 else 'no'} |")
+
+
+def main(argv=()) -> int:
+    from drivers.simrig import simulate_session
+    from fits.diagnosis import Diagnosis
+    from fits.fitting import fit
+    from workbench.protocol import standard_protocol
+
+    samples, meta = simulate_session(standard_protocol(), seed=0,
+                                     effects={"coulomb_friction": {"force_N": 40.0}})
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
+    print("| job | wall [s] | progress calls | largest gap [s] | every 2 s |\n|---|---|---|---|---|")
+    for mode in ("per_level", "global"):
+        clock = Clock()
+        fit(samples, metadata=meta, mode=mode, progress=clock)
+        print(clock.report(f"fit, {mode}"), flush=True)
+    clock = Clock()
+    diag = Diagnosis.start(samples, metadata=meta, progress=clock)
+    print(clock.report("diagnosis: base"), flush=True)
+    clock = Clock()
+    diag.rank(progress=clock)
+    print(clock.report("diagnosis: ranking"), flush=True)
+    clock = Clock()
+    diag.add("coulomb_friction", progress=clock)
+    print(clock.report("diagnosis: add coulomb_friction"), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
