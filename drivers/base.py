@@ -85,6 +85,9 @@ class Backend(abc.ABC):
     name = "backend"
     #: True when `read` returns a velocity channel (else it is derived from displacement).
     provides_velocity = False
+    #: optional schema columns `read` returns in every block (e.g. "temperature_C"); the
+    #: session records them beside the required ones
+    optional_columns: tuple[str, ...] = ()
     #: The fastest sample clock the backend runs (Hz); faster protocols are refused.
     max_sample_rate_Hz = 100_000.0
 

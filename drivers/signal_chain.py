@@ -36,12 +36,14 @@ class AdcChannel:
 
 def _default_channels() -> dict[str, AdcChannel]:
     # Ranges of a typical rig: ±10 kN load cell, ±50 mm LVDT, ±250 mm/s encoder velocity,
-    # 0–5 A current monitor; 16-bit (cDAQ NI-9237/9215 class) converters.
+    # 0–5 A current monitor; 16-bit (cDAQ NI-9237/9215 class) converters; a type K
+    # thermocouple on the damper body read to 0.05 K rms (NI-9211 class).
     return {
         "force_N": AdcChannel(-10_000.0, 10_000.0, 16, noise_sigma=2.0, offset=3.0),
         "displacement_m": AdcChannel(-0.05, 0.05, 16, noise_sigma=2e-6, offset=-20e-6),
         "velocity_m_s": AdcChannel(-1.0, 1.0, 16, noise_sigma=2e-4),
         "current_A": AdcChannel(-5.0, 5.0, 16, noise_sigma=2e-3),
+        "temperature_C": AdcChannel(-50.0, 250.0, 16, noise_sigma=0.05),
     }
 
 

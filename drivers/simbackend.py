@@ -10,7 +10,7 @@ import time
 from typing import Any
 
 from drivers.base import Backend, Block, ChannelCalibration, DaqFault
-from drivers.simrig import SimRigEngine, sim_channels
+from drivers.simrig import TEMPERATURE, SimRigEngine, sim_channels
 
 
 class SimBackend(Backend):
@@ -19,11 +19,13 @@ class SimBackend(Backend):
 
     def __init__(self, sample_rate_Hz: float = 1000.0, *, realtime: bool = False,
                  effects=None, seed: int = 0, damper=None, signal_chain=None,
-                 fail_after_samples: int | None = None):
+                 fail_after_samples: int | None = None, thermal="default"):
         super().__init__(sample_rate_Hz)
         self.realtime = realtime
+        kw = {} if thermal == "default" else {"thermal": thermal}
         self.engine = SimRigEngine(sample_rate_Hz=self.sample_rate_Hz, damper=damper,
-                                   effects=effects, seed=seed, signal_chain=signal_chain)
+                                   effects=effects, seed=seed, signal_chain=signal_chain, **kw)
+        self.optional_columns = (TEMPERATURE,) if self.engine.heat is not None else ()
         self._t0_wall: float | None = None
         self.fail_after_samples = fail_after_samples   # fault injection for tests
         self.current_A = 0.0
@@ -53,7 +55,7 @@ class SimBackend(Backend):
         self.samples_read += n_samples
         self.truth = {k: out[k] for k in out if k.startswith("true_") or k == "end_stop"}
         data = {k: out[k] for k in ("displacement_m", "velocity_m_s", "force_N", "current_A",
-                                    "command_A")}
+                                    "command_A") + self.optional_columns}
         return Block(first, out["time_s"], data)
 
     def set_current(self, current_A: float) -> None:

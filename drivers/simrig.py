@@ -14,6 +14,11 @@ by the composite model `fits.model.DamperModel` with any effects of the diagnosi
 (`fits.effects`) switched on by name, `{"thermal_fade": {"fade_per_kJ": 0.05}}`.
 `channel_skew` (`delay_s`) is a property of the measuring chain, not of the damper: it is
 handled here, exactly, by sampling the force physics at t − delay (see signal_chain.py).
+
+Temperature: a thermocouple on the damper body (`temperature_C`) reads a lumped thermal model
+heated by the damper's dissipated power and the coil's I²R (drivers/thermal.py); `thermal=None`
+leaves the channel out. It is a sensor only: the damper's own thermal fade, when injected, is
+the `thermal_fade` effect's, driven by the heat the model dissipates.
 """
 from __future__ import annotations
 
@@ -28,11 +33,16 @@ import pandas as pd
 from drivers.base import ChannelCalibration
 from drivers.shaker import SliderCrank
 from drivers.signal_chain import NoiseSource, SignalChain
+from drivers.thermal import ThermalModel, ThermalState
 from fits import spencer
 
 SKEW_EFFECT = "channel_skew"
 SKEW_PARAM_NAMES = ("delay_s", "tau_s")      # the catalogue calls it delay_s
 MEASURED = ("displacement_m", "velocity_m_s", "force_N", "current_A")
+TEMPERATURE = "temperature_C"
+#: noise streams, one per channel; the temperature's comes last so that adding it left the
+#: other channels' noise (and every recorded session's numbers) unchanged
+NOISE_STREAMS = MEASURED + (TEMPERATURE,)
 
 
 def _split_effects(effects: Mapping[str, Mapping[str, float]] | None):
@@ -87,6 +97,7 @@ class SimRigEngine:
     seed: int = 0
     signal_chain: SignalChain | None = None
     shaker: SliderCrank = field(default_factory=SliderCrank)
+    thermal: ThermalModel | None = field(default_factory=ThermalModel)
 
     def __post_init__(self):
         self.damper = self.damper or spencer.sim_rig_damper()
@@ -96,7 +107,9 @@ class SimRigEngine:
             chain = chain.with_delay(tau)
         self.signal_chain = chain
         self.physics = DamperPhysics(self.damper, damper_effects)
-        self.noise = NoiseSource(self.seed, MEASURED)
+        self.noise = NoiseSource(self.seed, NOISE_STREAMS)
+        self.heat = None if self.thermal is None else ThermalState(self.thermal,
+                                                                   1.0 / self.sample_rate_Hz)
         self.n_done = 0
         self._cmd_t = [-math.inf]
         self._cmd_A = [0.0]
@@ -153,6 +166,12 @@ class SimRigEngine:
         for name in MEASURED:
             out[name] = chans[name].convert(true[name], self.noise.draw(name, n))
             out[f"true_{name}"] = true[name]
+        if self.heat is not None:
+            temp = self.heat.advance(force, vp[-n:], cmd_p)
+            noise = self.noise.draw(TEMPERATURE, n)
+            out[TEMPERATURE] = chans[TEMPERATURE].convert(temp, noise) \
+                if TEMPERATURE in chans else temp
+            out[f"true_{TEMPERATURE}"] = temp
         self.n_done += n
         return out
 
@@ -175,7 +194,8 @@ class SimRigEngine:
                                                               (self.effects or {}).items()},
                 "seed": int(self.seed), "signal_chain": self.signal_chain.to_dict(),
                 "shaker": {"rod_length_m": self.shaker.rod_length_m,
-                           "end_stop_m": self.shaker.end_stop_m}}
+                           "end_stop_m": self.shaker.end_stop_m},
+                "thermal": None if self.thermal is None else self.thermal.to_dict()}
 
 
 def step_ramp_s(protocol, k: int) -> float:
@@ -189,11 +209,15 @@ def step_ramp_s(protocol, k: int) -> float:
 
 def sim_channels(chain: SignalChain) -> dict[str, ChannelCalibration]:
     """Channel descriptions (with calibration) of the simulated rig, for session metadata."""
-    units = {"displacement_m": "m", "velocity_m_s": "m/s", "force_N": "N", "current_A": "A"}
+    units = {"displacement_m": "m", "velocity_m_s": "m/s", "force_N": "N", "current_A": "A",
+             TEMPERATURE: "°C"}
     sensors = {"displacement_m": "simulated LVDT", "velocity_m_s": "simulated crank encoder",
-               "force_N": "simulated load cell", "current_A": "simulated coil current monitor"}
+               "force_N": "simulated load cell", "current_A": "simulated coil current monitor",
+               TEMPERATURE: "simulated thermocouple on the damper body"}
     out = {}
     for name, ch in chain.channels.items():
+        if name not in units:
+            continue
         extra = {"sensor": sensors.get(name, name), "bits": ch.bits, "lsb": ch.lsb,
                  "noise_sigma": ch.noise_sigma}
         if name == "force_N":
@@ -214,21 +238,31 @@ def segment_record(protocol, k: int, times: tuple[float, float, float], n_sample
             "amplitude_m": step.amplitude_m, "record_s": step.record_s, "settle_s": step.settle_s,
             "start_s": start, "stop_s": stop - dt_s, "settle_start_s": start,
             "settle_stop_s": record_start, "record_start_s": record_start,
-            "n_samples": n_samples}
+            "n_samples": n_samples, **step_extras(step)}
+
+
+def step_extras(step) -> dict[str, Any]:
+    """The step's lab keys (test, warm-up cycles, target peak velocity) for its segment."""
+    extras = getattr(step, "segment_extras", None)
+    return extras() if extras else {}
 
 
 def simulate_session(protocol, *, effects: Mapping[str, Mapping[str, float]] | None = None,
                      seed: int = 0, damper: spencer.SpencerParams | None = None,
                      signal_chain: SignalChain | None = None,
-                     block_samples: int | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+                     block_samples: int | None = None,
+                     thermal: ThermalModel | None | str = "default",
+                     ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Run a protocol on the simulated rig as fast as possible.
 
     Returns the sample table (sessions/schema.py columns plus `command_A`) and the session
     metadata (protocol, channels, segments with settle intervals, events). The injected truth
     (damper, effects, seed) is under metadata["simulation"]; a diagnosis must not read it.
+    `thermal` is the temperature channel's model (default `ThermalModel()`; None: no channel).
     """
     engine = SimRigEngine(sample_rate_Hz=protocol.sample_rate_Hz, damper=damper,
-                          effects=effects, seed=seed, signal_chain=signal_chain)
+                          effects=effects, seed=seed, signal_chain=signal_chain,
+                          thermal=ThermalModel() if thermal == "default" else thermal)
     dt = 1.0 / protocol.sample_rate_Hz
     parts, segments, events = [], [], []
     for k, (step, times) in enumerate(zip(protocol.steps, protocol.step_times())):
@@ -248,7 +282,7 @@ def simulate_session(protocol, *, effects: Mapping[str, Mapping[str, float]] | N
             done += m
         segments.append(segment_record(protocol, k, times, n, dt))
     cols = ("time_s", "displacement_m", "velocity_m_s", "force_N", "current_A", "segment",
-            "command_A")
+            "command_A") + ((TEMPERATURE,) if engine.heat is not None else ())
     samples = pd.DataFrame({c: np.concatenate([p[c] for p in parts]) for c in cols})
     samples["segment"] = samples["segment"].astype("int32")
     metadata = {

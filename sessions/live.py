@@ -63,6 +63,8 @@ _FINISHED = ("complete", "recovered")
 
 BASE_COLUMNS = (schema.TIME, schema.DISPLACEMENT, schema.VELOCITY, schema.FORCE, schema.CURRENT,
                 schema.COMMAND, schema.SEGMENT)
+#: optional schema columns a writer may record beside those, kept through compaction
+KEPT_OPTIONAL = (schema.TEMPERATURE,)
 
 
 def _arrow_schema(columns: Iterable[str]) -> pa.Schema:
@@ -78,12 +80,19 @@ class LiveWriter:
 
     def __init__(self, path: str | os.PathLike, metadata: Mapping[str, Any], *,
                  has_velocity: bool = True, flush_interval_s: float = 0.5,
-                 max_buffer_s: float = 1.0, rotate_s: float = 60.0, fsync: bool = True):
+                 max_buffer_s: float = 1.0, rotate_s: float = 60.0, fsync: bool = True,
+                 extra_columns: Iterable[str] = ()):
         self.path = Path(path)
         if self.path.exists():
             raise SessionError(f"{self.path} already exists; choose another --out or remove it")
         refuse_inside_session(self.path)
-        self.columns = tuple(c for c in BASE_COLUMNS if has_velocity or c != schema.VELOCITY)
+        extra = tuple(extra_columns)
+        unknown = [c for c in extra if c not in KEPT_OPTIONAL]
+        if unknown:
+            raise ValueError(f"LiveWriter records no column(s) {', '.join(unknown)}; "
+                             f"optional columns: {', '.join(KEPT_OPTIONAL)}")
+        self.columns = tuple(c for c in BASE_COLUMNS if has_velocity or c != schema.VELOCITY) \
+            + tuple(c for c in extra if c not in BASE_COLUMNS)
         self.schema = _arrow_schema(self.columns)
         self.flush_interval_s = float(flush_interval_s)
         self.rotate_s = float(rotate_s)
@@ -395,10 +404,21 @@ def _batch_problem(table: pa.Table, last_t: float) -> str | None:
 _TARGET = _arrow_schema(schema.REQUIRED_COLUMNS + (schema.COMMAND,))
 
 
-def _compact(scans: list[ChunkScan], out_file: Path) -> tuple[int, dict[int, tuple[float, float, int]]]:
+def _kept_optional(scans: list[ChunkScan], live_columns) -> tuple[str, ...]:
+    """The optional columns the writer recorded (`live_columns`) that every batch holds."""
+    wanted = [c for c in (live_columns or []) if c in KEPT_OPTIONAL]
+    batches = [b for sc in scans for b in sc.batches if b.num_rows]
+    return tuple(c for c in wanted if all(c in b.schema.names for b in batches))
+
+
+def _compact(scans: list[ChunkScan], out_file: Path, optional: tuple[str, ...] = ()
+             ) -> tuple[int, dict[int, tuple[float, float, int]]]:
     """Scanned chunks → one Parquet file, batch by batch; returns the row count and, per segment,
     (first time, last time, rows). Velocity is derived per segment when it was not recorded.
+    `optional` columns (held by every batch) are kept beside the required ones.
     A batch that fails the checks is left out and noted in its scan's `dropped`."""
+    target = _arrow_schema(schema.REQUIRED_COLUMNS + (schema.COMMAND,) + tuple(optional)) \
+        if optional else _TARGET
     writer = None
     total = 0
     spans: dict[int, tuple[float, float, int]] = {}
@@ -414,9 +434,9 @@ def _compact(scans: list[ChunkScan], out_file: Path) -> tuple[int, dict[int, tup
             sel = t[seg == k]
             a, b, n = spans.get(int(k), (sel[0], sel[-1], 0))
             spans[int(k)] = (min(a, sel[0]), max(b, sel[-1]), n + len(sel))
-        table = table.select([f.name for f in _TARGET]).cast(_TARGET)
+        table = table.select([f.name for f in target]).cast(target)
         if writer is None:
-            writer = pq.ParquetWriter(str(out_file), _TARGET, compression="zstd")
+            writer = pq.ParquetWriter(str(out_file), target, compression="zstd")
         writer.write_table(table)
         total += table.num_rows
 
@@ -455,7 +475,7 @@ def _compact(scans: list[ChunkScan], out_file: Path) -> tuple[int, dict[int, tup
                     pending.append(part)
         flush_pending()
         if writer is None:                # no sample at all: a valid, empty table
-            pq.write_table(_TARGET.empty_table(), str(out_file), compression="zstd")
+            pq.write_table(target.empty_table(), str(out_file), compression="zstd")
     finally:
         if writer is not None:
             writer.close()
@@ -481,7 +501,7 @@ def finalise(path: str | os.PathLike, *, status: str,
     meta = read_metadata(path)
     scans = scan_live(path) if scans is None else scans
     tmp = path / f".{SAMPLES_FILE}.tmp"
-    n, spans = _compact(scans, tmp)
+    n, spans = _compact(scans, tmp, _kept_optional(scans, meta.get("live_columns")))
     if n < 2 and not allow_empty:
         tmp.unlink(missing_ok=True)
         raise SessionError(f"{path}: fewer than 2 samples were recorded; nothing to keep")

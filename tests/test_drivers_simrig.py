@@ -123,3 +123,53 @@ def test_slider_crank_kinematics_and_end_stop():
     s.command(2.0, 1.0, 0.015, 0.0)                                   # beyond the end stop
     x, v, hit = s.motion(np.linspace(2, 3, 1001))
     assert hit.any() and np.abs(x).max() == pytest.approx(0.012)
+
+
+def test_temperature_channel_heats_with_damper_and_coil_power():
+    """The thermocouple reads the lumped model C·dT/dt = F·v + I²R − (T − T_amb)·C/τ: a hard
+    stroke at 1 A warms the damper more than the same stroke at 0 A, and both cool back."""
+    from drivers.thermal import ThermalModel
+    p = Protocol(steps=(Step(1.0, 2.0, 0.01, duration_s=60.0, settle_s=0.5),
+                        Step(0.0, 2.0, 0.01, duration_s=60.0, settle_s=0.5)),
+                 sample_rate_Hz=200.0)
+    samples, meta = simulate_session(p, signal_chain=SignalChain.ideal(), seed=1)
+    validate_samples(samples)
+    assert "temperature_C" in samples.columns and meta["simulation"]["thermal"]["ambient_C"] == 25
+    t = samples["temperature_C"].to_numpy()
+    first = samples["segment"].to_numpy() == 0
+    # (the gas spring returns a little of its work each stroke: a ripple of mK at most)
+    assert t[0] == pytest.approx(25.0, abs=0.01) and np.all(np.diff(t[first]) >= -1e-3)
+    # the heat is the damper's absorbed energy plus the coil's: check the energy balance
+    m = ThermalModel()
+    power = samples["force_N"] * samples["velocity_m_s"] + m.coil_resistance_ohm * \
+        samples["command_A"] ** 2
+    dt = 1.0 / p.sample_rate_Hz
+    heat_J = float(np.sum(power[first]) * dt)
+    rise = t[first][-1] - 25.0
+    # with cooling the rise falls short of Q/C, by less than t/τ at these durations
+    assert heat_J / m.heat_capacity_J_K * (1 - 61.0 / m.cooling_time_s) < rise < \
+        heat_J / m.heat_capacity_J_K
+    assert t[~first][-1] - t[~first][0] < 0.5 * rise          # 0 A works the damper less
+    cold, _ = simulate_session(p, thermal=None)
+    assert "temperature_C" not in cold.columns
+    np.testing.assert_array_equal(cold["force_N"], simulate_session(p)[0]["force_N"])
+
+
+def test_temperature_is_the_same_in_blocks_and_through_acquisition(tmp_path):
+    from drivers.simbackend import SimBackend
+    from workbench.acquire import run_acquisition
+    whole, _ = simulate_session(_short(), seed=2)
+    blocks, _ = simulate_session(_short(), seed=2, block_samples=37)
+    np.testing.assert_array_equal(whole["temperature_C"], blocks["temperature_C"])
+    r = run_acquisition(SimBackend(1000.0, seed=2), _short(), tmp_path / "acq", fsync=False)
+    got = r.session.samples
+    assert "temperature_C" in got.columns
+    np.testing.assert_allclose(got["temperature_C"], whole["temperature_C"], atol=1e-9)
+    # the segment metadata carries the protocol's lab keys
+    lab = Protocol(steps=(Step(0.0, 2.0, 0.01, cycles=4.0, settle_s=0.5, warmup_cycles=1.0,
+                               test="characteristic"),), ramp_s=0.4)
+    _, meta = simulate_session(lab)
+    assert meta["segments"][0]["test"] == "characteristic"
+    assert meta["segments"][0]["warmup_cycles"] == 1.0
+    r = run_acquisition(SimBackend(1000.0), lab, tmp_path / "lab", fsync=False)
+    assert r.session.segments[0]["test"] == "characteristic"

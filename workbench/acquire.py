@@ -154,7 +154,7 @@ class Acquisition:
         block_n = max(1, int(round(self.block_s * rate)))
         total_n = proto.n_samples()
         writer = LiveWriter(self.out, self._metadata(limits), has_velocity=be.provides_velocity,
-                            fsync=self.fsync)
+                            fsync=self.fsync, extra_columns=be.optional_columns)
         status, message, breach = "complete", "protocol complete", None
         recorded = 0
         resume_from_rest = False
@@ -192,7 +192,7 @@ class Acquisition:
                        "record_s": step.record_s, "settle_s": step.settle_s,
                        "start_s": t_start, "settle_start_s": t_start,
                        "settle_stop_s": t_start + n_settle / rate,
-                       "record_start_s": t_start + n_settle / rate}
+                       "record_start_s": t_start + n_settle / rate, **step.segment_extras()}
                 writer.begin_segment(seg)
                 self._event(writer, t_start, "current_step",
                             f"step {k + 1}/{len(proto.steps)}: {step.current_A:g} A, "

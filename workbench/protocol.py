@@ -1,6 +1,16 @@
 """Test protocols: a sequence of steps (coil current, stroke frequency, amplitude, duration or
 cycles, settle time), read from and written to TOML.
 
+A step may give a target `peak_velocity_m_s` instead of `frequency_Hz` (the sine's peak velocity
+2π·f·X at amplitude X: the frequency follows from it), so a multi-speed sweep at constant stroke
+reads as the lab's speed list. Lab analyses read three more step keys, recorded in the
+session's segment metadata: `test` (what the step is for: characteristic, friction, gas,
+current_step, thermal, hysteresis; see `TESTS`), and `warmup_cycles` (whole cycles after the
+settle that the characterisation does not evaluate; they are recorded and fitted like any
+other). A protocol's `[evaluation]` table sets the evaluation rule for every step
+(`EVALUATION_KEYS`: `warmup_cycles` default, `window_fraction` of the stroke around mid-stroke,
+`max_cycles` evaluated per step). None of these touches the motion's checks or the limits.
+
 A step first *settles* for `settle_s` (the new current and amplitude take hold; recorded but
 flagged in the session's segment metadata and left out of fits), then *records* for `duration_s`
 (or `cycles / frequency_Hz`). A protocol file either lists `[[steps]]` explicitly or gives a
@@ -26,7 +36,15 @@ from workbench.errors import UserError
 from workbench.safety import BOUNDS, LimitError, Limits, limit_number
 
 PROTOCOL_DIR = Path(__file__).resolve().parent / "protocols"
-STEP_KEYS = ("current_A", "frequency_Hz", "amplitude_m", "duration_s", "cycles", "settle_s")
+STEP_KEYS = ("current_A", "frequency_Hz", "amplitude_m", "duration_s", "cycles", "settle_s",
+             "peak_velocity_m_s", "warmup_cycles", "test")
+#: what a step is for (its `test` key); "" says nothing
+TESTS = ("", "characteristic", "friction", "gas", "current_step", "thermal", "hysteresis")
+#: the `[evaluation]` table: the rule the characterisation applies to every step
+EVALUATION_KEYS = {"warmup_cycles": (0.0, 1000.0), "window_fraction": (0.0, 0.25),
+                   "max_cycles": (1.0, 1e6)}
+MAX_PEAK_VELOCITY_M_S = 10.0
+MAX_WARMUP_CYCLES = 1000.0
 
 # Ranges of a protocol's figures (SI). The rig's limits then narrow current, amplitude and
 # total time further (`Protocol.effective_limits`).
@@ -57,6 +75,9 @@ class Step:
     duration_s: float | None = None
     cycles: float | None = None
     settle_s: float = 1.0
+    peak_velocity_m_s: float | None = None   # the target the frequency came from (a record)
+    warmup_cycles: float = 0.0               # cycles after the settle left out of evaluation
+    test: str = ""                           # what the step is for (TESTS)
 
     @property
     def record_s(self) -> float:
@@ -70,7 +91,18 @@ class Step:
         return self.settle_s + self.record_s
 
     def to_dict(self) -> dict[str, float]:
-        return {k: v for k, v in asdict(self).items() if v is not None}
+        d = {k: v for k, v in asdict(self).items() if v is not None}
+        if not self.warmup_cycles:
+            d.pop("warmup_cycles")
+        if not self.test:
+            d.pop("test")
+        return d
+
+    def segment_extras(self) -> dict[str, Any]:
+        """What the lab analyses read from a step, for its segment's metadata (only the keys
+        that say something)."""
+        d = self.to_dict()
+        return {k: d[k] for k in ("peak_velocity_m_s", "warmup_cycles", "test") if k in d}
 
 
 @dataclass(frozen=True)
@@ -81,11 +113,14 @@ class Protocol:
     sample_rate_Hz: float = 1000.0
     ramp_s: float = 1.0
     limits: dict[str, float] = field(default_factory=dict)
+    evaluation: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "steps", tuple(self.steps))
         _check(self, "protocol")
         object.__setattr__(self, "limits", {k: float(v) for k, v in self.limits.items()})
+        object.__setattr__(self, "evaluation",
+                           {k: float(v) for k, v in self.evaluation.items()})
 
     @property
     def total_s(self) -> float:
@@ -112,9 +147,12 @@ class Protocol:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "description": self.description,
-                "sample_rate_Hz": self.sample_rate_Hz, "ramp_s": self.ramp_s,
-                "limits": dict(self.limits), "steps": [s.to_dict() for s in self.steps]}
+        d = {"name": self.name, "description": self.description,
+             "sample_rate_Hz": self.sample_rate_Hz, "ramp_s": self.ramp_s,
+             "limits": dict(self.limits), "steps": [s.to_dict() for s in self.steps]}
+        if self.evaluation:
+            d["evaluation"] = dict(self.evaluation)
+        return d
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, source: str = "protocol") -> Protocol:
@@ -187,6 +225,7 @@ def _check(p: Protocol, source: str) -> None:
             if s.record_s > MAX_TOTAL_S:
                 raise ProtocolError(f"{where}: cycles = {s.cycles:g} at {f:g} Hz record "
                                     f"{s.record_s:g} s, more than {MAX_TOTAL_S:g} s")
+        _check_lab_keys(where, s, f)
         if f * MIN_SAMPLES_PER_CYCLE > rate:
             raise ProtocolError(f"{where}: frequency_Hz = {f:g} Hz needs sample_rate_Hz ≥ "
                                 f"{f * MIN_SAMPLES_PER_CYCLE:g} Hz ({MIN_SAMPLES_PER_CYCLE} "
@@ -203,6 +242,7 @@ def _check(p: Protocol, source: str) -> None:
         raise ProtocolError(f"{source}: {n:.3g} samples × {SAMPLE_COLUMNS} channels × 8 bytes = "
                             f"{need / 1e9:.3g} GB, over the {MEMORY_BUDGET_B / 1e9:g} GB memory "
                             f"budget; lower sample_rate_Hz or shorten the steps")
+    _check_evaluation(p.evaluation, source)
     if not isinstance(p.limits, Mapping):
         raise ProtocolError(f"{source}: [limits] must be a table of name = number")
     known = [f.name for f in fields(Limits)]
@@ -214,6 +254,52 @@ def _check(p: Protocol, source: str) -> None:
             limit_number(name, v, f"{source}: [limits]")
         except LimitError as exc:
             raise ProtocolError(str(exc)) from None
+
+
+def _check_lab_keys(where: str, s: Step, frequency_Hz: float) -> None:
+    """The keys the lab analyses read: a known `test`, whole warm-up cycles that leave
+    something to evaluate, and a peak velocity that matches the frequency it gave."""
+    if not isinstance(s.test, str) or s.test not in TESTS:
+        raise ProtocolError(f"{where}: test = {s.test!r} is not one of "
+                            f"{', '.join(repr(t) for t in TESTS[1:])}")
+    w = _figure(where, "warmup_cycles", s.warmup_cycles, 0.0, MAX_WARMUP_CYCLES, "")
+    if w != int(w):
+        raise ProtocolError(f"{where}: warmup_cycles = {w:g} must be a whole number")
+    if w and w / frequency_Hz >= s.record_s:
+        raise ProtocolError(f"{where}: warmup_cycles = {w:g} at {frequency_Hz:g} Hz take "
+                            f"{w / frequency_Hz:g} s, the whole {s.record_s:g} s recorded")
+    if s.peak_velocity_m_s is not None:
+        v = _figure(where, "peak_velocity_m_s", s.peak_velocity_m_s, 0.0, MAX_PEAK_VELOCITY_M_S,
+                    "m/s", above=True)
+        implied = 2.0 * math.pi * frequency_Hz * s.amplitude_m
+        if not math.isclose(v, implied, rel_tol=1e-6):
+            raise ProtocolError(f"{where}: peak_velocity_m_s = {v:g} m/s does not match "
+                                f"2π × {frequency_Hz:g} Hz × {s.amplitude_m:g} m = {implied:g} "
+                                "m/s; give one of frequency_Hz or peak_velocity_m_s")
+
+
+def _check_evaluation(evaluation: Any, source: str) -> None:
+    if not isinstance(evaluation, Mapping):
+        raise ProtocolError(f"{source}: [evaluation] must be a table of name = number")
+    for name, v in evaluation.items():
+        if name not in EVALUATION_KEYS:
+            raise ProtocolError(f"{source}: [evaluation] has unknown key {name!r}; known: "
+                                f"{', '.join(EVALUATION_KEYS)}")
+        lo, hi = EVALUATION_KEYS[name]
+        v = _figure(f"{source}: [evaluation]", name, v, lo, hi, "", above=name == "window_fraction")
+        if name != "window_fraction" and v != int(v):
+            raise ProtocolError(f"{source}: [evaluation] {name} = {v:g} must be a whole number")
+
+
+def _frequency_of(merged: dict[str, Any], where: str) -> None:
+    """A step given by its peak velocity gets the frequency f = v / (2π·X) (in place)."""
+    if "peak_velocity_m_s" not in merged or "frequency_Hz" in merged:
+        return
+    v = _figure(where, "peak_velocity_m_s", merged["peak_velocity_m_s"], 0.0,
+                MAX_PEAK_VELOCITY_M_S, "m/s", above=True)
+    x = _figure(where, "amplitude_m", merged["amplitude_m"], 0.0, MAX_AMPLITUDE_M, "m",
+                above=True)
+    merged["frequency_Hz"] = v / (2.0 * math.pi * x)
 
 
 def _number(v: Any, where: str, name: str) -> Any:
@@ -249,7 +335,13 @@ def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
     if "sweep" in data:
         sweep = _table(data, "sweep", source)
         axes = []
-        for key in ("current_A", "frequency_Hz", "amplitude_m"):
+        speed = "peak_velocity_m_s" if "peak_velocity_m_s" in sweep or (
+            "frequency_Hz" not in sweep and "frequency_Hz" not in defaults
+            and "peak_velocity_m_s" in defaults) else "frequency_Hz"
+        if speed == "peak_velocity_m_s" and "frequency_Hz" in sweep:
+            raise ProtocolError(f"{source}: [sweep] gives both frequency_Hz and "
+                                "peak_velocity_m_s; give one")
+        for key in ("current_A", speed, "amplitude_m"):
             vals = sweep.pop(key, None)
             if vals is None:
                 vals = [defaults[key]] if key in defaults else None
@@ -265,7 +357,7 @@ def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
             raise ProtocolError(f"{source}: has {len(raw_steps) + n_sweep} steps, more than "
                                 f"{MAX_STEPS}")
         for cur, freq, amp in itertools.product(*axes):
-            raw_steps.append({"current_A": cur, "frequency_Hz": freq, "amplitude_m": amp})
+            raw_steps.append({"current_A": cur, speed: freq, "amplitude_m": amp})
     steps = []
     for k, raw in enumerate(raw_steps):
         merged = {**defaults, **raw}
@@ -273,15 +365,25 @@ def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
             merged.pop("cycles", None)
         if "cycles" in raw and "duration_s" not in raw:
             merged.pop("duration_s", None)
+        if "peak_velocity_m_s" in raw and "frequency_Hz" not in raw:
+            merged.pop("frequency_Hz", None)        # the step's own speed over the default
+        if "frequency_Hz" in raw and "peak_velocity_m_s" not in raw:
+            merged.pop("peak_velocity_m_s", None)
         unknown = set(merged) - set(STEP_KEYS)
         if unknown:
             raise ProtocolError(f"{source}: step {k + 1} has unknown key(s) "
                                 f"{', '.join(sorted(map(repr, unknown)))}")
+        where = f"{source}: step {k + 1}"
+        if "amplitude_m" in merged:
+            _frequency_of(merged, where)
         missing = [key for key in ("current_A", "frequency_Hz", "amplitude_m") if key not in merged]
         if missing:
-            raise ProtocolError(f"{source}: step {k + 1} lacks {', '.join(missing)}")
-        steps.append(Step(**{key: _number(v, f"{source}: step {k + 1}", key)
-                             for key, v in merged.items()}))
+            raise ProtocolError(f"{where} lacks {', '.join(missing)}")
+        test = merged.pop("test", "")
+        if not isinstance(test, str):
+            raise ProtocolError(f"{where}: test = {test!r} is not text")
+        steps.append(Step(**{key: _number(v, where, key) for key, v in merged.items()},
+                          test=test))
     known = {f.name for f in fields(Protocol)} | {"defaults", "sweep"}
     extra = set(data) - known
     if extra:
@@ -292,7 +394,8 @@ def _from_mapping(data: Mapping[str, Any], source: str) -> Protocol:
                         sample_rate_Hz=_number(data.get("sample_rate_Hz", 1000.0), source,
                                                "sample_rate_Hz"),
                         ramp_s=_number(data.get("ramp_s", 1.0), source, "ramp_s"),
-                        limits=_table(data, "limits", source))
+                        limits=_table(data, "limits", source),
+                        evaluation=_table(data, "evaluation", source))
     except ProtocolError as exc:
         raise ProtocolError(str(exc).replace("protocol:", f"{source}:", 1)) from None
 
@@ -323,6 +426,10 @@ def dumps_protocol(protocol: Protocol) -> str:
     if protocol.limits:
         lines.append("[limits]")
         lines += [f"{k} = {_toml_value(v)}" for k, v in protocol.limits.items()]
+        lines.append("")
+    if protocol.evaluation:
+        lines.append("[evaluation]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in protocol.evaluation.items()]
         lines.append("")
     for s in protocol.steps:
         lines.append("[[steps]]")

@@ -20,7 +20,8 @@ def register(subparsers) -> None:
                     "passive suspension and, unless --damper passive, with an MR damper; print "
                     "peak accelerations and ISO 2631-1 comfort per body.")
     p.add_argument("--damper", default="sim-rig",
-                   help="passive, a fitted damper FIT.json, or a preset "
+                   help="passive, a fitted damper FIT.json, a measured force–velocity table "
+                        "TABLE.csv (`workbench characterise --export`), or a preset "
                         "(paper-table2, spencer1997, sim-rig); default sim-rig")
     p.add_argument("--control", default="constant:0.4",
                    help="constant:I | skyhook[:gain=N·s/m] | skyhook-onoff | groundhook[:gain=] "
@@ -92,6 +93,12 @@ def _damper(args):
         return None
     if spec in PRESETS:
         damper = damper_from_preset(spec)
+    elif spec.lower().endswith(".csv"):
+        from workbench.vehicle.table_damper import load_table_damper
+        try:
+            damper = load_table_damper(spec)
+        except ValueError as exc:
+            raise UserError(f"--damper: {exc}") from None
     elif spec.lower().endswith(".json") or Path(spec).exists():
         if not Path(spec).is_file():
             raise UserError(f"--damper: fit file {spec} not found")
@@ -103,8 +110,8 @@ def _damper(args):
         except (ValueError, KeyError, OSError) as exc:
             raise UserError(f"--damper {spec}: {exc}") from None
     else:
-        raise UserError(f"--damper {spec!r} is not 'passive', a .json fit file or a preset "
-                        f"({', '.join(PRESETS)})")
+        raise UserError(f"--damper {spec!r} is not 'passive', a .json fit file, a .csv damper "
+                        f"table or a preset ({', '.join(PRESETS)})")
     if args.current_range:
         from sessions.schema import MAX_CURRENT_A
         try:

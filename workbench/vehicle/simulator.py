@@ -10,6 +10,7 @@ from scipy.linalg import expm
 from workbench.vehicle import kernel
 from workbench.vehicle.control import Control, MRDamper
 from workbench.vehicle.model import BODIES, N_BODIES, N_STATES, SPRUNG, UNSPRUNG, VehicleParams, state_space
+from workbench.vehicle.table_damper import TableDamper
 
 DEFAULT_DT_OUT_S = 1e-3
 DEFAULT_SUBSTEPS = 2          # 0.5 ms integration step at 1 kHz output (see docs/results/vehicle.md)
@@ -73,14 +74,15 @@ class SimResult:
                 + p.ct_Ns_m * (self.road_velocity_m_s - self.states[:, N_BODIES + UNSPRUNG]))
 
 
-def simulate(vehicle: VehicleParams, road, damper: MRDamper | None = None,
+def simulate(vehicle: VehicleParams, road, damper: MRDamper | TableDamper | None = None,
              control: Control | None = None, *, duration_s: float | None = None,
              dt_out_s: float = DEFAULT_DT_OUT_S, substeps: int = DEFAULT_SUBSTEPS,
              n_iter: int = 1, rtol: float = 1e-4, label: str = "") -> SimResult:
     """Simulate from rest at static equilibrium.
 
-    `damper=None` is the passive suspension (ks, cs); otherwise the MR damper replaces cs and
-    `control` (default constant 0.4) sets its command. The integration step is
+    `damper=None` is the passive suspension (ks, cs); otherwise the MR damper (a fitted
+    Spencer model, or a measured force–velocity `TableDamper`) replaces cs and `control`
+    (default constant 0.4) sets its command. The integration step is
     dt_out_s / substeps; outputs are every dt_out_s.
     """
     if substeps < 1 or dt_out_s <= 0:
@@ -104,6 +106,15 @@ def simulate(vehicle: VehicleParams, road, damper: MRDamper | None = None,
                          {"h_s": h})
     control = control or Control()
     phi, g0, g1, A, B = discretise(vehicle, h, False)
+    if isinstance(damper, TableDamper):
+        from workbench.vehicle.table_kernel import simulate_table_mr
+        states, acc, force, cmd, fld = simulate_table_mr(
+            phi, g0, g1, A, B, x0, q, qd, substeps, h, damper.velocity_m_s, damper.currents_A,
+            damper.force_N, float(damper.eta_1_s), control.code,
+            control.vector(damper.i_min, damper.i_max))
+        return SimResult(t_out, states, acc, q[::substeps], qd[::substeps], force, cmd, fld,
+                         vehicle, label or f"MR table {control.describe()}",
+                         {"h_s": h, "damper": damper.describe(), "control": control.describe()})
     states, acc, force, cmd, fld, y, z = kernel.simulate_mr(
         phi, g0, g1, A, B, x0, q, qd, substeps, h, damper.levels, damper.rows,
         damper.extrapolate, float(damper.eta_1_s), control.code,
