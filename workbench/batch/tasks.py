@@ -8,7 +8,8 @@ core.
 
 The table `TASKS` maps a task name to its `Task`: how its settings are normalised and what it
 computes. `fit` and `diagnose` are built in; `characterise` runs
-`fits.characterise.characterise(session_path, settings) -> dict` when that module exists.
+`fits.characterise.characterise_path(session_path, settings) -> dict` (or, failing that,
+`fits.characterise.characterise(session_path, settings) -> dict`) when the library has it.
 """
 from __future__ import annotations
 
@@ -123,6 +124,19 @@ def run_task(task: str, path: str | os.PathLike, settings: Mapping[str, Any],
     row["seconds"] = time.perf_counter() - t0
     row["finished_utc"] = _utc()
     return row
+
+
+#: the modules each task needs, loaded by `warm_up` before the first session
+WARM_MODULES = {"fit": ("fits.fitting", "fits.fitfile"), "diagnose": ("fits.diagnosis",),
+                "characterise": ()}
+
+
+def warm_up(task: str = "fit") -> str:
+    """Import what `task` needs (a worker's first session then costs what the others do);
+    returns the worker's name."""
+    for name in WARM_MODULES.get(task, ()):
+        importlib.import_module(name)
+    return f"{socket.gethostname()}:{os.getpid()}"
 
 
 def _identify(row: dict, path: Path) -> None:
@@ -252,7 +266,7 @@ def labelled_levels(levels, nominal) -> dict:
     mean (rounded) when two levels would share one label."""
     labels = [col.nominal_current(lv.current_A, nominal) for lv in levels]
     if len(set(labels)) < len(labels):
-        labels = [col.nominal_current(lv.current_A) for lv in levels]
+        labels = [round(float(lv.current_A), 4) + 0.0 for lv in levels]
     return dict(zip(labels, levels))
 
 
@@ -338,6 +352,8 @@ def diagnose_columns(path: Path, settings: dict) -> dict:
 # ---- characterise (when the library has it) ----------------------------------------------------
 
 CHARACTERISE_MODULE = "fits.characterise"
+#: the batch entry points looked for, in order: (session_path, settings) -> dict of figures
+CHARACTERISE_FUNCTIONS = ("characterise_path", "characterise")
 
 
 def _characterise_function():
@@ -345,8 +361,11 @@ def _characterise_function():
         module = importlib.import_module(CHARACTERISE_MODULE)
     except ImportError:
         return None
-    fn = getattr(module, "characterise", None)
-    return fn if callable(fn) else None
+    for name in CHARACTERISE_FUNCTIONS:
+        fn = getattr(module, name, None)
+        if callable(fn):
+            return fn
+    return None
 
 
 def characterise_unavailable() -> str | None:
@@ -356,8 +375,29 @@ def characterise_unavailable() -> str | None:
     return None
 
 
+def normalise_characterise(settings: Mapping[str, Any]) -> dict:
+    """Settings as given, with file paths made absolute; a spec file's contents are hashed
+    (`_spec_sha256`) so that editing the spec reruns the sessions. Keys starting with `_` are
+    for the hash only and are not passed on."""
+    import hashlib
+
+    s = jsonable(dict(settings))
+    for key in ("spec", "gas_session"):
+        if s.get(key):
+            s[key] = os.path.abspath(os.path.expanduser(str(s[key])))
+    if s.get("spec"):
+        try:
+            s["_spec_sha256"] = hashlib.sha256(Path(s["spec"]).read_bytes()).hexdigest()
+        except OSError as exc:
+            raise ValueError(f"--spec {s['spec']}: cannot read it ({exc.strerror or exc})") from None
+    return s
+
+
 def characterise_columns(path: Path, settings: dict) -> dict:
-    result = _characterise_function()(str(path), dict(settings))
+    given = {k: v for k, v in settings.items() if not k.startswith("_")}
+    result = _characterise_function()(str(path), given)
+    if hasattr(result, "summary_row"):
+        result = result.summary_row()
     if not isinstance(result, Mapping):
         raise TypeError(f"characterise returned {type(result).__name__}, not a dict")
     out: dict[str, Any] = {}
@@ -368,12 +408,8 @@ def characterise_columns(path: Path, settings: dict) -> dict:
     return out
 
 
-def normalise_passthrough(settings: Mapping[str, Any]) -> dict:
-    return jsonable(dict(settings))
-
-
 register_task(Task("fit", "fit the Spencer model to every session", fit_columns, normalise_fit))
 register_task(Task("diagnose", "rank the missing physical effects of every session",
                    diagnose_columns, normalise_diagnose))
 register_task(Task("characterise", "characterise every session (fits.characterise)",
-                   characterise_columns, normalise_passthrough, characterise_unavailable))
+                   characterise_columns, normalise_characterise, characterise_unavailable))
