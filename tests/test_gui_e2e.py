@@ -102,7 +102,7 @@ def test_acquire_fit_diagnose_add_simulate(qtbot, tmp_path, freeze_monitor):
     assert after < 0.6 * before, diag_tab.history.values
     # not re-ranked: the ranking that led here stays, marked as such
     assert diag_tab.view.ranking is None and diag_tab.verdict_effect() is None
-    assert diag_tab.table.rowCount() == 3
+    assert diag_tab.table.rowCount() == 1 + 3          # the yardstick row and the three candidates
     assert f"+{HIDDEN[0]} added" in diag_tab.verdict.text()
     assert diag_tab.selected_effect() == HIDDEN[0] and not diag_tab.add_button.isEnabled()
 

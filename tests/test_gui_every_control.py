@@ -72,6 +72,7 @@ def tiny_session(folder):
 
 def busy(w) -> bool:
     return (not w.fit_tab.idle or not w.diagnose_tab.idle or w.simulator_tab.job is not None
+            or not w.characterise_tab.idle or not w.population_tab.idle
             or w.rig_tab.is_running() or w.rig_tab._tare_job is not None
             or w.sessions_tab.message.text().endswith("…"))        # import, recover or open
 

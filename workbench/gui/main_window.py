@@ -11,10 +11,12 @@ from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import QFileDialog, QMainWindow, QMessageBox, QTabWidget, QWidget
 
 from workbench.gui import workers
+from workbench.gui.characterise_tab import CharacteriseTab
 from workbench.gui.diagnose_tab import DiagnoseTab
 from workbench.gui.dialogs import AboutDialog, QuickStartDialog
 from workbench.gui.fit_tab import FitTab
 from workbench.gui.plots import export_widget, use_qt_svg_export
+from workbench.gui.population_tab import PopulationTab
 from workbench.gui.rig_tab import RigTab
 from workbench.gui.sessions_tab import SessionsTab
 from workbench.gui.signals import on_click
@@ -24,7 +26,7 @@ from workbench.warmup import warm_up
 
 GUI_SWITCH_INTERVAL_S = 0.001
 
-TAB_NAMES = ("Rig", "Sessions", "Fit", "Diagnose", "Simulator")
+TAB_NAMES = ("Rig", "Sessions", "Fit", "Diagnose", "Characterise", "Simulator", "Population")
 
 pg.setConfigOptions(antialias=False, background="w", foreground="k")
 
@@ -52,9 +54,12 @@ class MainWindow(QMainWindow):
         self.sessions_tab = SessionsTab(self.state)
         self.fit_tab = FitTab(self.state)
         self.diagnose_tab = DiagnoseTab(self.state)
+        self.characterise_tab = CharacteriseTab(self.state)
         self.simulator_tab = SimulatorTab(self.state)
+        self.population_tab = PopulationTab(self.state)
         for tab, name in zip((self.rig_tab, self.sessions_tab, self.fit_tab, self.diagnose_tab,
-                              self.simulator_tab), TAB_NAMES):
+                              self.characterise_tab, self.simulator_tab, self.population_tab),
+                             TAB_NAMES):
             self.tabs.addTab(tab, name)
         self.setCentralWidget(self.tabs)
         self.statusBar().showMessage("ready")
