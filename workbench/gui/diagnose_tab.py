@@ -51,7 +51,7 @@ VS_VIEWS = (("time", "time_s", "time_s", "time [s]", 1.0),
             ("acceleration", "acceleration_m_s2", "acceleration_m_s2", "acceleration [m/s²]",
              1.0))
 CANDIDATE_COLUMNS = ("effect", "size", "held-out [N]", "ΔBIC", "gain %", "signif.")
-REFERENCE_LABEL = "(none: the base, refitted alike)"
+REFERENCE_LABEL = "(base, refitted alike)"
 
 
 class ResidualVsPlot(pg.PlotWidget):
@@ -212,7 +212,7 @@ class DiagnoseTab(QWidget):
         left.setMaximumWidth(520)
         outer.addWidget(left)
         outer.addWidget(right)
-        outer.setSizes([560, 1040])          # the candidate table's six columns fit
+        outer.setSizes([600, 1000])          # the candidate table's six columns fit
         layout = QHBoxLayout(self)
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addWidget(outer)
