@@ -579,6 +579,17 @@ def ranked_for_display(ranking: Ranking) -> list[Candidate]:
                                                      c.score.validation_rmse_N))
 
 
+def _ticker(say, start: float, span: float, iterations: int, message: str):
+    """An LM `on_iter` hook that moves the bar over [start, start + span] as `iterations`
+    iterations (counted over several refits) pass."""
+    done = [0]
+
+    def tick(_k: int) -> None:
+        done[0] += 1
+        say(start + span * min(1.0, done[0] / max(iterations, 1)), message)
+    return tick
+
+
 def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  effects: Sequence[str] | None = None, candidate_iter: int = 8,
                  polish_top: int = 3, polish_iter: int = 5,
@@ -609,20 +620,25 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         ref = refit(data, base.model, max_iter=candidate_iter, frozen_spencer=frozen, pool=pool,
                     should_stop=should_stop)
         results: dict[str, RefitResult] = {}
+        span = 0.6 / max(len(names), 1)
         for i, name in enumerate(names):
-            say(0.05 + 0.6 * i / max(len(names), 1), f"trying {name}")
+            say(0.05 + span * i, f"trying {name}")
             first = None
             eff = EFFECTS[name]
+            tick = _ticker(say, 0.05 + span * i, span,
+                           (1 + len(eff.trial_magnitudes)) * half + candidate_iter - half,
+                           f"trying {name}")
             for mag in (0.0,) + tuple(eff.trial_magnitudes):
                 start = ref.model if mag == 0.0 else ref.model.with_values(
                     {f"{name}{SEP}{eff.magnitude}": mag})
                 trial = refit(data, start, effects_to_fit=[name], max_iter=half,
                               frozen_spencer=frozen, magnitude_only=[name], pool=pool,
-                              should_stop=should_stop)
+                              should_stop=should_stop, on_iter=tick)
                 if first is None or trial.rss_train < first.rss_train:
                     first = trial
             res = refit(data, first.model, max_iter=candidate_iter - half,
-                        frozen_spencer=frozen, pool=pool, should_stop=should_stop)
+                        frozen_spencer=frozen, pool=pool, should_stop=should_stop,
+                        on_iter=tick)
             res.seconds += first.seconds
             results[name] = res
         say(0.7, "polishing the best candidates")
@@ -634,10 +650,14 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         # often look poor after stage 1: they are always polished
         polish = order[:polish_top] + [n for n in order[polish_top:]
                                        if EFFECTS[n].kind == "input"]
+        tick = _ticker(say, 0.7, 0.2, sum(polish_iter if EFFECTS[n].kind != "input"
+                                          else 3 * polish_iter for n in polish),
+                       "polishing the best candidates")
         for name in polish:
             n_iter = polish_iter if EFFECTS[name].kind != "input" else 3 * polish_iter
             res = refit(data, results[name].model, max_iter=n_iter,
-                        full_every=polish_iter + 1, pool=pool, should_stop=should_stop)
+                        full_every=polish_iter + 1, pool=pool, should_stop=should_stop,
+                        on_iter=tick)
             res.seconds += results[name].seconds
             results[name] = res
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)

@@ -499,7 +499,10 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle) -> F
             sub = _level_problem(rec, lv.index, frac, "per_level", {}, fit_n, settle)
             res = fit_problem(sub, _starts_for(sub, None)[:6], n_local=1,
                               decimate=max(2, _decimation(sub)), should_stop=should_stop,
-                              polish_nfev=1)
+                              polish_nfev=1,
+                              progress=lambda fr, m, k=k: say(
+                                  0.02 + 0.3 * (k + fr) / len(levels),
+                                  f"coarse level {k + 1}/{len(levels)}: {m}"))
             level_si.append(res.si)
             say(0.02 + 0.3 * (k + 1) / len(levels), f"coarse level {k + 1}/{len(levels)}")
         lo, hi = level_si[0], level_si[-1]

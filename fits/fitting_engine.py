@@ -121,6 +121,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
         ranked.append((_cost(coarse, p, 1e-4), k, p))
         if should_stop is not None and should_stop():
             raise FitCancelled("fit cancelled")
+        say(0.09 * (k + 1) / len(starts), f"ranking start {k + 1} of {len(starts)}")
     ranked.sort(key=lambda r: r[0])
     ranked = _diversified(ranked, starts)
     stages = {"rank": {"nfev": len(starts), "seconds": time.perf_counter() - t_start,
