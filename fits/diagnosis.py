@@ -42,6 +42,11 @@ from sessions.signals import derivative, smoothed_in_blocks
 
 BIC_THRESHOLD = -10.0
 MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE
+#: an input effect the data want (ΔBIC) whose held-out gain is above this but short of the
+#: rule gets a fresh multi-start fit: a stalled local fit still gains a little held out, an
+#: effect that is not there gains nothing (clean sessions: 0.1 %), and the fresh fit costs
+#: more than the rest of the ranking
+FRESH_START_GAIN = 0.01
 HOLDOUT_FRACTION = 0.25
 BLOCK_SKIP_S = 0.3                  # start of each continuous block not scored (start-up state)
 THREADS = 2
@@ -49,6 +54,10 @@ MAX_LOG_STEP = 1.0                  # largest LM step of a log parameter (a fact
 MAX_LIN_STEP = 3.0                  # ... of a linear one, in units of its scale
 MIN_TRAIN_SAMPLES = 200             # scored training samples: ~10× the model's parameters
 MIN_VALID_SAMPLES = 20              # held-out samples the candidates are judged on
+#: scored samples the fitting engine's multi-start sees when it supplies a start (the last
+#: whole cycles of every segment): a start only has to land in the right valley, and the
+#: diagnosis's own refit on every training sample finishes it
+START_SAMPLE_BUDGET = 30_000
 
 # ------------------------------------------------------------------------------------- data
 
@@ -273,7 +282,8 @@ def effect_free_params(name: str, magnitude_only: bool = False) -> list[FreePara
     eff = get_effect(name)
     out = []
     for p in eff.params:
-        if p.name not in eff.fitted or (magnitude_only and p.name != eff.magnitude):
+        if p.name not in eff.fitted or (magnitude_only
+                                        and p.name not in eff.magnitude_names()):
             continue
         if p.log:
             out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, True))
@@ -499,6 +509,56 @@ class Candidate:
                 "explanation": self.explanation}
 
 
+#: the field lag of a damper like Spencer's 1997 prototype (η = 190 1/s, REFERENCE §2): a
+#: coil and current driver in good order; a metadata "coil_time_constant_s" overrides it
+EXPECTED_FIELD_LAG_S = 1.0 / 190.0
+#: a fitted field lag this many times the expected one is reported as a lag of its own
+FIELD_LAG_EXCESS = 2.0
+
+
+@dataclass
+class FieldLag:
+    """The base model's own field lag (Spencer's η), when current steps are scored: a
+    first-order current lag is indistinguishable from it, so the base absorbs it; this says
+    how long the lag is and how it compares with what the coil and driver should give."""
+
+    tau_s: float                     # 1/η
+    expected_s: float
+    expected_from: str
+
+    @property
+    def excessive(self) -> bool:
+        return self.tau_s > FIELD_LAG_EXCESS * self.expected_s
+
+    def sentence(self) -> str:
+        ratio = self.tau_s / self.expected_s
+        head = (f"the field lags the current command by {1e3 * self.tau_s:.3g} ms "
+                f"(Spencer's η = {1.0 / self.tau_s:.3g} 1/s, fitted in the base)")
+        if self.excessive:
+            return (f"{head}: {ratio:.1f}× the {1e3 * self.expected_s:.3g} ms {self.expected_from} "
+                    f"— a current lag (slow driver, coil inductance or eddy currents) that the "
+                    f"base already carries as η")
+        return f"{head}, about the {1e3 * self.expected_s:.3g} ms {self.expected_from}"
+
+    def to_dict(self) -> dict:
+        return {"tau_s": self.tau_s, "expected_s": self.expected_s,
+                "expected_from": self.expected_from, "excessive": self.excessive,
+                "sentence": self.sentence()}
+
+
+def field_lag_of(model: DamperModel, data: DiagnosisData,
+                 metadata: dict | None = None) -> FieldLag | None:
+    """The base's field lag, or None when it has none fitted (no current steps scored)."""
+    eta = model.eta
+    if not math.isfinite(eta) or eta <= 0 or not _current_steps_scored(data):
+        return None
+    given = (metadata or {}).get("coil_time_constant_s")
+    if isinstance(given, (int, float)) and given > 0:
+        return FieldLag(1.0 / eta, float(given), "the session's metadata gives for the coil")
+    return FieldLag(1.0 / eta, EXPECTED_FIELD_LAG_S,
+                    "a coil and driver like Spencer's prototype give (η = 190 1/s)")
+
+
 @dataclass
 class Ranking:
     base: Score
@@ -506,10 +566,21 @@ class Ranking:
     candidates: list[Candidate]      # best first
     verdict: str | None
     seconds: float
+    field_lag: FieldLag | None = None
+
+    @property
+    def finding(self) -> str | None:
+        """What is missing or found: the verdict, else "current_lag" when the base's own
+        field lag is excessive (it carries the lag as η), else None."""
+        if self.verdict:
+            return self.verdict
+        return "current_lag" if self.field_lag is not None and self.field_lag.excessive else None
 
     def to_dict(self) -> dict:
         return {"base": _score_dict(self.base), "reference": _score_dict(self.reference),
                 "candidates": [c.to_dict() for c in self.candidates], "verdict": self.verdict,
+                "finding": self.finding,
+                "field_lag": None if self.field_lag is None else self.field_lag.to_dict(),
                 "rule": verdict_rule(), "seconds": self.seconds}
 
 
@@ -534,24 +605,30 @@ ZERO_SIZE_FRACTION = 1e-3
 
 def fitted_to_zero(c: Candidate) -> bool:
     """True when the refit shrank the effect to (almost) nothing: the data do not want it."""
-    par = next(p for p in EFFECTS[c.effect].params if p.name == EFFECTS[c.effect].magnitude)
-    value = c.values.get(par.name)
-    span = max(abs(par.lower), abs(par.upper))
-    return value is not None and abs(value) <= ZERO_SIZE_FRACTION * span
+    eff = EFFECTS[c.effect]
+    for name in eff.magnitude_names():
+        par, value = eff.param(name), c.values.get(name)
+        if value is None or abs(value) > ZERO_SIZE_FRACTION * max(abs(par.lower), abs(par.upper)):
+            return False
+    return True
+
+
+def _value_text(value: float, unit: str) -> str:
+    if unit == "s" and abs(value) < 1:
+        return f"{1e3 * value:.3g} ms"
+    if unit == "m" and abs(value) < 1:
+        return f"{1e3 * value:.3g} mm"
+    return f"{value:.3g} {unit}".strip()
 
 
 def size_text(c: Candidate) -> str:
-    """The fitted magnitude with its unit, e.g. "7.1 N", "−12.4 ms"."""
+    """The fitted magnitude(s) with unit, e.g. "7.1 N", "−12.4 ms", "0.08, −0.02" (several
+    magnitudes, in the order of `Effect.magnitude_names`)."""
     eff = EFFECTS[c.effect]
-    par = next(p for p in eff.params if p.name == eff.magnitude)
-    value = c.values.get(par.name)
-    if value is None:
+    values = [(c.values.get(n), eff.param(n).unit) for n in eff.magnitude_names()]
+    if any(v is None for v, _ in values):
         return "?"
-    if par.unit == "s" and abs(value) < 1:
-        return f"{1e3 * value:.3g} ms"
-    if par.unit == "m" and abs(value) < 1:
-        return f"{1e3 * value:.3g} mm"
-    return f"{value:.3g} {par.unit}".strip()
+    return ", ".join(_value_text(v, unit) for v, unit in values)
 
 
 def candidate_note(c: Candidate) -> str:
@@ -595,12 +672,13 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  polish_top: int = 3, polish_iter: int = 5,
                  progress: Callable[[float, str], None] | None = None,
                  fresh_start: Callable[[list[str]], DamperModel | None] | None = None,
-                 should_stop=None) -> Ranking:
+                 should_stop=None, metadata: dict | None = None) -> Ranking:
     """Fit base + each effect (not already in the base) and rank them on held-out data.
 
     `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
     effects); it is tried for an input effect whose polished fit the data want (ΔBIC below
-    the threshold) but which misses the validation gain: the sign of a stalled local fit.
+    the threshold) and which gains a little held out (more than FRESH_START_GAIN) but misses
+    the validation rule: the sign of a stalled local fit.
 
     Stage 1, every candidate: LM with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
@@ -667,7 +745,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                           results[name].n_params)
             dbic = sc.bic - ref_score.bic
             gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
-            if dbic < BIC_THRESHOLD and not is_significant(dbic, gain):
+            if dbic < BIC_THRESHOLD and FRESH_START_GAIN < gain <= MIN_VALIDATION_GAIN:
                 say(0.9, f"refitting {name} from a fresh start")
                 other = fresh_start([*base.model.effects, name])
                 if other is not None:
@@ -688,7 +766,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     cands.sort(key=lambda c: (c.score.validation_rmse_N, c.delta_bic))
     sig = [c for c in cands if c.significant]
     verdict = sig[0].effect if sig else None
-    return Ranking(base_score, ref_score, cands, verdict, time.perf_counter() - tic)
+    return Ranking(base_score, ref_score, cands, verdict, time.perf_counter() - tic,
+                   field_lag_of(base.model, data, metadata))
 
 
 def _validation_rmse(data: DiagnosisData, force: np.ndarray) -> float:
@@ -747,7 +826,8 @@ def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = (), 
     `initial_model`, `add()` from its other starts)."""
     try:
         res = fit(samples, mode=mode, metadata=metadata, effects=tuple(effects), parallel=False,
-                  progress=progress, should_stop=should_stop)
+                  progress=progress, should_stop=should_stop,
+                  sample_budget=START_SAMPLE_BUDGET)
     except Exception:           # noqa: BLE001 - any failure falls back to the other starts
         return None
     model = res.damper_model()
@@ -860,6 +940,7 @@ class Diagnosis:
         samples, metadata, mode = self._source
         if samples is not None and "fresh_start" not in kw:
             kw["fresh_start"] = lambda names: base_from_fitter(samples, metadata, mode, names)
+        kw.setdefault("metadata", metadata)
         self.last_ranking = rank_effects(self.data, self.current, effects=effects, **kw)
         return self.last_ranking
 
@@ -959,5 +1040,6 @@ class Diagnosis:
         if ranking is not None:
             r = ranking.to_dict()
             out.update(candidates=r["candidates"], verdict=r["verdict"], rule=r["rule"],
+                       finding=r["finding"], field_lag=r["field_lag"],
                        reference=r["reference"], ranking_seconds=r["seconds"])
         return out

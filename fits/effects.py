@@ -5,20 +5,26 @@ understands, the signature it leaves in the residual, and exactly one hook, chos
 
     "input"      transform(p, sig, state) -> (sig, state)    changes what the damper sees
                  (its stroke, velocity or field command) before the Spencer model runs;
-    "parameter"  heat_scaling(p) -> HeatScaling               scales Spencer parameters by the
-                 heat the model itself has dissipated (evaluated inside the compiled loop);
+    "parameter"  scaling(p) -> ParameterScaling               scales Spencer parameters by the
+                 heat the model itself has dissipated or by the stroke's direction
+                 (evaluated inside the compiled loop);
     "force"      force(p, sig) -> array                       an additive force beside Spencer's;
-    "output"     apply(p, force, sig, state) -> (force, state) changes the force as recorded.
+    "output"     apply(p, force, sig, state) -> (force, state) changes the force as recorded;
+    "series"     deflection_m(p, force) -> array              how far the load path gives under
+                 the force, so that the damper strokes less than the rig (solved by one
+                 fixed-point pass in `fits.model`).
 
 lmfit composes outputs only (op(left, right)); effects that act on the model's insides are the
 "input" and "parameter" kinds, and `fits.model.DamperModel` runs them in this order:
-inputs → Spencer (with parameter scaling) → + forces → outputs. Every effect is neutral when
+inputs → Spencer (with parameter scaling) → + forces → outputs, and a series effect wraps
+that whole chain. Every effect is neutral when
 its `magnitude` parameter is zero, so the base model is the augmented one at zero magnitude.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -58,14 +64,18 @@ class Signals:
 
 
 @dataclass(frozen=True)
-class HeatScaling:
-    """Spencer columns multiplied by exp(−per_joule·Q), Q the heat stored in the damper (J).
+class ParameterScaling:
+    """How a parameter effect scales Spencer columns ("c0", "alpha", ...), inside the loop:
 
-    Q integrates the Spencer force times velocity and leaks with `cooling_time_s`."""
+    × exp(−heat_per_joule[c]·Q), Q the heat stored in the damper (J): it integrates the
+      Spencer force times velocity and leaks with `cooling_time_s` (a lumped temperature);
+    × (1 − velocity_sign[c]·sign ẋ): valve asymmetry (ẋ > 0 compresses the damper);
+    × (1 − z_sign[c]·sign z): asymmetry of the yield force αz."""
 
-    columns: tuple[str, ...]
-    per_joule: float
-    cooling_time_s: float
+    heat_per_joule: Mapping[str, float] = field(default_factory=dict)
+    cooling_time_s: float = math.inf
+    velocity_sign: Mapping[str, float] = field(default_factory=dict)
+    z_sign: Mapping[str, float] = field(default_factory=dict)
 
 
 class Effect:
@@ -77,6 +87,8 @@ class Effect:
     signature: ClassVar[str]
     params: ClassVar[tuple[EffectParam, ...]]
     magnitude: ClassVar[str]            # the parameter whose zero makes the effect neutral
+    #: all parameters whose zero together makes it neutral (default: `magnitude` alone)
+    magnitudes: ClassVar[tuple[str, ...]] = ()
     fitted: ClassVar[tuple[str, ...]]   # parameters a fit frees; the others stay at their value
     order: ClassVar[int] = 0            # order among effects of the same kind
     #: extra starting magnitudes for a fit (besides zero) where the force is far from linear
@@ -100,8 +112,11 @@ class Effect:
                            f"it has {', '.join(sorted(known))}")
         return {p.name: float(values.get(p.name, p.default)) for p in self.params}
 
+    def magnitude_names(self) -> tuple[str, ...]:
+        return self.magnitudes or (self.magnitude,)
+
     def is_neutral(self, p: dict[str, float]) -> bool:
-        return p[self.magnitude] == 0.0
+        return all(p[m] == 0.0 for m in self.magnitude_names())
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "kind": self.kind, "explanation": self.explanation,
@@ -313,17 +328,71 @@ class ThermalFade(Effect):
     name = "thermal_fade"
     kind = "parameter"
     explanation = ("The work the damper does turns into heat; the warmer oil is thinner, so the "
-                   "viscous part of the force slowly falls over a long run.")
+                   "viscous part of the force slowly falls over a long run (the field-dependent "
+                   "yield force less so), and recovers as the damper cools.")
     signature = ("a slow downward trend of the force over the session (per-cycle residual "
                  "drifts with the dissipated energy), largest where the velocity is highest")
+    # A lumped temperature: Q (J) integrates the dissipated power and leaks with the cooling
+    # time, so Q/C is the temperature rise; c0, c1 fall as exp(−k·Q), α as exp(−k_y·Q).
     params = (EffectParam("fade_per_kJ", 0.0, 0.0, 0.2, "1/kJ"),
+              EffectParam("yield_fade_per_kJ", 0.0, 0.0, 0.2, "1/kJ"),
               EffectParam("cooling_time_s", 1800.0, 30.0, 1.0e5, "s", log=True))
     magnitude = "fade_per_kJ"
-    fitted = ("fade_per_kJ",)
+    magnitudes = ("fade_per_kJ", "yield_fade_per_kJ")
+    fitted = ("fade_per_kJ", "yield_fade_per_kJ", "cooling_time_s")
 
-    def heat_scaling(self, p) -> HeatScaling:
-        return HeatScaling(columns=("c0", "c1"), per_joule=p["fade_per_kJ"] / 1000.0,
-                           cooling_time_s=p["cooling_time_s"])
+    def scaling(self, p) -> ParameterScaling:
+        viscous = p["fade_per_kJ"] / 1000.0
+        return ParameterScaling(
+            heat_per_joule={"c0": viscous, "c1": viscous, "alpha": p["yield_fade_per_kJ"] / 1000.0},
+            cooling_time_s=p["cooling_time_s"])
+
+
+class ValveAsymmetry(Effect):
+    name = "valve_asymmetry"
+    kind = "parameter"
+    explanation = ("The valves and the gap around the piston pass oil more easily one way than "
+                   "the other, so the viscous force (and the field's yield force) differ between "
+                   "compression and rebound at the same speed.")
+    signature = ("residual even in velocity and growing with it (viscous part) or a step at "
+                 "each reversal of the same sign on both strokes (yield part); the loop is "
+                 "taller on one side")
+    # c0 (the high-speed viscous term) is c0·(1 + a) in rebound and c0·(1 − a) in
+    # compression; α likewise with b, by the sign of z (the yield force's own direction).
+    params = (EffectParam("viscous_asymmetry", 0.0, -0.6, 0.6, "1"),
+              EffectParam("yield_asymmetry", 0.0, -0.6, 0.6, "1"))
+    magnitude = "viscous_asymmetry"
+    magnitudes = ("viscous_asymmetry", "yield_asymmetry")
+    fitted = ("viscous_asymmetry", "yield_asymmetry")
+
+    def scaling(self, p) -> ParameterScaling:
+        # compression is ẋ > 0 (and z > 0 there): the factor (1 − a·sign) lowers it for a > 0
+        return ParameterScaling(velocity_sign={"c0": p["viscous_asymmetry"]},
+                                z_sign={"alpha": p["yield_asymmetry"]})
+
+
+# ------------------------------------------------------------------------------- series kind
+
+
+class SeriesCompliance(Effect):
+    name = "series_compliance"
+    kind = "series"
+    explanation = ("The mounts, the load cell's fixture or the oil itself give a little under "
+                   "load, so the piston strokes less than the rig does: the force lags the "
+                   "stroke, most at small strokes and high frequency, where the force is large "
+                   "for the motion.")
+    signature = ("residual ≈ −compliance·(dF/dt)·(∂F/∂x): like a force delay at the reversals, "
+                 "but one that grows with the force over the stroke (small amplitude, high "
+                 "current) instead of staying the same time everywhere")
+    # The load path is a spring of compliance C (m/N) in series with the damper: the piston
+    # strokes x − C·F. Stiff mounts are 2–20 MN/m: C of 0.05–0.5 mm/kN.
+    params = (EffectParam("compliance_m_N", 0.0, 0.0, 2.0e-6, "m/N"),)
+    magnitude = "compliance_m_N"
+    fitted = ("compliance_m_N",)
+    trial_magnitudes = (3.0e-7,)
+
+    def deflection_m(self, p, force: np.ndarray) -> np.ndarray:
+        return p["compliance_m_N"] * force
 
 
 # --------------------------------------------------------------------------------- output kind
@@ -387,13 +456,13 @@ def _resampled(t_query, t, f):
     return Akima1DInterpolator(t, f)(np.clip(t_query, t[0], t[-1]))
 
 
-EFFECT_CLASSES = (FluidInertia, CoulombFriction, GasSpring, AsymmetricDamping, FreePlay,
-                  CurrentLag, ThermalFade, ChannelSkew)
+EFFECT_CLASSES = (FluidInertia, CoulombFriction, GasSpring, AsymmetricDamping, ValveAsymmetry,
+                  FreePlay, CurrentLag, ThermalFade, SeriesCompliance, ChannelSkew)
 
 #: The catalogue, by name. Instances are stateless: parameters and chunk state are passed in.
 EFFECTS: dict[str, Effect] = {cls.name: cls() for cls in EFFECT_CLASSES}
 
-KINDS = ("input", "parameter", "force", "output")
+KINDS = ("input", "parameter", "force", "output", "series")
 
 
 def get_effect(name: str) -> Effect:

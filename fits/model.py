@@ -5,11 +5,13 @@
     out2, state = model.simulate(t2, x2, v2, c2, state=state)   # the next block, seamless
 
 Order of composition (see fits.effects): input effects → Spencer (parameter effects scale its
-parameters by the heat it has dissipated) → + force effects → output effects. `components`
-holds each part's contribution, as lmfit's eval_components: "spencer" is the Spencer force on
-the raw inputs; an input or parameter effect's entry is the change it makes to that force
-(found by a second, reference run); a force effect's entry is its force; an output effect's
-entry is the change it makes. The components sum to `force_N`.
+parameters by the heat it has dissipated or by the stroke's direction) → + force effects →
+output effects; a series effect (compliance) wraps that chain. `components` holds each
+part's contribution, as lmfit's eval_components: "spencer" is the Spencer force on the raw
+inputs; an input or parameter effect's entry is the change it makes to that force (found by a
+second, reference run); a force effect's entry is its force; an output effect's entry is the
+change it makes; a series effect's the change it makes to all of that. The components sum to
+`force_N`.
 
 Chunking: the state carries the kernel's integration state *including its adaptive step*,
 the heat, the filters' last samples and each effect's own state, and the next chunk starts
@@ -48,11 +50,14 @@ _SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)
 
 @njit(cache=True, nogil=True)
 def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat, power,
-                  heat_mask, per_joule, cooling_time_s, has_prev, t_p, x_p, v_p, u_p):
-    """Spencer force with heat-scaled parameters; continues from the previous sample if given.
+                  heat_rate, cooling_time_s, v_asym, z_asym, has_prev, t_p, x_p, v_p, u_p):
+    """Spencer force with scaled parameters; continues from the previous sample if given.
 
     Heat Q follows dQ/dt = F·v − Q/τc with F the Spencer force (explicit in the power, which
-    moves slowly); parameters flagged in `heat_mask` are multiplied by exp(−per_joule·Q)."""
+    moves slowly); column c is multiplied by exp(−heat_rate[c]·Q), by (1 − v_asym[c]·sign v)
+    over each sample interval (v at its middle: the valve's flow direction) and by
+    (1 − z_asym[c]·sign z) (z at its start: the yield force αz stays continuous through z = 0).
+    Constant within an interval, so the adaptive integrator sees no switch inside a step."""
     n = t.shape[0]
     force = np.empty(n)
     ys = np.empty(n)
@@ -60,20 +65,35 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     qs = np.empty(n)
     p = np.empty(_k.N_PARAMS)
     scaled = rows.copy()
-    fade = per_joule > 0.0
+    factor = np.ones(_k.N_PARAMS)
+    fade = False
+    directional = False
+    for c in range(_k.N_PARAMS):
+        fade = fade or heat_rate[c] > 0.0
+        directional = directional or v_asym[c] != 0.0 or z_asym[c] != 0.0
+    scaling = fade or directional
     for i in range(n):
         if i == 0:
+            v_mid = v[0] if not has_prev else 0.5 * (v_p + v[0])
             if has_prev:
                 dt = t[0] - t_p
                 heat = heat * math.exp(-dt / cooling_time_s) + power * dt
         else:
+            v_mid = 0.5 * (v[i - 1] + v[i])
             dt = t[i] - t[i - 1]
             heat = heat * math.exp(-dt / cooling_time_s) + power * dt
-        if fade:
-            s = math.exp(-per_joule * heat)
+        if scaling:
+            sv = 1.0 if v_mid > 0.0 else (-1.0 if v_mid < 0.0 else 0.0)
+            sz = 1.0 if z > 0.0 else (-1.0 if z < 0.0 else 0.0)
+            for c in range(_k.N_PARAMS):
+                f = 1.0
+                if heat_rate[c] > 0.0:
+                    f = math.exp(-heat_rate[c] * heat)
+                f *= (1.0 - v_asym[c] * sv) * (1.0 - z_asym[c] * sz)
+                factor[c] = f
             for r in range(rows.shape[0]):
                 for c in range(_k.N_PARAMS):
-                    scaled[r, c] = rows[r, c] * s if heat_mask[c] else rows[r, c]
+                    scaled[r, c] = rows[r, c] * factor[c]
         if i == 0:
             if has_prev:
                 y, z, h = _k.advance(t_p, t[0], x_p, x[0], v_p, v[0], u_p, u[0], levels, scaled,
@@ -82,12 +102,12 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
             y, z, h = _k.advance(t[i - 1], t[i], x[i - 1], x[i], v[i - 1], v[i], u[i - 1], u[i],
                                  levels, scaled, extrap, y, z, h, rtol, z_scale, p)
         _k.interpolate_into(u[i], levels, scaled, extrap, p)
-        _, _, f = _k.derivatives(x[i], v[i], y, z, p)
-        force[i] = f
+        _, _, f_i = _k.derivatives(x[i], v[i], y, z, p)
+        force[i] = f_i
         ys[i] = y
         zs[i] = z
         qs[i] = heat
-        power = f * v[i]
+        power = f_i * v[i]
     return force, ys, zs, qs, y, z, h, heat, power
 
 
@@ -254,13 +274,16 @@ class DamperModel:
         if acc is None and needs_acc:
             acc = derivative(t, v, order=1, window_s=0.03)
         raw = Signals(t, x, v, c, acc)
+        series = self._by_kind("series")
+        if series:
+            return self._simulate_in_series(*series[0], raw, state, components)
 
         effect_states = {} if state is None else dict(state.effects)
         sig = raw
         for eff, p in self._by_kind("input"):
             sig, effect_states[eff.name] = eff.transform(p, sig, effect_states.get(eff.name))
 
-        scaling = [eff.heat_scaling(p) for eff, p in self._by_kind("parameter")]
+        scaling = [eff.scaling(p) for eff, p in self._by_kind("parameter")]
         f_sp, y, z, u, heat, kstate = self._run_spencer(
             sig, scaling, None if state is None else state.kernel)
         # the whole model runs on the input effects' time points; the output is at the samples
@@ -297,6 +320,37 @@ class DamperModel:
                           at_samples(heat))
         return out, ModelState(kstate, effect_states, ref_state, components)
 
+    def _simulate_in_series(self, eff: Effect, p: dict[str, float], raw: Signals,
+                            state: ModelState | None, components: bool):
+        """The damper behind a compliant load path: it strokes x − δ(F). One fixed-point pass
+        (the force on the rod's own motion gives δ; the damper runs again on x − δ): the
+        error is of order (damper stiffness × compliance)², under 1 % for mounts ten times
+        stiffer than the damper. Components: those of the first pass, plus this effect's
+        change. The first pass and the last force sample carry to the next chunk."""
+        inner = self.without(eff.name)
+        first_state, second_state, last = (None, None, None) if state is None else \
+            state.effects[eff.name]
+        first, first_state = inner.simulate(
+            raw.time_s, raw.displacement_m, raw.velocity_m_s, raw.current_A,
+            acceleration_m_s2=raw.acceleration_m_s2, state=first_state, components=components)
+        t, f = raw.time_s, first.force_N
+        # backward differences, the previous chunk's last sample in front: chunks take the
+        # same differences as the whole record (a record's first sample: the forward one)
+        t_prev = np.r_[t[0] - (t[1] - t[0]) if last is None else last[0], t[:-1]]
+        f_prev = np.r_[2.0 * f[0] - f[1] if last is None else last[1], f[:-1]]
+        rate = (f - f_prev) / (t - t_prev)
+        d = eff.deflection_m(p, f)
+        d_rate = eff.deflection_m(p, rate)
+        second, second_state = inner.simulate(
+            t, raw.displacement_m - d, raw.velocity_m_s - d_rate, raw.current_A,
+            acceleration_m_s2=raw.acceleration_m_s2, state=second_state, components=False)
+        comps = dict(first.components)
+        if components:
+            comps[eff.name] = second.force_N - f
+        out = replace(second, components=comps)
+        carried = (first_state, second_state, (float(t[-1]), float(f[-1])))
+        return out, ModelState(second_state.kernel, {eff.name: carried}, None, components)
+
     def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None):
         t, x, v, cmd = sig.time_s, sig.displacement_m, sig.velocity_m_s, sig.current_A
         x = np.ascontiguousarray(x, dtype=np.float64)
@@ -312,14 +366,17 @@ class DamperModel:
             u = _k.first_order_lag(np.concatenate(([prev.t], t)),
                                    np.concatenate(([prev.command], cmd)), self.eta,
                                    prev.field)[1:]
-        mask = np.zeros(_k.N_PARAMS)
-        per_joule, cooling = 0.0, math.inf
-        for s in scaling:
-            for col in s.columns:
-                mask[LEVEL_PARAM_NAMES.index(col)] = 1.0
-            # several parameter effects add their rates; the fastest cooling wins (rarely >1)
-            per_joule += s.per_joule
-            cooling = min(cooling, s.cooling_time_s)
+        heat_rate, v_asym, z_asym = (np.zeros(_k.N_PARAMS) for _ in range(3))
+        cooling = math.inf
+        for sc in scaling:
+            for col, rate in sc.heat_per_joule.items():
+                heat_rate[LEVEL_PARAM_NAMES.index(col)] += rate
+            for col, a in sc.velocity_sign.items():
+                v_asym[LEVEL_PARAM_NAMES.index(col)] += a
+            for col, b in sc.z_sign.items():
+                z_asym[LEVEL_PARAM_NAMES.index(col)] += b
+            # several heat effects add their rates; the fastest cooling wins (rarely > 1)
+            cooling = min(cooling, sc.cooling_time_s)
         if prev is None:
             y0, z0, h0, q0, p0 = float(x[0]), 0.0, 0.0, 0.0, 0.0
             has_prev, tp, xp, vp, upv = False, 0.0, 0.0, 0.0, 0.0
@@ -329,7 +386,8 @@ class DamperModel:
         z_scale = _k.z_scale_of(table.rows)
         force, ys, zs, qs, y, z, h, q, pw = _spencer_loop(
             t, x, v, u, table.levels, table.rows, bool(table.extrapolate), y0, z0, h0,
-            self.rtol, z_scale, q0, p0, mask, per_joule, cooling, has_prev, tp, xp, vp, upv)
+            self.rtol, z_scale, q0, p0, heat_rate, cooling, v_asym, z_asym, has_prev, tp, xp,
+            vp, upv)
         ks = _KernelState(float(t[-1]), float(x[-1]), float(v[-1]), float(cmd[-1]),
                           float(u[-1]), y, z, h, q, pw)
         return force, ys, zs, u, qs, ks

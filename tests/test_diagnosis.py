@@ -76,6 +76,29 @@ def test_separate_files_keep_their_own_holdout_and_split_files_one_block():
         [0, 0, 0, 1, 1, 1]
 
 
+def test_field_lag_is_named_when_eta_is_far_slower_than_the_coil_should_be():
+    from dataclasses import replace
+    data = D.DiagnosisData.from_samples(session_table())        # current steps inside the block
+    slow = DamperModel(replace(sim_rig_damper(), eta=30.0))
+    lag = D.field_lag_of(slow, data)
+    assert lag.tau_s == pytest.approx(1 / 30.0) and lag.excessive
+    assert "33.3 ms" in lag.sentence() and "6.3×" in lag.sentence()
+    assert "current lag" in lag.sentence()
+    ok = D.field_lag_of(DamperModel(replace(sim_rig_damper(), eta=190.0)), data)
+    assert not ok.excessive and "current lag" not in ok.sentence()
+    # the session may say what its coil should give
+    given = D.field_lag_of(slow, data, {"coil_time_constant_s": 0.03})
+    assert not given.excessive and "metadata" in given.sentence()
+    assert D.field_lag_of(DamperModel(replace(sim_rig_damper(), eta=float("inf"))), data) is None
+    # no current step inside a block: nothing to say about the lag
+    one_level = D.DiagnosisData.from_samples(session_table(currents=(1.0,)))
+    assert D.field_lag_of(slow, one_level) is None
+    score = D.Score("x", 1, 1, 1, 1, 1, 1)
+    assert D.Ranking(score, score, [], None, 0.0, lag).finding == "current_lag"
+    assert D.Ranking(score, score, [], None, 0.0, ok).finding is None
+    assert D.Ranking(score, score, [], "free_play", 0.0, lag).finding == "free_play"
+
+
 def test_verdict_rule_needs_both_bic_and_validation():
     assert D.is_significant(-50.0, 0.2)
     assert not D.is_significant(-50.0, 0.01)         # better BIC, no better on held-out data
@@ -212,9 +235,14 @@ def test_cli_diagnose_json_and_report(tmp_path, capsys):
                                "global": {k: v for k, v in sp.items()}}))
     rc = main(["diagnose", str(tmp_path / "sess"), "--fit", str(fit), "--json",
                "--effects", "fluid_inertia", "gas_spring", "--add", "fluid_inertia",
-               "--report", str(tmp_path / "rep")])
+               "--report", str(tmp_path / "rep"), "--out", str(tmp_path / "diagnosed.json")])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
+    # the diagnosed model is a fit file the simulator and evaluate load, effect included
+    from fits.fitfile import load_damper
+    spencer, effects = load_damper(tmp_path / "diagnosed.json")
+    assert effects["fluid_inertia"]["mass_kg"] == pytest.approx(25.0, rel=0.1)
+    assert out["fit_file"] == str(tmp_path / "diagnosed.json")
     assert set(out["base"]) >= {"rmse_N", "validation_rmse_N"}
     assert [c["effect"] for c in out["candidates"]][0] == "fluid_inertia"
     assert {"effect", "validation_rmse_N", "delta_bic", "significant"} <= set(out["candidates"][0])

@@ -11,8 +11,9 @@ from fits.spencer import sim_rig_damper
 
 pytestmark = pytest.mark.xdist_group("diagnosis")
 
-REQUIRED = ("fluid_inertia", "coulomb_friction", "gas_spring", "asymmetric_damping", "free_play",
-            "current_lag", "thermal_fade", "channel_skew")
+REQUIRED = ("fluid_inertia", "coulomb_friction", "gas_spring", "asymmetric_damping",
+            "valve_asymmetry", "free_play", "current_lag", "thermal_fade", "series_compliance",
+            "channel_skew")
 
 
 def stroke(freq_hz, amp_m=0.01, seconds=3.0, current=0.5, fs=1000.0, t0=0.0):
@@ -46,7 +47,8 @@ def test_catalogue_is_complete_and_described():
         assert len(eff.explanation) > 40 and len(eff.signature) > 20
         assert all(isinstance(p, EffectParam) and p.lower <= p.default <= p.upper
                    for p in eff.params)
-        assert eff.magnitude in {p.name for p in eff.params}
+        assert eff.magnitude in eff.magnitude_names()
+        assert set(eff.magnitude_names()) <= {p.name for p in eff.params}
 
 
 @pytest.mark.parametrize("name", REQUIRED)
@@ -57,8 +59,9 @@ def test_zero_magnitude_leaves_force_unchanged(name):
     base = run({}, rec).force_N
     assert np.array_equal(run({name: {}}, rec).force_N, base)
     eff = EFFECTS[name]
-    bump = {eff.magnitude: 0.5 * eff.param(eff.magnitude).upper}
-    assert np.max(np.abs(run({name: bump}, rec).force_N - base)) > 1.0
+    for magnitude in eff.magnitude_names():        # each magnitude alone acts
+        bump = {magnitude: 0.5 * eff.param(magnitude).upper}
+        assert np.max(np.abs(run({name: bump}, rec).force_N - base)) > 1.0
 
 
 def test_fluid_inertia_is_mass_times_acceleration_and_grows_with_f_squared():
@@ -210,3 +213,54 @@ def test_channel_skew_residual_is_minus_tau_dF_dt():
     slope = np.dot(d[inner], dfdt[inner]) / np.dot(dfdt[inner], dfdt[inner])
     assert slope == pytest.approx(-0.0005, rel=0.1)
     assert np.corrcoef(d[inner], dfdt[inner])[0, 1] < -0.9
+
+
+def test_valve_asymmetry_makes_rebound_stronger_and_compression_weaker_by_the_same_force():
+    rec = steady(stroke(3.0, current=1.0))
+    v = rec[2]
+    comp, reb = v > 0.8 * v.max(), v < 0.8 * v.min()        # ẋ > 0 compresses
+    base = run({}, rec).force_N
+    for part in ("viscous_asymmetry", "yield_asymmetry"):
+        d = run({"valve_asymmetry": {part: 0.2}}, rec).force_N - base
+        # compression force lower, rebound force more negative: a residual even in velocity
+        assert np.mean(d[comp]) < -0.03 * np.mean(base[comp])
+        assert np.mean(d[reb]) == pytest.approx(np.mean(d[comp]), rel=0.15)
+    # the viscous part acts through c0·ẋ: small near the reversals, where ẋ vanishes
+    d = run({"valve_asymmetry": {"viscous_asymmetry": 0.2}}, rec).force_N - base
+    slow = np.abs(v) < 0.1 * np.max(np.abs(v))
+    assert np.sqrt(np.mean(d[slow] ** 2)) < 0.5 * np.sqrt(np.mean(d[comp | reb] ** 2))
+
+
+def test_thermal_fade_of_the_yield_force_recovers_as_the_damper_cools():
+    hot = stroke(4.0, current=1.0, seconds=20.0)
+    rest = tuple(np.full(5000, r[-1]) if k else 20.0 + np.arange(1, 5001) / 1000.0
+                 for k, r in enumerate(hot))
+    rest = (rest[0], rest[1], np.zeros(5000), rest[3], np.zeros(5000))
+    again = stroke(4.0, current=1.0, seconds=2.0, t0=25.001)
+    again = (again[0], again[1] + hot[1][-1], *again[2:])
+    rec = tuple(np.concatenate(parts) for parts in zip(hot, rest, again))
+    t = rec[0]
+    base = run({}, rec).force_N
+    late_hot, after_rest = (t > 19) & (t < 20), (t > 26) & (t < 27)
+    fade = lambda f, m: np.ptp(f[m]) / np.ptp(base[m])
+    slow = run({"thermal_fade": {"yield_fade_per_kJ": 0.03, "cooling_time_s": 1e5}}, rec).force_N
+    quick = run({"thermal_fade": {"yield_fade_per_kJ": 0.03, "cooling_time_s": 2.0}}, rec).force_N
+    assert fade(slow, late_hot) < 0.97
+    assert fade(slow, after_rest) < 0.97          # no cooling to speak of: still faded
+    assert fade(quick, after_rest) > fade(slow, after_rest) + 0.02   # cooled in the rest
+
+
+def test_series_compliance_acts_like_a_delay_that_changes_with_stroke_and_frequency():
+    def effect(freq, amp):
+        rec = steady(stroke(freq, amp_m=amp, current=1.0))
+        base = run({}, rec).force_N
+        d = run({"series_compliance": {"compliance_m_N": 3e-7}}, rec).force_N - base
+        dfdt = np.gradient(base, rec[0])
+        inner = slice(10, -10)
+        delay = -np.dot(d[inner], dfdt[inner]) / np.dot(dfdt[inner], dfdt[inner])
+        return np.sqrt(np.mean(d ** 2)) / np.ptp(base), delay
+    small, large = effect(1.0, 0.002), effect(1.0, 0.01)
+    assert small[0] > 1.2 * large[0]             # relatively stronger at small strokes
+    fast = effect(5.0, 0.01)
+    assert large[1] > 0 and fast[1] > 0          # the force lags, like a late force channel
+    assert large[1] > 1.5 * fast[1]              # ... but by no constant time

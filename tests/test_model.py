@@ -14,7 +14,9 @@ pytestmark = pytest.mark.xdist_group("diagnosis")
 ALL_ON = {"fluid_inertia": {"mass_kg": 3.0}, "coulomb_friction": {"force_N": 30.0},
           "gas_spring": {"stiffness_N_m": 4000.0}, "asymmetric_damping": {"asymmetry": 0.04},
           "free_play": {"gap_m": 0.0003}, "current_lag": {"tau_s": 0.02},
-          "thermal_fade": {"fade_per_kJ": 0.03}, "channel_skew": {"delay_s": 0.001}}
+          "thermal_fade": {"fade_per_kJ": 0.03, "yield_fade_per_kJ": 0.01},
+          "valve_asymmetry": {"viscous_asymmetry": 0.1, "yield_asymmetry": -0.05},
+          "channel_skew": {"delay_s": 0.001}}
 
 
 def record(seconds=8.0, fs=1000.0):
@@ -36,9 +38,10 @@ def test_no_effects_equals_plain_spencer():
     assert np.max(np.abs(out.force_N - ref)) < 2e-3 * np.ptp(ref)
 
 
-@pytest.mark.parametrize("effects", [ALL_ON, {"thermal_fade": {"fade_per_kJ": 0.05}},
+@pytest.mark.parametrize("effects", [ALL_ON, {**ALL_ON, "series_compliance": {"compliance_m_N": 3e-7}},
+                                     {"thermal_fade": {"fade_per_kJ": 0.05}},
                                      {"free_play": {"gap_m": 0.001}, "current_lag": {"tau_s": 0.05}}],
-                         ids=["all", "fade", "play+lag"])
+                         ids=["all", "all+series", "fade", "play+lag"])
 def test_chunked_equals_whole(effects):
     t, x, v, c, a = record()
     model = DamperModel(sim_rig_damper(), effects)
@@ -101,7 +104,8 @@ def test_bad_names_fail_clearly():
 
 
 def test_every_catalogue_effect_has_exactly_its_kinds_hook():
-    hooks = {"force": "force", "input": "transform", "parameter": "heat_scaling", "output": "apply"}
+    hooks = {"force": "force", "input": "transform", "parameter": "scaling", "output": "apply",
+             "series": "deflection_m"}
     for eff in EFFECTS.values():
         assert hasattr(eff, hooks[eff.kind])
         assert not any(hasattr(eff, h) for k, h in hooks.items() if k != eff.kind)

@@ -3,7 +3,9 @@
 Fits the base model (or starts from `--fit FIT.json`), refits it with each catalogue effect,
 judges every candidate on held-out cycles with ΔBIC, and names the most likely missing effect
 (or none). `--add EFFECT ...` adds effects (in order) and records the error history;
-`--report DIR` writes the residual views as PNG and an HTML page.
+`--out FIT.json` saves the resulting model (Spencer + the effects added) as a fit file for
+`workbench simulate` and `evaluate`; `--report DIR` writes the residual views as PNG and an
+HTML page.
 """
 from __future__ import annotations
 
@@ -27,6 +29,8 @@ def register(subparsers) -> None:
                    help="rank only these effects (default: the whole catalogue)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--report", metavar="DIR", help="write PNG views and index.html here")
+    p.add_argument("--out", metavar="FIT.json",
+                   help="save the diagnosed model (with the --add effects) as a fit file")
     add_transients_option(p)
     p.set_defaults(func=run)
 
@@ -51,6 +55,8 @@ def run(args) -> int:
         _check_effects(args.effects, "--effects")
     if args.report:
         check_output(args.report, "--report", "dir")
+    if args.out:
+        check_output(args.out, "--out", "file")
     base_model = None
     if args.fit:
         from fits.fitfile import FitFileError, load_damper
@@ -90,6 +96,10 @@ def run(args) -> int:
         result["hint"] = hint.to_dict()
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise UserError(f"{args.session}: cannot {stage} ({' '.join(str(exc).split())})") from None
+    if args.out:
+        from fits.diagnosed_fit import fit_result_of
+        fit_result_of(diag, str(meta.get("session_id", ""))).to_json(args.out)
+        result["fit_file"] = str(args.out)
     if args.report:
         from fits.report import write_report
         page = write_report(args.report, views, result, hint_text=hint.text)
@@ -115,6 +125,8 @@ def _print_human(result: dict) -> None:
               f"{'yes' if c['significant'] else 'no ':11s}  {c['note']}")
     v = result.get("verdict")
     print(f"verdict: {v}" if v else "verdict: no missing effect found")
+    if result.get("field_lag"):
+        print("field lag:", result["field_lag"]["sentence"])
     print(result["where"]["summary"])
     print("hint:", result["hint"]["text"])
     if len(result["history"]) > 1:

@@ -5,10 +5,7 @@ The jobs call exactly what `workbench diagnose` calls: Diagnosis.start, .rank, .
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
 
 # Imported here, at window start-up, not first in a worker thread: module imports hold the GIL
 # and a first import of fits.diagnosis (scipy.signal, numba) froze the GUI for ~0.3-1 s.
@@ -90,43 +87,3 @@ def add_effect_job(diag, effect: str, *, rerank: bool = False, effects=None,
                            share=(share, 0.95))
     v, hint = _views(diag, context)
     return DiagnosisView(diag, ranking, v, hint)
-
-
-def fit_result_from_diagnosis(diag, session_id: str = ""):
-    """A fits.fitting.FitResult of the diagnosis's current model (Spencer + added effects), so
-    it can be saved as a fit file (FitResult.to_json) and driven by the simulator."""
-    from fits.fitfile import data_range
-    from fits.fitting import FitResult, LevelFit
-    from fits.spencer import LEVEL_PARAM_NAMES, SpencerLevel, SpencerParams
-    model = diag.model
-    sp = model.spencer
-    last = diag.history[-1]
-    data = diag.data
-    cur = data.command_A[data.scored]
-    from fits.residuals import current_levels
-    _, reps = current_levels(cur)
-    metrics = {"rmse_N": last.rmse_N, "bic": last.bic, "n_params": last.n_params,
-               "nrmse": last.rmse_N / max(float(np.ptp(data.force_N[data.scored])), 1e-12)}
-    validation = {"rmse_N": last.validation_rmse_N}
-    m = data.scored
-    fitted_on = data_range(displacement_m=data.displacement_m[m], velocity_m_s=data.velocity_m_s[m],
-                           current_A=data.command_A[m], force_N=data.force_N[m])
-    if isinstance(sp, SpencerParams):
-        levels = [LevelFit(float(c), sp.at(float(c)).to_dict()) for c in reps]
-        return FitResult("global", levels, effects=dict(model.effects), metrics=metrics,
-                         validation=validation, global_params=sp, session_id=session_id,
-                         data_range=fitted_on, warnings=["from the diagnosis: " + " → ".join(h.label for h in
-                                                                     diag.history)])
-    if isinstance(sp, SpencerLevel):
-        table = {float(np.median(cur)): sp}
-    else:
-        table = {float(c): SpencerLevel(**dict(zip(LEVEL_PARAM_NAMES, row)))
-                 for c, row in zip(sp.levels, sp.rows)}
-    levels = [LevelFit(c, lv.to_dict()) for c, lv in sorted(table.items())]
-    res = FitResult("per_level", levels, effects=dict(model.effects), metrics=metrics,
-                    validation=validation, session_id=session_id, data_range=fitted_on,
-                    warnings=["from the diagnosis: " + " → ".join(h.label for h in diag.history)])
-    if math.isfinite(getattr(model, "eta", math.inf)):
-        res.warnings.append(f"field lag η = {model.eta:g} 1/s of the per-level model is not "
-                            "stored in per-level fit files")
-    return res

@@ -37,6 +37,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from fits.diagnosed_fit import fit_result_of
 from fits.diagnosis import candidate_note, ranked_for_display, size_text
 from workbench.gui import diagnose_model as dm
 from workbench.gui import workers
@@ -377,7 +378,7 @@ class DiagnoseTab(QWidget):
         diag = self.view.diagnosis
         session = self.state.session
         sid = str(session.metadata.get("session_id", "")) if session is not None else ""
-        result = dm.fit_result_from_diagnosis(diag, sid)
+        result = fit_result_of(diag, sid)
         if path is None:
             folder = Path(self.state.settings.value("diagnose/dir", "") or
                           tempfile.mkdtemp(prefix="workbench-diagnosis-"))
@@ -525,6 +526,8 @@ class DiagnoseTab(QWidget):
         else:
             self.verdict.setText(f"<b>Verdict: no missing effect found</b> (reference "
                                  f"validation RMSE {ref:.2f} N).")
+        if ranking.field_lag is not None and not stale:
+            self.verdict.setText(f"{self.verdict.text()} {_sentence_case(ranking.field_lag.sentence())}.")
         self.verdict.setToolTip(ranking_rule())
         self.table.selectRow(verdict_row if verdict_row is not None else 1)
         self._explain_selected()
@@ -557,3 +560,7 @@ class DiagnoseTab(QWidget):
 def ranking_rule() -> str:
     from fits.diagnosis import verdict_rule
     return verdict_rule()
+
+
+def _sentence_case(text: str) -> str:
+    return text[:1].upper() + text[1:]
