@@ -618,7 +618,7 @@ def _value_text(value: float, unit: str) -> str:
         return f"{1e3 * value:.3g} ms"
     if unit == "m" and abs(value) < 1:
         return f"{1e3 * value:.3g} mm"
-    return f"{value:.3g} {unit}".strip()
+    return f"{value:.3g} {'' if unit == '1' else unit}".strip()
 
 
 def size_text(c: Candidate) -> str:
@@ -672,7 +672,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  polish_top: int = 3, polish_iter: int = 5,
                  progress: Callable[[float, str], None] | None = None,
                  fresh_start: Callable[[list[str]], DamperModel | None] | None = None,
-                 should_stop=None, metadata: dict | None = None) -> Ranking:
+                 should_stop=None, metadata: dict | None = None,
+                 threads: int = THREADS) -> Ranking:
     """Fit base + each effect (not already in the base) and rank them on held-out data.
 
     `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
@@ -683,29 +684,27 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     Stage 1, every candidate: LM with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
     and the reference: LM with full Jacobians. The reference (no effect) always gets the same
-    stages as the candidates."""
+    stages as the candidates. `threads`: finite-difference columns, and candidates side by
+    side (1 in a batch worker that has one core)."""
     tic = time.perf_counter()
     say = progress or (lambda f, m: None)
     names = [n for n in (effects or EFFECTS) if n not in base.model.effects]
     n_sp = len(spencer_free_params(base.model))
     base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
     half = max(1, candidate_iter // 2)
-    with ThreadPoolExecutor(THREADS) as pool:
+    with ThreadPoolExecutor(threads) as pool, ThreadPoolExecutor(threads) as side_by_side:
         # a fresh finite-difference Jacobian at the base (the base's own may be a Broyden
         # update, too rough to freeze)
         frozen = refit(data, base.model, max_iter=0, pool=pool).jacobian[:, :n_sp]
         say(0.02, "refitting the base (reference)")
         ref = refit(data, base.model, max_iter=candidate_iter, frozen_spencer=frozen, pool=pool,
                     should_stop=should_stop)
-        results: dict[str, RefitResult] = {}
-        span = 0.6 / max(len(names), 1)
-        for i, name in enumerate(names):
-            say(0.05 + span * i, f"trying {name}")
-            first = None
+
+        def stage_one(name: str, tick) -> RefitResult:
+            """The magnitude alone from zero and each trial magnitude, then all the effect's
+            parameters from the best, with the base's Spencer columns frozen."""
             eff = EFFECTS[name]
-            tick = _ticker(say, 0.05 + span * i, span,
-                           (1 + len(eff.trial_magnitudes)) * half + candidate_iter - half,
-                           f"trying {name}")
+            first = None
             for mag in (0.0,) + tuple(eff.trial_magnitudes):
                 start = ref.model if mag == 0.0 else ref.model.with_values(
                     {f"{name}{SEP}{eff.magnitude}": mag})
@@ -718,7 +717,15 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                         frozen_spencer=frozen, pool=pool, should_stop=should_stop,
                         on_iter=tick)
             res.seconds += first.seconds
-            results[name] = res
+            return res
+
+        # stage 1 has one or two live Jacobian columns per candidate: two candidates at a
+        # time keep both cores busy (the compiled kernel releases the GIL)
+        tick = _ticker(say, 0.05, 0.6, sum((1 + len(EFFECTS[n].trial_magnitudes)) * half
+                                           + candidate_iter - half for n in names),
+                       "trying the candidates")
+        results: dict[str, RefitResult] = dict(zip(names, side_by_side.map(
+            lambda n: stage_one(n, tick), names)))
         say(0.7, "polishing the best candidates")
         order = sorted(results, key=lambda n: _validation_rmse(data, results[n].force_N))
         # one full Jacobian each, Broyden updates after it
@@ -728,16 +735,18 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         # often look poor after stage 1: they are always polished
         polish = order[:polish_top] + [n for n in order[polish_top:]
                                        if EFFECTS[n].kind == "input"]
-        tick = _ticker(say, 0.7, 0.2, sum(polish_iter if EFFECTS[n].kind != "input"
-                                          else 3 * polish_iter for n in polish),
-                       "polishing the best candidates")
-        for name in polish:
-            n_iter = polish_iter if EFFECTS[name].kind != "input" else 3 * polish_iter
-            res = refit(data, results[name].model, max_iter=n_iter,
+        polish_iters = {n: polish_iter if EFFECTS[n].kind != "input" else 3 * polish_iter
+                        for n in polish}
+        tick = _ticker(say, 0.7, 0.2, sum(polish_iters.values()), "polishing the best candidates")
+
+        def polished(name: str) -> RefitResult:
+            res = refit(data, results[name].model, max_iter=polish_iters[name],
                         full_every=polish_iter + 1, pool=pool, should_stop=should_stop,
                         on_iter=tick)
             res.seconds += results[name].seconds
-            results[name] = res
+            return res
+
+        results.update(zip(polish, side_by_side.map(polished, polish)))
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
     if fresh_start is not None:
         for name in [n for n in results if EFFECTS[n].kind == "input"]:
