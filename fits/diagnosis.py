@@ -618,6 +618,9 @@ def _value_text(value: float, unit: str) -> str:
         return f"{1e3 * value:.3g} ms"
     if unit == "m" and abs(value) < 1:
         return f"{1e3 * value:.3g} mm"
+    if unit == "m/N":           # a compliance: in mm/kN, with the stiffness it amounts to
+        stiffness = f" ({1e-6 / value:.3g} MN/m)" if value > 0 else ""
+        return f"{1e6 * value:.3g} mm/kN{stiffness}"
     return f"{value:.3g} {'' if unit == '1' else unit}".strip()
 
 

@@ -269,7 +269,8 @@ def _write_fit(path, mode):
     g = s.to_dict() if mode == "global" else None
     data = {"format": "damper-workbench-fit/1", "mode": mode, "levels": levels, "global": g,
             "eta_1_s": 100.0, "effects": {"current_lag": {"tau_s": 0.01},
-                                          "coulomb_friction": {"force_N": 20.0}}}
+                                          "coulomb_friction": {"force_N": 20.0},
+                                          "channel_skew": {"delay_s": 0.001}}}
     assert set(levels[0]["params"]) == set(LEVEL_PARAM_NAMES)
     path.write_text(json.dumps(data))
     return path
@@ -285,7 +286,9 @@ def test_fitted_damper_file_drives_the_vehicle(tmp_path, mode, capsys):
     d = damper_from_fit(path)
     assert (d.i_min, d.i_max) == (0.0, 1.0)
     assert d.eta_1_s == pytest.approx(1 / (0.01 + 0.01))       # η 100 1/s and τ 10 ms in series
-    assert any("coulomb_friction" in n for n in d.notes)
+    # each effect the vehicle leaves out is named with its reason
+    assert any("coulomb_friction" in n and "no term for it" in n for n in d.notes)
+    assert any("channel_skew" in n and "recording chain" in n for n in d.notes)
     road = HalfSineBump(0.05, 1.0, 10.0)
     r_fit = simulate(paper(), road, d, Control("constant", 0.5), duration_s=1.0)
     r_pre = simulate(paper(), road, damper_from_preset("sim-rig"), Control("constant", 0.5),

@@ -173,8 +173,8 @@ def damper_from_fit(path) -> MRDamper:
     The command range is the span of fitted current levels (0–1 A when none are listed). The
     field lag is the fit's η; a fitted `current_lag` effect (time constant τ) is folded in as one
     first-order lag with time constant 1/η + τ (the two lags in series, to first order). Other
-    fitted effects (friction, inertia, …) are not modelled in the vehicle and are listed in
-    `notes`.
+    fitted effects (friction, inertia, …) are not modelled in the vehicle: `notes` names each
+    and says why.
     """
     try:
         from fits.fitfile import load_damper, read_dict
@@ -194,6 +194,19 @@ def damper_from_fit(path) -> MRDamper:
     tau = float((effects.get("current_lag") or {}).get("tau_s") or 0.0)
     if tau > 0.0:
         eta = 1.0 / ((1.0 / eta if np.isfinite(eta) else 0.0) + tau)
-    others = sorted(k for k, v in effects.items() if k != "current_lag")
-    notes = (f"fitted effects not modelled in the vehicle: {', '.join(others)}",) if others else ()
+    notes = tuple(f"{name} is left out of the vehicle: {why_left_out(name)}"
+                  for name in sorted(effects) if name != "current_lag")
     return replace(damper, eta_1_s=float(eta), notes=notes)
+
+
+#: why the vehicle leaves a fitted effect out (the rest: its compiled damper has no such term)
+_NOT_THE_DAMPER = {
+    "channel_skew": "it is a timing error of the test rig's recording chain, not a property "
+                    "of the damper",
+}
+
+
+def why_left_out(effect: str) -> str:
+    return _NOT_THE_DAMPER.get(effect, "the vehicle's compiled damper (Spencer with its field "
+                               "lag) has no term for it yet, so the ride is that of the damper "
+                               "without it")
