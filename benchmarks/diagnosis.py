@@ -37,6 +37,8 @@ MAGNITUDES: dict[str, dict[str, float]] = {
     "current_lag": {"tau_s": 0.02},                  # 20 ms more field lag than η's 10 ms
     "thermal_fade": {"fade_per_kJ": 0.01},           # −1 %/kJ of viscous force
     "channel_skew": {"delay_s": 0.001},              # force channel 1 ms late
+    "valve_asymmetry": {"viscous_asymmetry": 0.1, "yield_asymmetry": 0.05},   # c0 ±10 %, α ±5 %
+    "series_compliance": {"compliance_m_N": 5.0e-8},  # a 20 MN/m mount in the load path
 }
 CASES = ("none",) + tuple(MAGNITUDES)
 

@@ -68,11 +68,15 @@ def test_verdict_names_the_hidden_effect(case):
     assert r["after_validation_rmse_N"] < 1.5 * floor, r
 
 
+#: effects that delay the force's swing through a reversal or a current step by a few ms
+DELAY_LIKE = ("free_play", "current_lag", "series_compliance")
+
+
 @pytest.mark.parametrize("case", [c for c in CASES if c != "none"])
 def test_injected_magnitudes_are_realistic(case):
     samples, _ = simulated_session(case, 5, short=True)
     size = effect_size(case, samples)
-    # RMS change ≤ 4 % of the peak-to-peak; only the delay-like effects (free play, current
-    # lag) exceed 10 % pointwise, for a few ms after reversals or current steps
+    # RMS change ≤ 4 % of the peak-to-peak; only the delay-like effects exceed 10 %
+    # pointwise, for a few ms after reversals or current steps
     assert 0.004 < size["rms"] <= 0.04, size
-    assert size["max"] <= (0.35 if case in ("free_play", "current_lag") else 0.10), size
+    assert size["max"] <= (0.35 if case in DELAY_LIKE else 0.10), size
