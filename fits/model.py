@@ -57,7 +57,9 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     moves slowly); column c is multiplied by exp(−heat_rate[c]·Q), by (1 − v_asym[c]·sign v)
     over each sample interval (v at its middle: the valve's flow direction) and by
     (1 − z_asym[c]·sign z) (z at its start: the yield force αz stays continuous through z = 0).
-    Constant within an interval, so the adaptive integrator sees no switch inside a step."""
+    Constant within an interval, so the adaptive integrator sees no switch inside a step.
+    The rate coefficients are recomputed only where the field or the scaling changes (most
+    samples of a constant-current segment reuse them: 2-3× faster than per sample)."""
     n = t.shape[0]
     force = np.empty(n)
     ys = np.empty(n)
@@ -68,10 +70,12 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     factor = np.ones(_k.N_PARAMS)
     fade = False
     directional = False
-    for c in range(_k.N_PARAMS):
-        fade = fade or heat_rate[c] > 0.0
-        directional = directional or v_asym[c] != 0.0 or z_asym[c] != 0.0
-    scaling = fade or directional
+    for col in range(_k.N_PARAMS):
+        fade = fade or heat_rate[col] > 0.0
+        directional = directional or v_asym[col] != 0.0 or z_asym[col] != 0.0
+    many = levels.shape[0] > 1
+    u_before = u_p if has_prev else u[0]
+    c_start = _k._coefficients_at(u_before, levels, scaled, extrap, p)
     for i in range(n):
         if i == 0:
             v_mid = v[0] if not has_prev else 0.5 * (v_p + v[0])
@@ -82,32 +86,37 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
             v_mid = 0.5 * (v[i - 1] + v[i])
             dt = t[i] - t[i - 1]
             heat = heat * math.exp(-dt / cooling_time_s) + power * dt
-        if scaling:
+        rescaled = False
+        if fade or directional:
             sv = 1.0 if v_mid > 0.0 else (-1.0 if v_mid < 0.0 else 0.0)
             sz = 1.0 if z > 0.0 else (-1.0 if z < 0.0 else 0.0)
-            for c in range(_k.N_PARAMS):
+            for col in range(_k.N_PARAMS):
                 f = 1.0
-                if heat_rate[c] > 0.0:
-                    f = math.exp(-heat_rate[c] * heat)
-                f *= (1.0 - v_asym[c] * sv) * (1.0 - z_asym[c] * sz)
-                factor[c] = f
-            for r in range(rows.shape[0]):
-                for c in range(_k.N_PARAMS):
-                    scaled[r, c] = rows[r, c] * factor[c]
-        if i == 0:
-            if has_prev:
-                y, z, h = _k.advance(t_p, t[0], x_p, x[0], v_p, v[0], u_p, u[0], levels, scaled,
-                                     extrap, y, z, h, rtol, z_scale, p)
-        else:
-            y, z, h = _k.advance(t[i - 1], t[i], x[i - 1], x[i], v[i - 1], v[i], u[i - 1], u[i],
-                                 levels, scaled, extrap, y, z, h, rtol, z_scale, p)
-        _k.interpolate_into(u[i], levels, scaled, extrap, p)
-        _, _, f_i = _k.derivatives(x[i], v[i], y, z, p)
+                if heat_rate[col] > 0.0:
+                    f = math.exp(-heat_rate[col] * heat)
+                f *= (1.0 - v_asym[col] * sv) * (1.0 - z_asym[col] * sz)
+                if f != factor[col]:
+                    factor[col] = f
+                    rescaled = True
+            if rescaled:
+                for r in range(rows.shape[0]):
+                    for col in range(_k.N_PARAMS):
+                        scaled[r, col] = rows[r, col] * factor[col]
+                c_start = _k._coefficients_at(u_before, levels, scaled, extrap, p)
+        if i > 0 or has_prev:
+            t0, x0, v0 = (t[i - 1], x[i - 1], v[i - 1]) if i > 0 else (t_p, x_p, v_p)
+            varying = many and u[i] != u_before
+            y, z, h = _k._advance(t0, t[i], x0, x[i], v0, v[i], u_before, u[i], levels, scaled,
+                                  extrap, y, z, h, rtol, z_scale, p, c_start, varying)
+        if u[i] != u_before or i == 0:
+            c_start = _k._coefficients_at(u[i], levels, scaled, extrap, p)
+        f_i = _k._force(x[i], v[i], y, z, c_start)
         force[i] = f_i
         ys[i] = y
         zs[i] = z
         qs[i] = heat
         power = f_i * v[i]
+        u_before = u[i]
     return force, ys, zs, qs, y, z, h, heat, power
 
 
