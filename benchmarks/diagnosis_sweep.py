@@ -157,7 +157,10 @@ def run_job(generator: str, case: str, seed: int, short: bool, direct: bool = Fa
         out["seconds_rank"] = time.perf_counter() - tic
         verdict = ranking.verdict
         out["verdict"] = verdict
-        out["correct"] = is_correct(generator, case, verdict)
+        # the finding is the verdict, or a current lag the base carries as its own η
+        out["finding"] = ranking.finding
+        out["field_lag"] = None if ranking.field_lag is None else ranking.field_lag.to_dict()
+        out["correct"] = is_correct(generator, case, ranking.finding)
         out["candidates"] = [(c.effect, round(c.score.validation_rmse_N, 3),
                               round(c.delta_bic, 1), bool(c.significant))
                              for c in ranking.candidates]
@@ -274,7 +277,7 @@ def table(results: list[dict]) -> str:
         ok = [r for r in rs if "error" not in r]
         failed = len(rs) - len(ok)
         named = f"{sum(r['correct'] for r in ok)}/{len(rs)}"
-        wrong = sorted({str(r["verdict"]) for r in ok if not r["correct"]
+        wrong = sorted({str(r.get("finding", r["verdict"])) for r in ok if not r["correct"]
                         or (case == "phase_lead")})
         if wrong:
             named += f" ({', '.join(wrong)})"

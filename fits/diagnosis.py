@@ -58,6 +58,9 @@ MIN_VALID_SAMPLES = 20              # held-out samples the candidates are judged
 #: whole cycles of every segment): a start only has to land in the right valley, and the
 #: diagnosis's own refit on every training sample finishes it
 START_SAMPLE_BUDGET = 30_000
+#: LM iterations of add()'s cold start (Broyden updates between full Jacobians): from the
+#: loops' rough model it has far to go, but each iteration is cheap
+COLD_ITER = 60
 
 # ------------------------------------------------------------------------------------- data
 
@@ -85,9 +88,14 @@ class DiagnosisData:
     @classmethod
     def from_samples(cls, samples: pd.DataFrame, *, metadata: dict | None = None,
                      holdout_fraction: float = HOLDOUT_FRACTION,
-                     separate_segments: bool | None = None) -> DiagnosisData:
+                     separate_segments: bool | None = None,
+                     score_steps: bool = True) -> DiagnosisData:
         """`separate_segments`: simulate every segment on its own (each starts at rest), as for
-        imported files that were separate tests; by default when metadata says "import"."""
+        imported files that were separate tests; by default when metadata says "import".
+        `score_steps`: score the transients an import flags after a current step inside one
+        recording (the current's rise and the first partial cycle): the model carries its
+        state across the step, and a field or current lag shows nowhere else. Off for a
+        per-level base, which has no field lag."""
         from sessions import schema as S
         S.validate_samples(samples)
         t = samples[S.TIME].to_numpy(float)
@@ -114,11 +122,50 @@ class DiagnosisData:
             # settle intervals (current and amplitude transients of acquired steps) are
             # simulated but not scored, as in the fit (sessions.store.fit_mask)
             from sessions.store import fit_mask
-            scored &= fit_mask(samples, metadata)
+            scored &= fit_mask(samples, _with_step_transients_scored(metadata, t, blocks)
+                               if score_steps else metadata)
         follow_on = any(seg[lo] != seg[hi - 1] for lo, hi in blocks)
+        scored &= ~before_steps(t, seg, blocks)
         valid = holdout_mask(t, seg, scored, holdout_fraction, steps_inside_blocks=follow_on)
         train = scored & ~valid
         return cls(t, x, v, cmd, a, f, seg, blocks, scored, train, valid)
+
+
+STEP_TRANSIENTS = ("current_step", "run_in")
+
+
+def _with_step_transients_scored(metadata: dict, t: np.ndarray, blocks) -> dict:
+    """`metadata` without the step transients (STEP_TRANSIENTS) that start inside a continuous
+    block — after a current step within one recording, not at its start from rest."""
+    starts = np.array([t[lo] for lo, _ in blocks])
+    tol = 2.0 * float(np.median(np.diff(t)))
+
+    def inside_a_block(tr) -> bool:
+        a = tr.get("start_s")
+        return a is not None and not np.any(np.abs(starts - a) <= tol)
+
+    segments = []
+    for seg in metadata.get("segments") or []:
+        kept = [tr for tr in seg.get("transients") or []
+                if not (tr.get("kind") in STEP_TRANSIENTS and inside_a_block(tr))]
+        segments.append({**seg, "transients": kept})
+    return {**metadata, "segments": segments}
+
+
+#: samples just before a segment change inside a block are not scored: the stroke (or the
+#: current) changes there, and the derived channels — velocity, acceleration, the smoothed
+#: stroke — come from zero-phase filters that smear the change back into the old segment
+#: (generator B: 85 N of residual 5 ms before a 1 → 4 Hz change; our own filters span ±15 ms)
+STEP_GUARD_S = 0.025
+
+
+def before_steps(t: np.ndarray, seg: np.ndarray, blocks) -> np.ndarray:
+    """Samples within STEP_GUARD_S before each segment change inside a continuous block."""
+    out = np.zeros(len(t), bool)
+    for lo, hi in blocks:
+        for k in lo + 1 + np.flatnonzero(np.diff(seg[lo:hi]) != 0):
+            out[lo + np.searchsorted(t[lo:k], t[k] - STEP_GUARD_S):k] = True
+    return out
 
 
 def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
@@ -140,7 +187,7 @@ def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
     return data
 
 
-SHORT_SEGMENT_S = 3.0
+SHORT_SEGMENT_S = 1.5
 
 
 def recording_of_rows(seg: np.ndarray, metadata: dict | None) -> np.ndarray:
@@ -924,8 +971,11 @@ class Diagnosis:
         `progress(fraction, message)` hears the fitting engine's stages (to 0.8) and the
         refit."""
         say = progress or (lambda fraction, message: None)
+        per_level = mode == "per_level" if base_model is None else \
+            not isinstance(base_model.spencer, SpencerParams)
         data = DiagnosisData.from_samples(samples, metadata=metadata,
-                                          holdout_fraction=holdout_fraction)
+                                          holdout_fraction=holdout_fraction,
+                                          score_steps=not per_level)
         start = base_model
         if start is None:
             say(0.0, "base model: multi-start fit")
@@ -958,13 +1008,15 @@ class Diagnosis:
 
     def add(self, effect: str, *, max_iter: int = 150, fresh: bool | None = None,
             should_stop=None, progress=None) -> HistoryEntry:
-        """Refit with `effect` added, with full Jacobians, keeping the best of several starts:
-        the ranking's candidate (warm) and — `fresh` — that candidate with its loop shape
-        centred, and the fitting engine's multi-start fit with all the model's effects. The
-        base may have bent its Spencer numbers to mimic the missing effect, a valley a local
-        refit does not leave. By default `fresh` is on for input effects (free play, current
-        lag), where that happens. `progress(fraction, message)` hears each start; stopped
-        (`should_stop`), it keeps the best refit so far."""
+        """Refit with `effect` added, keeping the best of several starts on the training
+        samples: the ranking's candidate (warm, full Jacobians); a cold start, the loops' own
+        rough model (`initial_model`) with the model's effects and this one; and — `fresh` —
+        the candidate with its loop shape centred, and the fitting engine's multi-start fit
+        with all the model's effects. The base may have bent its Spencer numbers to mimic the
+        missing effect, a valley a local refit does not leave (generator B's fluid inertia:
+        warm 51.6 N on the training cycles, cold 2.6 N). By default `fresh` is on for input
+        effects (free play, current lag), where that happens most. `progress(fraction,
+        message)` hears each start; stopped (`should_stop`), it keeps the best refit so far."""
         say = progress or (lambda fraction, message: None)
         if fresh is None:
             fresh = get_effect(effect).kind == "input"
@@ -976,40 +1028,46 @@ class Diagnosis:
             for c in self.last_ranking.candidates:
                 if c.effect == effect and c.model is not None:
                     start = c.model
-        def iterations(lo: float, hi: float, what: str):
-            return lambda k: say(lo + (hi - lo) * min(1.0, k / max_iter),
-                                 f"{what}: iteration {k}")
-
-        warm_share = 0.2 if fresh else 1.0
-        say(0.0, f"refitting with {effect} from the ranking's candidate")
-        res = refit(self.data, start, effects_to_fit=[effect], max_iter=max_iter,
-                    full_every=1, should_stop=should_stop,
-                    on_iter=iterations(0.0, warm_share, f"refitting with {effect}"))
-        if fresh:
-            say(0.2, f"refitting with {effect}, loop shape centred")
-            alt = refit(self.data, with_centred_loop_shape(start), effects_to_fit=[effect],
-                        max_iter=max_iter, full_every=1, should_stop=should_stop,
-                        on_iter=iterations(0.2, 0.4, f"{effect}, loop shape centred"))
-            if alt.rss_train < res.rss_train:
-                res = alt
         samples, metadata, mode = self._source
-        if fresh and samples is not None:
-            other = base_from_fitter(
-                samples, metadata, mode, [*self.model.effects, effect],
-                should_stop=should_stop,
-                progress=lambda f, m: say(0.4 + 0.5 * f, f"multi-start fit with {effect}: {m}"))
+        bar = iter((0.0, 0.25, 0.45, 0.55, 1.0) if fresh else (0.0, 0.6, 1.0))
+        lo = next(bar)
+        best = None
+
+        def keep(res: RefitResult | None) -> None:
+            nonlocal best
+            if res is not None and (best is None or res.rss_train < best.rss_train):
+                best = res
+
+        def start_from(what: str, model: DamperModel, n_iter: int, full_every: int = 1):
+            nonlocal lo
+            hi = next(bar)
+            say(lo, f"{effect}: {what}")
+            keep(refit(self.data, model, effects_to_fit=[effect], max_iter=n_iter,
+                       full_every=full_every, should_stop=should_stop,
+                       on_iter=lambda k, a=lo, b=hi: say(a + (b - a) * min(1.0, k / n_iter),
+                                                         f"{effect}: {what}, iteration {k}")))
+            lo = hi
+
+        start_from("from the ranking's candidate", start, max_iter)
+        cold = with_field_lag(initial_model(self.data, mode), self.data).with_values(
+            {f"{n}{SEP}{k}": v for n, p in self.model.effects.items() for k, v in p.items()})
+        start_from("from the loops' rough model", cold, COLD_ITER, full_every=3)
+        if fresh:
+            start_from("loop shape centred", with_centred_loop_shape(start), max_iter)
+            hi = next(bar)
+            other = None if samples is None else base_from_fitter(
+                samples, metadata, mode, [*self.model.effects, effect], should_stop=should_stop,
+                progress=lambda f, m, a=lo: say(a + 0.8 * (hi - a) * f,
+                                                f"{effect}: multi-start fit: {m}"))
             if other is not None:
-                say(0.9, f"refitting the multi-start fit with {effect}")
-                alt = refit(self.data, with_field_lag(other, self.data),
-                            effects_to_fit=[effect], max_iter=max_iter, full_every=1,
-                            should_stop=should_stop,
-                            on_iter=iterations(0.9, 1.0, f"the multi-start fit with {effect}"))
-                if alt.rss_train < res.rss_train:
-                    res = alt
+                lo = lo + 0.8 * (hi - lo)
+                bar = iter((hi,))
+                start_from("from the multi-start fit", with_field_lag(other, self.data),
+                           max_iter)
         say(1.0, f"{effect} added")
-        self.current = res
+        self.current = best
         self.last_ranking = None
-        entry = self._entry("+" + effect, res)
+        entry = self._entry("+" + effect, best)
         self.history.append(entry)
         return entry
 

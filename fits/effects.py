@@ -149,16 +149,27 @@ class CoulombFriction(Effect):
     name = "coulomb_friction"
     kind = "force"
     explanation = ("The seals rub on the rod with a nearly constant force that flips direction "
-                   "whenever the stroke reverses, whatever the coil current.")
+                   "whenever the stroke reverses, whatever the coil current; seals that stick "
+                   "break away with a little more force than they slide with.")
     signature = ("a step of the residual at zero velocity, the same height at every current and "
-                 "frequency (residual vs velocity looks like a sign function)")
+                 "frequency (residual vs velocity looks like a sign function, with a peak just "
+                 "after the reversal when the seals stick)")
+    # F = [F_c + F_b·exp(−(v/v_s)²)]·tanh(v/ε): sliding force F_c, breakaway excess F_b that
+    # dies out above the Stribeck velocity v_s, ε the seal's compliance as a smoothing.
     params = (EffectParam("force_N", 0.0, 0.0, 2000.0, "N"),
+              EffectParam("breakaway_N", 0.0, 0.0, 2000.0, "N"),
+              EffectParam("stribeck_m_s", 0.005, 5e-4, 0.1, "m/s", log=True),
               EffectParam("smoothing_m_s", 0.002, 1e-4, 0.05, "m/s", log=True))
     magnitude = "force_N"
-    fitted = ("force_N",)
+    magnitudes = ("force_N", "breakaway_N")
+    fitted = ("force_N", "breakaway_N", "stribeck_m_s", "smoothing_m_s")
 
     def force(self, p, sig: Signals) -> np.ndarray:
-        return p["force_N"] * np.tanh(sig.velocity_m_s / p["smoothing_m_s"])
+        v = sig.velocity_m_s
+        level = p["force_N"]
+        if p["breakaway_N"] != 0.0:
+            level = level + p["breakaway_N"] * np.exp(-(v / p["stribeck_m_s"]) ** 2)
+        return level * np.tanh(v / p["smoothing_m_s"])
 
 
 class GasSpring(Effect):

@@ -22,7 +22,7 @@ from scipy.ndimage import median_filter
 
 from sessions.signals import detect_levels, noise_sigma
 
-MIN_LEVEL_S = 1.0            # a current level shorter than this (or 50 samples) is not a level
+MIN_LEVEL_S = 0.5            # a current level shorter than this (or 50 samples) is not a level
 RAMP_SMOOTH_SAMPLES = 25     # median filter over the current when locating the start of a step
 RAMP_WINDOW_S = 0.5          # ... searched for within this of the boundary detect_levels gives
 HYSTERESIS = 0.25            # of the displacement's half-range, about its middle
@@ -117,7 +117,7 @@ def find_segments(time_s, current_A, command_A=None) -> list[Span]:
     """Spans of constant coil current.
 
     Splits the command when it is given (it is clean), else the measured current, with
-    `sessions.signals.detect_levels`; a level shorter than about a second (or 50 samples) merges
+    `sessions.signals.detect_levels`; a level shorter than MIN_LEVEL_S (or 50 samples) merges
     into a neighbour. Each boundary then moves back to where the current starts to leave the old
     level, so the coil's rise belongs to the new level (`transients` flags its rows with the rest
     of the start-up)."""

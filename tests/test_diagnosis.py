@@ -201,17 +201,18 @@ def test_add_reports_each_start_and_stops_when_asked():
     diag.add("free_play", max_iter=3, progress=lambda f, m: heard.append((f, m)))
     fractions = [f for f, _ in heard]
     assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
-    assert any("loop shape centred" in m for _, m in heard)
-    assert any("multi-start fit with free_play" in m for _, m in heard)
+    for start in ("from the ranking's candidate", "from the loops' rough model",
+                  "loop shape centred", "multi-start fit"):
+        assert any(m.startswith(f"free_play: {start}") for _, m in heard), start
     # within each refit, every LM iteration moves the bar (a long refit is not a frozen bar)
-    assert any("refitting with free_play: iteration 1" in m for _, m in heard)
-    assert any("loop shape centred: iteration" in m for _, m in heard)
+    assert any("from the ranking's candidate, iteration 1" in m for _, m in heard)
+    assert any("loop shape centred, iteration" in m for _, m in heard)
     # stopped at once: no start is refitted, the engine's multi-start is not run
     stopped = D.Diagnosis.start(s, base_model=DamperModel(sim_rig_damper()), base_iter=3)
     heard.clear()
     stopped.add("free_play", max_iter=3, should_stop=lambda: True,
                 progress=lambda f, m: heard.append((f, m)))
-    assert not any("refitting the multi-start" in m for _, m in heard)
+    assert not any("from the multi-start fit" in m for _, m in heard)
     assert [h.label for h in stopped.history] == ["base", "+free_play"]
 
 

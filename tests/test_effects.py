@@ -84,6 +84,18 @@ def test_coulomb_step_at_zero_velocity_independent_of_current():
     assert heights == pytest.approx([80.0, 80.0], rel=0.01)
 
 
+def test_sticking_seals_break_away_above_their_sliding_force_just_after_reversal():
+    rec = steady(stroke(1.0, current=0.5))
+    v = rec[2]
+    d = residual("coulomb_friction", {"force_N": 40.0, "breakaway_N": 30.0,
+                                      "stribeck_m_s": 0.004}, rec)
+    fast = v > 0.03                              # sliding
+    assert np.mean(d[fast]) == pytest.approx(40.0, rel=0.01)
+    # a peak above the sliding force just after each reversal, never above F_c + F_b
+    peak = np.argmax(d)
+    assert 48.0 < d[peak] < 70.0 and 0 < v[peak] < 0.01
+
+
 def test_gas_spring_depends_on_displacement_only_and_is_nonlinear():
     curves = []
     for f in (1.0, 4.0):
