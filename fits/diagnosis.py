@@ -294,7 +294,9 @@ class FreeParam:
         return self.lower / self.scale, self.upper / self.scale
 
 
-def _pos(name, value, lo=1e-3, hi=1e12):
+def _pos(name, value, lo=1e-3, hi=1e20):
+    # wide: the Bouc-Wen scale is free (A fixed), so α, β, γ can sit at 1e9–1e15 in a fit
+    # the engine found (clipping them to a narrower box ruined generator B's phase-lead base)
     return FreeParam(name, lo, hi, True)
 
 
@@ -819,9 +821,11 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         sc = Score.of(name, data, res.force_N, res.rss_train, res.n_params)
         gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
         dbic = sc.bic - ref_score.bic
-        cands.append(Candidate(name, sc, dbic, gain, is_significant(dbic, gain),
-                               dict(res.model.effects[name]), EFFECTS[name].explanation,
-                               res.seconds, res.model))
+        cand = Candidate(name, sc, dbic, gain, False, dict(res.model.effects[name]),
+                         EFFECTS[name].explanation, res.seconds, res.model)
+        # an effect fitted to nothing gains only by its refit's extra iterations
+        cand.significant = is_significant(dbic, gain) and not fitted_to_zero(cand)
+        cands.append(cand)
     cands.sort(key=lambda c: (c.score.validation_rmse_N, c.delta_bic))
     sig = [c for c in cands if c.significant]
     verdict = sig[0].effect if sig else None
@@ -891,6 +895,14 @@ def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = (), 
         return None
     model = res.damper_model()
     return model if isinstance(model, DamperModel) else DamperModel(model)
+
+
+def better_start(data: DiagnosisData, models: Sequence[DamperModel]) -> DamperModel:
+    """The model with the lowest training error as it stands (one simulation each)."""
+    def cost(model: DamperModel) -> float:
+        e = simulate_force(with_field_lag(model, data), data)[data.train] - data.force_N[data.train]
+        return float(e @ e)
+    return min(models, key=cost)
 
 
 def with_field_lag(model: DamperModel, data: DiagnosisData, eta0: float = 200.0) -> DamperModel:
@@ -979,8 +991,11 @@ class Diagnosis:
         start = base_model
         if start is None:
             say(0.0, "base model: multi-start fit")
-            start = base_from_fitter(samples, metadata, mode, progress=lambda f, m: say(
-                0.8 * f, f"base model: {m}")) or initial_model(data, mode)
+            fitted = base_from_fitter(samples, metadata, mode, progress=lambda f, m: say(
+                0.8 * f, f"base model: {m}"))
+            # the engine's fit can land far off (generator B's phase-lead session: 4866 N on
+            # the training cycles, the loops' rough model 124 N): one simulation each decides
+            start = better_start(data, [m for m in (fitted, initial_model(data, mode)) if m])
         say(0.8, "base model: refit on the training cycles")
         base = refit(data, with_field_lag(start, data), max_iter=base_iter,
                      should_stop=should_stop,

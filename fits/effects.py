@@ -311,25 +311,34 @@ class CurrentLag(Effect):
                    "catches up late after each current step.")
     signature = ("transients in the residual just after current steps, decaying within tens of "
                  "milliseconds; nothing in constant-current segments")
-    # An extra first-order lag of the command, in series with Spencer's own η filter.
-    params = (EffectParam("tau_s", 0.0, 0.0, 0.3, "s"),)
+    # Up to two first-order lags of the command (the driver or coil, and the eddy currents),
+    # in series with Spencer's own η filter: three real poles between a critically damped
+    # eddy-current lag and a single slow driver. Either stage at zero is off.
+    params = (EffectParam("tau_s", 0.0, 0.0, 0.3, "s"),
+              EffectParam("second_tau_s", 0.0, 0.0, 0.3, "s"))
     magnitude = "tau_s"
-    fitted = ("tau_s",)
+    magnitudes = ("tau_s", "second_tau_s")
+    fitted = ("tau_s", "second_tau_s")
     trial_magnitudes = (0.01, 0.04)
 
     def transform(self, p, sig: Signals, state):
-        tau = p["tau_s"]
         t = np.ascontiguousarray(sig.time_s, dtype=np.float64)
         c = np.ascontiguousarray(sig.current_A, dtype=np.float64)
-        if tau <= 0.0:
-            return sig, None if state is None else (float(t[-1]), float(c[-1]), float(c[-1]))
-        if state is None:
-            out = first_order_lag(t, c, 1.0 / tau, float(c[0]))
-        else:   # prepend the last sample of the previous chunk: the same steps as one record
-            t_prev, c_prev, u_prev = state
-            out = first_order_lag(np.concatenate(([t_prev], t)), np.concatenate(([c_prev], c)),
-                                  1.0 / tau, u_prev)[1:]
-        return sig.with_(current_A=out), (float(t[-1]), float(c[-1]), float(out[-1]))
+        taus = [tau for tau in (p["tau_s"], p["second_tau_s"]) if tau > 0.0]
+        # carried: the previous chunk's last time, command and each stage's output
+        t_prev, c_prev, outs_prev = (None, None, None) if state is None else state
+        out, outs = c, []
+        for k, tau in enumerate(taus):
+            if t_prev is None:
+                out = first_order_lag(t, out, 1.0 / tau, float(out[0]))
+            else:      # prepend the last sample of the previous chunk: the same steps as one record
+                before = c_prev if k == 0 else outs_prev[k - 1]
+                out = first_order_lag(np.concatenate(([t_prev], t)),
+                                      np.concatenate(([before], out)), 1.0 / tau,
+                                      outs_prev[k])[1:]
+            outs.append(float(out[-1]))
+        carried = (float(t[-1]), float(c[-1]), tuple(outs))
+        return (sig if not taus else sig.with_(current_A=out)), carried
 
 
 # ------------------------------------------------------------------------------ parameter kind

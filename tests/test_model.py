@@ -13,7 +13,7 @@ pytestmark = pytest.mark.xdist_group("diagnosis")
 
 ALL_ON = {"fluid_inertia": {"mass_kg": 3.0}, "coulomb_friction": {"force_N": 30.0},
           "gas_spring": {"stiffness_N_m": 4000.0}, "asymmetric_damping": {"asymmetry": 0.04},
-          "free_play": {"gap_m": 0.0003}, "current_lag": {"tau_s": 0.02},
+          "free_play": {"gap_m": 0.0003}, "current_lag": {"tau_s": 0.02, "second_tau_s": 0.01},
           "thermal_fade": {"fade_per_kJ": 0.03, "yield_fade_per_kJ": 0.01},
           "valve_asymmetry": {"viscous_asymmetry": 0.1, "yield_asymmetry": -0.05},
           "channel_skew": {"delay_s": 0.001}}
