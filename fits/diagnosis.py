@@ -14,7 +14,8 @@ the same optimiser and the same effort but no effect. The verdict rule:
 
     significant  ⇔  ΔBIC = BIC(candidate) − BIC(reference) < −10   (on the training samples)
                     AND validation RMSE falls by more than 5 % against the reference;
-    verdict      =  the significant candidate with the lowest validation RMSE, else None.
+    verdict      =  the significant candidate with the lowest validation RMSE (of those within
+                    1 % of it, the lowest ΔBIC), else None.
 
 Speed: each candidate's refit is Levenberg–Marquardt in which the Jacobian columns of the Spencer
 parameters are those of the base fit (computed once, shared by all candidates) and only the
@@ -47,6 +48,9 @@ MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE
 #: effect that is not there gains nothing (clean sessions: 0.1 %), and the fresh fit costs
 #: more than the rest of the ranking
 FRESH_START_GAIN = 0.01
+#: significant candidates whose held-out errors are within this fraction of the best are
+#: told apart by ΔBIC instead
+VALIDATION_TIE = 0.01
 HOLDOUT_FRACTION = 0.25
 BLOCK_SKIP_S = 0.3                  # start of each continuous block not scored (start-up state)
 THREADS = 2
@@ -430,6 +434,7 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
             live = list(range(k))
         lam = 1e-3
         _jacobian(obj, q, r, live, pool, J)
+        fresh = True                 # J is a finite-difference Jacobian at q (no Broyden)
         for it in range(max_iter):
             if should_stop and should_stop():
                 break
@@ -455,7 +460,12 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
                     break
                 lam *= 8.0
             if not accepted:
-                break
+                if fresh or not live:
+                    break
+                # a Broyden-updated Jacobian can point nowhere: a fresh one before giving up
+                _jacobian(obj, q, r, live, pool, J)
+                fresh, lam = True, 1e-3
+                continue
             gain = (cost - cn) / cost
             dq = qn - q
             if frozen is None and (it + 1) % max(full_every, 1) != 0:
@@ -468,10 +478,11 @@ def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
             lam = max(lam / 5.0, 1e-9)
             if on_iter is not None:
                 on_iter(it + 1)
-            if gain < ftol:
+            if gain < ftol and (fresh or not live):
                 break
-            if refresh:
-                _jacobian(obj, q, r, refresh, pool, J)
+            if refresh or gain < ftol:       # converged on a Broyden J: check with a fresh one
+                _jacobian(obj, q, r, live, pool, J)
+            fresh = bool(refresh) or gain < ftol or frozen is not None
         return q, f, cost, J
     finally:
         if own_pool:
@@ -636,7 +647,8 @@ class Ranking:
 def verdict_rule() -> str:
     return (f"significant if ΔBIC < {BIC_THRESHOLD:g} against the equally refitted base AND the "
             f"validation RMSE falls by more than {100 * MIN_VALIDATION_GAIN:g} %; the verdict is "
-            f"the significant candidate with the lowest validation RMSE, else none")
+            f"the significant candidate with the lowest validation RMSE (within "
+            f"{100 * VALIDATION_TIE:g} % of it, the lowest ΔBIC), else none")
 
 
 def _score_dict(s: Score) -> dict:
@@ -828,7 +840,14 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         cands.append(cand)
     cands.sort(key=lambda c: (c.score.validation_rmse_N, c.delta_bic))
     sig = [c for c in cands if c.significant]
-    verdict = sig[0].effect if sig else None
+    verdict = None
+    if sig:
+        # held-out errors this close do not tell the candidates apart: the training data
+        # (ΔBIC) decide (the rig's 1 ms skew: compliance 5.131 N, skew 5.169 N held out,
+        # ΔBIC −4320 against −4580; adding the skew reaches the floor, the compliance not)
+        close = [c for c in sig if c.score.validation_rmse_N
+                 <= (1.0 + VALIDATION_TIE) * sig[0].score.validation_rmse_N]
+        verdict = min(close, key=lambda c: c.delta_bic).effect
     return Ranking(base_score, ref_score, cands, verdict, time.perf_counter() - tic,
                    field_lag_of(base.model, data, metadata))
 
@@ -1063,7 +1082,7 @@ class Diagnosis:
                                                          f"{effect}: {what}, iteration {k}")))
             lo = hi
 
-        start_from("from the ranking's candidate", start, max_iter)
+        start_from("from the ranking's candidate", start, max_iter, full_every=3)
         cold = with_field_lag(initial_model(self.data, mode), self.data).with_values(
             {f"{n}{SEP}{k}": v for n, p in self.model.effects.items() for k, v in p.items()})
         start_from("from the loops' rough model", cold, COLD_ITER, full_every=3)

@@ -25,34 +25,36 @@ pytestmark = pytest.mark.slow
 SEEDS = (0,)
 
 #: Each effect is ranked against its two closest rivals: the two candidates with the lowest ΔBIC
-#: after the truth in every seed of the full-protocol sweep
-#: (docs/results/diagnosis_sweep_add150.json). "none" is ranked against the three candidates
-#: that came closest to a false alarm on clean sessions there (the lowest ΔBIC in all ten
-#: seeds). The whole-catalogue sweep is `python -m benchmarks.diagnosis`.
+#: after the truth in the short sweep over the whole catalogue
+#: (`python -m benchmarks.diagnosis_sweep --generators rig --short`). "none" is ranked against
+#: the three that came closest to a false alarm on the clean session there.
 RIVALS = {
-    "coulomb_friction": ("asymmetric_damping", "channel_skew"),
+    "fluid_inertia": ("channel_skew", "valve_asymmetry"),
+    "coulomb_friction": ("series_compliance", "channel_skew"),
+    "gas_spring": ("valve_asymmetry", "asymmetric_damping"),
+    "asymmetric_damping": ("valve_asymmetry", "current_lag"),
     "free_play": ("channel_skew", "thermal_fade"),
+    "current_lag": ("channel_skew", "gas_spring"),
     "thermal_fade": ("channel_skew", "fluid_inertia"),
-    "channel_skew": ("free_play", "coulomb_friction"),
+    "channel_skew": ("series_compliance", "coulomb_friction"),
+    "valve_asymmetry": ("asymmetric_damping", "gas_spring"),
+    "series_compliance": ("channel_skew", "coulomb_friction"),
 }
 
 
-CLOSEST_TO_A_FALSE_ALARM = ("current_lag", "channel_skew", "asymmetric_damping")
+CLOSEST_TO_A_FALSE_ALARM = ("valve_asymmetry", "current_lag", "channel_skew")
 
 
 def candidates(case: str):
     return CLOSEST_TO_A_FALSE_ALARM if case == "none" else (case, *RIVALS[case])
 
 
-#: One case per kind of effect (the four hooks of fits.model: an added force, an input
-#: transform, a parameter modifier, an output transform) and the clean session. Every effect,
-#: ten seeds each, is the benchmark sweep; each effect's physics has its unit tests
-#: (tests/test_effects.py).
-CI_CASES = ("none", "coulomb_friction", "free_play", "thermal_fade", "channel_skew")
-#: The add (refit to the noise floor) on the cheapest: a local refit from the ranking's
-#: candidate. add()'s other starts have their own tests (tests/test_diagnosis.py); every
-#: effect's add is in the benchmark sweep (after / floor ≤ 1.41 in all 90 sessions).
-ADDED = ("coulomb_friction",)
+#: Every effect of the catalogue, one seed each (the sweep has ten); each effect's physics has
+#: its unit tests (tests/test_effects.py).
+CI_CASES = tuple(CASES)
+#: The add (refit to the noise floor) on the cheapest: add()'s starts have their own tests
+#: (tests/test_diagnosis.py); every effect's add is in the benchmark sweep.
+ADDED = ("coulomb_friction", "valve_asymmetry", "series_compliance")
 
 
 @pytest.mark.parametrize("case", CI_CASES)
