@@ -174,7 +174,9 @@ def test_effect_fitted_jointly_with_spencer():
     res = fit(df, holdout=None, parallel=False, effects=["coulomb_friction"])
     assert res.effects["coulomb_friction"]["force_N"] == pytest.approx(40.0, rel=0.1)
     assert res.metrics["rmse_N"] < 0.6 * plain.metrics["rmse_N"]
-    assert res.metrics["n_params"] == plain.metrics["n_params"] + 1
+    from fits.effects import EFFECTS
+    fitted = len(EFFECTS["coulomb_friction"].fitted)       # sliding, break-away, their speeds
+    assert res.metrics["n_params"] == plain.metrics["n_params"] + fitted
     assert metrics.rmse(df.force_N, res.predict(df)) < 1.1 * res.metrics["rmse_N"]
     with pytest.raises(ValueError, match="unknown effect"):
         fit(df, effects=["no_such_effect"])
