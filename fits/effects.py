@@ -69,13 +69,13 @@ class ParameterScaling:
 
     × exp(−heat_per_joule[c]·Q), Q the heat stored in the damper (J): it integrates the
       Spencer force times velocity and leaks with `cooling_time_s` (a lumped temperature);
-    × (1 − velocity_sign[c]·sign ẋ): valve asymmetry (ẋ > 0 compresses the damper);
-    × (1 − z_sign[c]·sign z): asymmetry of the yield force αz."""
+    × (1 − velocity_sign[c]·tanh(ẋ/velocity_smoothing_m_s)): valve asymmetry, by the direction
+      of the flow (ẋ > 0 compresses the damper)."""
 
     heat_per_joule: Mapping[str, float] = field(default_factory=dict)
     cooling_time_s: float = math.inf
     velocity_sign: Mapping[str, float] = field(default_factory=dict)
-    z_sign: Mapping[str, float] = field(default_factory=dict)
+    velocity_smoothing_m_s: float = 1.0
 
 
 class Effect:
@@ -378,7 +378,10 @@ class ValveAsymmetry(Effect):
                  "each reversal of the same sign on both strokes (yield part); the loop is "
                  "taller on one side")
     # c0 (the high-speed viscous term) is c0·(1 + a) in rebound and c0·(1 − a) in
-    # compression; α likewise with b, by the sign of z (the yield force's own direction).
+    # compression, α likewise with b: the flow's direction picks the valve path, switching
+    # smoothly over a few mm/s around each reversal. (Scaling α by the sign of z instead,
+    # the yield force's own direction, left 2.0× the floor on generator B's valves; 1.4× so.)
+    FLOW_SMOOTHING_M_S = 0.005
     params = (EffectParam("viscous_asymmetry", 0.0, -0.6, 0.6, "1"),
               EffectParam("yield_asymmetry", 0.0, -0.6, 0.6, "1"))
     magnitude = "viscous_asymmetry"
@@ -386,9 +389,10 @@ class ValveAsymmetry(Effect):
     fitted = ("viscous_asymmetry", "yield_asymmetry")
 
     def scaling(self, p) -> ParameterScaling:
-        # compression is ẋ > 0 (and z > 0 there): the factor (1 − a·sign) lowers it for a > 0
-        return ParameterScaling(velocity_sign={"c0": p["viscous_asymmetry"]},
-                                z_sign={"alpha": p["yield_asymmetry"]})
+        # compression is ẋ > 0: the factor (1 − a·tanh) lowers it for a > 0
+        return ParameterScaling(velocity_sign={"c0": p["viscous_asymmetry"],
+                                               "alpha": p["yield_asymmetry"]},
+                                velocity_smoothing_m_s=self.FLOW_SMOOTHING_M_S)
 
 
 # ------------------------------------------------------------------------------- series kind

@@ -50,14 +50,14 @@ _SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)
 
 @njit(cache=True, nogil=True)
 def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat, power,
-                  heat_rate, cooling_time_s, v_asym, z_asym, has_prev, t_p, x_p, v_p, u_p):
+                  heat_rate, cooling_time_s, v_asym, v_smooth, has_prev, t_p, x_p, v_p, u_p):
     """Spencer force with scaled parameters; continues from the previous sample if given.
 
     Heat Q follows dQ/dt = F·v − Q/τc with F the Spencer force (explicit in the power, which
-    moves slowly); column c is multiplied by exp(−heat_rate[c]·Q), by (1 − v_asym[c]·sign v)
-    over each sample interval (v at its middle: the valve's flow direction) and by
-    (1 − z_asym[c]·sign z) (z at its start: the yield force αz stays continuous through z = 0).
-    Constant within an interval, so the adaptive integrator sees no switch inside a step.
+    moves slowly); column c is multiplied by exp(−heat_rate[c]·Q) and by
+    (1 − v_asym[c]·tanh(v/v_smooth)) over each sample interval (v at its middle: the direction
+    of the flow through the valves). Constant within an interval, so the adaptive integrator
+    sees no switch inside a step.
     The rate coefficients are recomputed only where the field or the scaling changes (most
     samples of a constant-current segment reuse them: 2-3× faster than per sample)."""
     n = t.shape[0]
@@ -72,7 +72,7 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     directional = False
     for col in range(_k.N_PARAMS):
         fade = fade or heat_rate[col] > 0.0
-        directional = directional or v_asym[col] != 0.0 or z_asym[col] != 0.0
+        directional = directional or v_asym[col] != 0.0
     many = levels.shape[0] > 1
     u_before = u_p if has_prev else u[0]
     c_start = _k._coefficients_at(u_before, levels, scaled, extrap, p)
@@ -88,13 +88,12 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
             heat = heat * math.exp(-dt / cooling_time_s) + power * dt
         rescaled = False
         if fade or directional:
-            sv = 1.0 if v_mid > 0.0 else (-1.0 if v_mid < 0.0 else 0.0)
-            sz = 1.0 if z > 0.0 else (-1.0 if z < 0.0 else 0.0)
+            sv = math.tanh(v_mid / v_smooth)
             for col in range(_k.N_PARAMS):
                 f = 1.0
                 if heat_rate[col] > 0.0:
                     f = math.exp(-heat_rate[col] * heat)
-                f *= (1.0 - v_asym[col] * sv) * (1.0 - z_asym[col] * sz)
+                f *= 1.0 - v_asym[col] * sv
                 if f != factor[col]:
                     factor[col] = f
                     rescaled = True
@@ -375,15 +374,14 @@ class DamperModel:
             u = _k.first_order_lag(np.concatenate(([prev.t], t)),
                                    np.concatenate(([prev.command], cmd)), self.eta,
                                    prev.field)[1:]
-        heat_rate, v_asym, z_asym = (np.zeros(_k.N_PARAMS) for _ in range(3))
-        cooling = math.inf
+        heat_rate, v_asym = np.zeros(_k.N_PARAMS), np.zeros(_k.N_PARAMS)
+        cooling, v_smooth = math.inf, 1.0
         for sc in scaling:
             for col, rate in sc.heat_per_joule.items():
                 heat_rate[LEVEL_PARAM_NAMES.index(col)] += rate
             for col, a in sc.velocity_sign.items():
                 v_asym[LEVEL_PARAM_NAMES.index(col)] += a
-            for col, b in sc.z_sign.items():
-                z_asym[LEVEL_PARAM_NAMES.index(col)] += b
+            v_smooth = min(v_smooth, sc.velocity_smoothing_m_s)
             # several heat effects add their rates; the fastest cooling wins (rarely > 1)
             cooling = min(cooling, sc.cooling_time_s)
         if prev is None:
@@ -395,7 +393,7 @@ class DamperModel:
         z_scale = _k.z_scale_of(table.rows)
         force, ys, zs, qs, y, z, h, q, pw = _spencer_loop(
             t, x, v, u, table.levels, table.rows, bool(table.extrapolate), y0, z0, h0,
-            self.rtol, z_scale, q0, p0, heat_rate, cooling, v_asym, z_asym, has_prev, tp, xp,
+            self.rtol, z_scale, q0, p0, heat_rate, cooling, v_asym, v_smooth, has_prev, tp, xp,
             vp, upv)
         ks = _KernelState(float(t[-1]), float(x[-1]), float(v[-1]), float(cmd[-1]),
                           float(u[-1]), y, z, h, q, pw)
