@@ -909,7 +909,7 @@ def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = (), 
     try:
         res = fit(samples, mode=mode, metadata=metadata, effects=tuple(effects), parallel=False,
                   progress=progress, should_stop=should_stop,
-                  sample_budget=START_SAMPLE_BUDGET)
+                  sample_budget=START_SAMPLE_BUDGET, quick=True)
     except Exception:           # noqa: BLE001 - any failure falls back to the other starts
         return None
     model = res.damper_model()

@@ -267,7 +267,7 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         progress: Callable[[float, str], None] | None = None,
         should_stop: Callable[[], bool] | None = None, parallel: bool | None = None,
         fit_n: bool = False, session_id: str = "",
-        sample_budget: int = FIT_SAMPLE_BUDGET) -> FitResult:
+        sample_budget: int = FIT_SAMPLE_BUDGET, quick: bool = False) -> FitResult:
     """Fit the Spencer model (and optional physical `effects`) to a session's samples.
 
     mode "per_level": one SpencerLevel per current level; "global": one SpencerParams with α, c0,
@@ -275,7 +275,9 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
     dict used as an extra first start. `progress(fraction, message)` is called along the way;
     `should_stop()` returning True raises FitCancelled. Raises ValueError on unusable input.
     A record with more than `sample_budget` scored samples is fitted on whole steady cycles
-    of each segment, and a warning says so.
+    of each segment, and a warning says so. `quick` (global mode): a start for another
+    refit (the diagnosis's) — the best local fit is neither converged on the decimated copy
+    nor polished on all samples beyond one step, about 40 % of the time.
     """
     if mode not in ("per_level", "global"):
         raise ValueError(f"unknown fit mode {mode!r}; use 'per_level' or 'global'")
@@ -305,7 +307,8 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         result = _fit_per_level(rec, frac, effect_objs, start, say, should_stop, parallel, fit_n,
                                 settle)
     else:
-        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, fit_n, settle)
+        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, fit_n, settle,
+                             quick)
     # the fitted simulation and its masks, aligned with the rows of `samples`
     n_rows = len(samples)
     for name in ("_pred", "_train", "_valid"):
@@ -485,7 +488,8 @@ def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:
     return result
 
 
-def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle) -> FitResult:
+def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle,
+                quick: bool = False) -> FitResult:
     idx = np.arange(rec.n)
     prob = _level_problem(rec, idx, frac, "global", effects, fit_n, settle)
     prob.fit_eta = fd.current_varies(rec)
@@ -525,7 +529,8 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle) -> F
     def sub_progress(fr, msg):
         say(0.35 + 0.6 * fr, msg)
     eng = fit_problem(prob, starts, n_local=2, decimate=_decimation(prob),
-                      progress=sub_progress, should_stop=should_stop)
+                      progress=sub_progress, should_stop=should_stop, refine=not quick,
+                      polish_nfev=1 if quick else None)
     result = _assemble(rec, [fd.LevelData(float(np.median(rec.i)), [], idx)], [prob], [eng],
                        "global", effects)
     glob = prob.spencer_object(eng.si)

@@ -100,7 +100,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
                 progress: Callable[[float, str], None] | None = None,
                 should_stop: Callable[[], bool] | None = None,
                 decimate: int = 1, fixed: dict | None = None,
-                polish_nfev: int | None = None) -> EngineResult:
+                polish_nfev: int | None = None, refine: bool = True) -> EngineResult:
     t_start = time.perf_counter()
     say = progress or (lambda f, m: None)
     coarse = problem.decimated(decimate)
@@ -154,7 +154,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     tried.sort(key=lambda r: r[0])
     # converge the winner on the cheap copy, so the expensive polish only corrects for the
     # decimation (coarse stops at LOCAL_TOL; stderr from an unconverged fit would mislead)
-    if REFINE_NFEV and coarse is not problem:
+    if refine and REFINE_NFEV and coarse is not problem:
         ref = _minimize(coarse, tried[0][2], max_nfev=REFINE_NFEV * (n_par + 1), rtol=1e-5,
                         tol=1e-8, should_stop=should_stop,
                         on_eval=within(0.6, 0.65, "converging the best start"))
