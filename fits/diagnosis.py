@@ -572,8 +572,9 @@ class Candidate:
 #: the field lag of a damper like Spencer's 1997 prototype (η = 190 1/s, REFERENCE §2): a
 #: coil and current driver in good order; a metadata "coil_time_constant_s" overrides it
 EXPECTED_FIELD_LAG_S = 1.0 / 190.0
-#: a fitted field lag this many times the expected one is reported as a lag of its own
-FIELD_LAG_EXCESS = 2.0
+#: a fitted field lag this many times the expected one is reported as a lag of its own (the
+#: simulated rig's own damper has 10 ms, 1.9×: a clean session must not name a lag)
+FIELD_LAG_EXCESS = 3.0
 
 
 @dataclass
