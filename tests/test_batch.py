@@ -236,3 +236,26 @@ def test_store_lock_and_foreign_files(tmp_path):
     (tmp_path / "junk.parquet").write_text("junk")
     with pytest.raises(ResultsError, match="not a readable Parquet"):
         load_results(tmp_path / "junk.parquet")
+
+
+def test_diagnose_task_names_the_hidden_effect_on_one_thread(tmp_path):
+    from fits.model import DamperModel
+    from fits.spencer import sim_rig_damper
+    from sessions.store import write_session
+    from workbench.batch.tasks import diagnose_columns, normalise_diagnose
+    t = np.arange(8000) / 1000.0
+    # two frequencies: at one alone an inertia is a negative stiffness the base absorbs
+    w = 2 * np.pi * np.where(t < 4.0, 1.0, 4.0)
+    phase = np.cumsum(w) / 1000.0
+    x, v = 0.01 * np.sin(phase), 0.01 * w * np.cos(phase)
+    cur = np.where((t // 2.0) % 2 == 1, 1.0, 0.0)
+    out, _ = DamperModel(sim_rig_damper(), {"fluid_inertia": {"mass_kg": 25.0}}).simulate(
+        t, x, v, cur)
+    s = pd.DataFrame({"time_s": t, "displacement_m": x, "velocity_m_s": v, "current_A": cur,
+                      "segment": (t // 2.0).astype(np.int32),
+                      "force_N": out.force_N + np.random.default_rng(0).normal(0, 1.0, len(t))})
+    write_session(tmp_path / "s", s, {"source": "test"})
+    row = diagnose_columns(tmp_path / "s", normalise_diagnose(
+        {"effects": ["fluid_inertia", "gas_spring"]}))
+    assert row["verdict"] == "fluid_inertia" and row["finding"] == "fluid_inertia"
+    assert row["gain.fluid_inertia"] > 0.05

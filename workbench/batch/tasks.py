@@ -330,10 +330,12 @@ def diagnose_columns(path: Path, settings: dict) -> dict:
     samples, meta = open_for_task(path, settings["include_transients"])
     check_diagnosable(samples, meta)
     diag = Diagnosis.start(samples, metadata=meta, mode=settings["mode"])
-    ranking = diag.rank(effects=settings["effects"])
+    # one thread: a batch worker has one core (threads_per_worker=1)
+    ranking = diag.rank(effects=settings["effects"], threads=1)
     result = diag.to_dict(ranking)
     currents = nominal_currents(meta)
-    out: dict[str, Any] = {"mode": settings["mode"], "verdict": ranking.verdict or "none"}
+    out: dict[str, Any] = {"mode": settings["mode"], "verdict": ranking.verdict or "none",
+                           "finding": ranking.finding or "none"}
     base = result["base"]
     out["rmse_N"] = _number(base.get("rmse_N"))
     out["validation_rmse_N"] = _number(base.get("validation_rmse_N"))
