@@ -9,14 +9,29 @@ from scipy.signal import savgol_filter
 
 
 def sample_interval(time_s: np.ndarray) -> float:
-    """The median sample interval; raises if the record is not (nearly) uniformly sampled."""
-    dt = np.diff(np.asarray(time_s, dtype=float))
+    """The sample interval of a uniformly sampled record; raises if it is not one.
+
+    Steps within 1 % of the median are uniform. Stamps that a steady clock wrote rounded (a rig
+    exporting 0.1 ms stamps at 800 Hz: steps of 1.2 and 1.3 ms) are too: the interval is the
+    clock's (`sessions.clock.estimate_clock`), since the samples themselves are evenly spaced."""
+    t = np.asarray(time_s, dtype=float)
+    dt = np.diff(t)
     if dt.size == 0 or np.any(dt <= 0):
         raise ValueError("time must be strictly increasing with at least 2 samples")
     dt_s = float(np.median(dt))
-    if np.max(np.abs(dt - dt_s)) > 0.01 * dt_s + 1e-9:
+    if np.max(np.abs(dt - dt_s)) <= 0.01 * dt_s + 1e-9:
+        return dt_s
+    from sessions.clock import ClockError, estimate_clock
+    try:
+        clock = estimate_clock(t)
+    except ClockError:
+        clock = None
+    # a rounding quantum well below the step, and every stamp within half a quantum of the
+    # clock (a handful of uneven stamps can pass for a coarse grid: not a clock)
+    if (clock is None or clock.kind != "quantised" or clock.resolution_s > 0.25 * clock.dt_s
+            or clock.max_deviation_s > 0.51 * clock.resolution_s):
         raise ValueError("record is not uniformly sampled; resample it first")
-    return dt_s
+    return clock.dt_s
 
 
 def _window_samples(window_s: float, dt_s: float, polyorder: int, n: int) -> int:

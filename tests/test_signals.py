@@ -31,6 +31,22 @@ def test_nonuniform_time_is_refused():
         signals.derivative(t, np.zeros(4))
 
 
+def test_stamps_a_steady_clock_wrote_rounded_are_uniform_samples():
+    # an 800 Hz rig exporting 0.1 ms stamps: steps of 1.2 and 1.3 ms, evenly spaced samples
+    k = np.arange(4000)
+    t = np.round(k / 800.0, 4)
+    assert signals.sample_interval(t) == pytest.approx(1 / 800.0, rel=1e-6)
+    x = np.sin(2 * np.pi * 2.0 * k / 800.0)
+    v = signals.derivative(t, x)
+    inner = slice(50, -50)
+    assert np.max(np.abs(v[inner] - 2 * np.pi * 2.0 * np.cos(2 * np.pi * 2.0 * k / 800.0)[inner])) \
+        < 1e-3 * 2 * np.pi * 2.0
+    # scattered stamps are not a clock: still refused
+    jittered = k / 800.0 + np.random.default_rng(0).uniform(-3e-4, 3e-4, k.size)
+    with pytest.raises(ValueError, match="not uniformly sampled"):
+        signals.sample_interval(jittered)
+
+
 def staircase(levels, samples_each, noise, seed=0, uniform=False):
     rng = np.random.default_rng(seed)
     clean = np.repeat(levels, samples_each)
