@@ -1064,41 +1064,34 @@ class Diagnosis:
                 if c.effect == effect and c.model is not None:
                     start = c.model
         samples, metadata, mode = self._source
-        bar = iter((0.0, 0.25, 0.45, 0.55, 1.0) if fresh else (0.0, 0.6, 1.0))
-        lo = next(bar)
         best = None
 
-        def keep(res: RefitResult | None) -> None:
+        def start_from(what: str, model: DamperModel, n_iter: int, lo: float, hi: float,
+                       full_every: int = 1) -> None:
+            """Refit from `model`, filling [lo, hi] of the bar; keep it if it is the best."""
             nonlocal best
-            if res is not None and (best is None or res.rss_train < best.rss_train):
+            say(lo, f"{effect}: {what}")
+            res = refit(self.data, model, effects_to_fit=[effect], max_iter=n_iter,
+                        full_every=full_every, should_stop=should_stop,
+                        on_iter=lambda k: say(lo + (hi - lo) * min(1.0, k / n_iter),
+                                              f"{effect}: {what}, iteration {k}"))
+            if best is None or res.rss_train < best.rss_train:
                 best = res
 
-        def start_from(what: str, model: DamperModel, n_iter: int, full_every: int = 1):
-            nonlocal lo
-            hi = next(bar)
-            say(lo, f"{effect}: {what}")
-            keep(refit(self.data, model, effects_to_fit=[effect], max_iter=n_iter,
-                       full_every=full_every, should_stop=should_stop,
-                       on_iter=lambda k, a=lo, b=hi: say(a + (b - a) * min(1.0, k / n_iter),
-                                                         f"{effect}: {what}, iteration {k}")))
-            lo = hi
-
-        start_from("from the ranking's candidate", start, max_iter, full_every=3)
+        warm_to, cold_to = (0.25, 0.45) if fresh else (0.6, 1.0)
+        start_from("from the ranking's candidate", start, max_iter, 0.0, warm_to, full_every=3)
         cold = with_field_lag(initial_model(self.data, mode), self.data).with_values(
             {f"{n}{SEP}{k}": v for n, p in self.model.effects.items() for k, v in p.items()})
-        start_from("from the loops' rough model", cold, COLD_ITER, full_every=3)
+        start_from("from the loops' rough model", cold, COLD_ITER, warm_to, cold_to,
+                   full_every=3)
         if fresh:
-            start_from("loop shape centred", with_centred_loop_shape(start), max_iter)
-            hi = next(bar)
+            start_from("loop shape centred", with_centred_loop_shape(start), max_iter, 0.45, 0.55)
             other = None if samples is None else base_from_fitter(
                 samples, metadata, mode, [*self.model.effects, effect], should_stop=should_stop,
-                progress=lambda f, m, a=lo: say(a + 0.8 * (hi - a) * f,
-                                                f"{effect}: multi-start fit: {m}"))
+                progress=lambda f, m: say(0.55 + 0.36 * f, f"{effect}: multi-start fit: {m}"))
             if other is not None:
-                lo = lo + 0.8 * (hi - lo)
-                bar = iter((hi,))
                 start_from("from the multi-start fit", with_field_lag(other, self.data),
-                           max_iter)
+                           max_iter, 0.91, 1.0)
         say(1.0, f"{effect} added")
         self.current = best
         self.last_ranking = None
