@@ -126,8 +126,8 @@ class DiagnosisData:
             # settle intervals (current and amplitude transients of acquired steps) are
             # simulated but not scored, as in the fit (sessions.store.fit_mask)
             from sessions.store import fit_mask
-            scored &= fit_mask(samples, _with_step_transients_scored(metadata, t, blocks)
-                               if score_steps else metadata)
+            scored &= fit_mask(samples, metadata,
+                               _step_transient_in_a_block(t, blocks) if score_steps else None)
         follow_on = any(seg[lo] != seg[hi - 1] for lo, hi in blocks)
         scored &= ~before_steps(t, seg, blocks)
         valid = holdout_mask(t, seg, scored, holdout_fraction, steps_inside_blocks=follow_on)
@@ -138,22 +138,18 @@ class DiagnosisData:
 STEP_TRANSIENTS = ("current_step", "run_in")
 
 
-def _with_step_transients_scored(metadata: dict, t: np.ndarray, blocks) -> dict:
-    """`metadata` without the step transients (STEP_TRANSIENTS) that start inside a continuous
-    block — after a current step within one recording, not at its start from rest."""
+def _step_transient_in_a_block(t: np.ndarray, blocks):
+    """A predicate: is this flagged transient a step transient (STEP_TRANSIENTS) that starts
+    inside a continuous block — after a current step within one recording, not at its start
+    from rest?"""
     starts = np.array([t[lo] for lo, _ in blocks])
     tol = 2.0 * float(np.median(np.diff(t)))
 
-    def inside_a_block(tr) -> bool:
+    def scored(tr) -> bool:
         a = tr.get("start_s")
-        return a is not None and not np.any(np.abs(starts - a) <= tol)
-
-    segments = []
-    for seg in metadata.get("segments") or []:
-        kept = [tr for tr in seg.get("transients") or []
-                if not (tr.get("kind") in STEP_TRANSIENTS and inside_a_block(tr))]
-        segments.append({**seg, "transients": kept})
-    return {**metadata, "segments": segments}
+        return (tr.get("kind") in STEP_TRANSIENTS and a is not None
+                and not np.any(np.abs(starts - a) <= tol))
+    return scored
 
 
 #: samples just before a segment change inside a block are not scored: the stroke (or the

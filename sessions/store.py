@@ -285,20 +285,25 @@ class Session:
         return self.samples.loc[self.fit_mask()]
 
 
-def fit_mask(samples: pd.DataFrame, metadata: Mapping[str, Any]) -> np.ndarray:
+def fit_mask(samples: pd.DataFrame, metadata: Mapping[str, Any],
+             scored_transient=None) -> np.ndarray:
     """True for rows meant for fitting and scoring, for any (samples, metadata) pair: every row
-    outside `unscored_intervals(metadata)`."""
-    return ~interval_mask(samples[schema.TIME].to_numpy(), unscored_intervals(metadata))
+    outside `unscored_intervals(metadata, scored_transient)`."""
+    return ~interval_mask(samples[schema.TIME].to_numpy(),
+                          unscored_intervals(metadata, scored_transient))
 
 
-def unscored_intervals(metadata: Mapping[str, Any] | None) -> list[tuple[float, float]]:
+def unscored_intervals(metadata: Mapping[str, Any] | None,
+                       scored_transient=None) -> list[tuple[float, float]]:
     """The [start, stop) time intervals that fits, evaluation and diagnosis simulate but never
     score. The one rule for every consumer:
 
     - an acquired step's settle time (`settle_start_s`..`settle_stop_s`: the new current and
       amplitude taking hold);
     - a segment's flagged `transients` (the run-in from rest and the stop of an imported
-      record), unless the metadata says `score_transients` (see `with_transients_scored`).
+      record), unless the metadata says `score_transients` (see `with_transients_scored`) or
+      `scored_transient(transient)` is true for it (the diagnosis scores the transients after
+      a current step inside one recording, where a lag shows).
     """
     metadata = metadata or {}
     keep_transients = bool(metadata.get("score_transients"))
@@ -306,7 +311,8 @@ def unscored_intervals(metadata: Mapping[str, Any] | None) -> list[tuple[float, 
     for seg in metadata.get("segments") or []:
         out.append((seg.get("settle_start_s"), seg.get("settle_stop_s")))
         if not keep_transients:
-            out.extend((tr.get("start_s"), tr.get("stop_s")) for tr in seg.get("transients") or [])
+            out.extend((tr.get("start_s"), tr.get("stop_s")) for tr in seg.get("transients") or []
+                       if scored_transient is None or not scored_transient(tr))
     return out
 
 
