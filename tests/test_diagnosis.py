@@ -99,6 +99,28 @@ def test_field_lag_is_named_when_eta_is_far_slower_than_the_coil_should_be():
     assert D.Ranking(score, score, [], "free_play", 0.0, lag).finding == "free_play"
 
 
+def test_step_transients_inside_a_recording_are_scored_and_the_start_up_is_not():
+    s = session_table(seconds=2.0, freqs=(2.0,), currents=(0.0, 1.0))   # one file, one step
+    step = float(s.time_s[s.segment == 1].iloc[0])
+    meta = {"source": "import", "segments": [
+        {"segment": 0, "file": "a.csv", "transients": [
+            {"kind": "run_in", "start_s": 0.0, "stop_s": 0.5}]},
+        {"segment": 1, "file": "a.csv", "transients": [
+            {"kind": "current_step", "start_s": step, "stop_s": step + 0.05},
+            {"kind": "run_in", "start_s": step, "stop_s": step + 0.2},
+            {"kind": "stop", "start_s": step + 1.8, "stop_s": step + 2.0}]}]}
+    t = s.time_s.to_numpy()
+    after_step = (t >= step) & (t < step + 0.2)
+    start_up = (t >= 0.3) & (t < 0.5)
+    stop = t >= step + 1.8
+    data = D.DiagnosisData.from_samples(s, metadata=meta)
+    assert data.scored[after_step].all()            # the model carries its state across
+    assert not data.scored[start_up].any() and not data.scored[stop].any()
+    # a per-level base (no field lag) leaves them out, as the fits do
+    plain = D.DiagnosisData.from_samples(s, metadata=meta, score_steps=False)
+    assert not plain.scored[after_step].any()
+
+
 def test_verdict_rule_needs_both_bic_and_validation():
     assert D.is_significant(-50.0, 0.2)
     assert not D.is_significant(-50.0, 0.01)         # better BIC, no better on held-out data
