@@ -52,6 +52,9 @@ def test_holdout_last_part_of_long_segments_and_whole_short_segments():
     for s in range(4):
         m = seg == s
         assert v[m].mean() == pytest.approx(0.25, abs=0.01) and v[m][-1] and not v[m][0]
+    seg = (t // 2).astype(int)                       # 2 s segments: still their last quarter
+    v = D.holdout_mask(t, seg, scored, 0.25)
+    assert all(v[seg == s].mean() == pytest.approx(0.25, abs=0.01) for s in range(10))
     seg = (t // 1).astype(int)                       # 20 segments of 1 s: every 4th held out
     v = D.holdout_mask(t, seg, scored, 0.25)
     held = sorted({int(s) for s in seg[v]})
@@ -119,6 +122,16 @@ def test_step_transients_inside_a_recording_are_scored_and_the_start_up_is_not()
     # a per-level base (no field lag) leaves them out, as the fits do
     plain = D.DiagnosisData.from_samples(s, metadata=meta, score_steps=False)
     assert not plain.scored[after_step].any()
+
+
+def test_the_samples_just_before_a_step_inside_a_block_are_not_scored():
+    t = np.arange(3000) / 1000.0
+    seg = (t >= 1.0).astype(int) + (t >= 2.0)
+    blocks = [(0, 2000), (2000, 3000)]               # the second step starts a new block
+    guard = D.before_steps(t, seg, blocks)
+    assert guard.sum() == 25                         # 25 ms at 1 kHz
+    assert guard[(t >= 0.9755) & (t < 1.0)].all()
+    assert not guard[t >= 1.0].any() and not guard[(t > 1.5) & (t < 2.0)].any()
 
 
 def test_verdict_rule_needs_both_bic_and_validation():
