@@ -43,10 +43,10 @@ from sessions.signals import derivative, smoothed_in_blocks
 
 BIC_THRESHOLD = -10.0
 MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE
-#: an input effect the data want (ΔBIC) whose held-out gain is above this but short of the
-#: rule gets a fresh multi-start fit: a stalled local fit still gains a little held out, an
-#: effect that is not there gains nothing (clean sessions: 0.1 %), and the fresh fit costs
-#: more than the rest of the ranking
+#: an effect that stalls from zero (free play, current lag) which the data want (ΔBIC) and
+#: whose held-out gain is above this but short of the rule gets a fresh multi-start fit: a
+#: stalled local fit still gains a little held out, an effect that is not there gains nothing
+#: (clean sessions: 0.1 %), and the fresh fit costs more than the rest of the ranking
 FRESH_START_GAIN = 0.01
 #: significant candidates whose held-out errors are within this fraction of the best are
 #: told apart by ΔBIC instead
@@ -738,9 +738,9 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     """Fit base + each effect (not already in the base) and rank them on held-out data.
 
     `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
-    effects); it is tried for an input effect whose polished fit the data want (ΔBIC below
-    the threshold) and which gains a little held out (more than FRESH_START_GAIN) but misses
-    the validation rule: the sign of a stalled local fit.
+    effects); it is tried for an effect that stalls from zero whose polished fit the data want
+    (ΔBIC below the threshold) and which gains a little held out (more than FRESH_START_GAIN)
+    but misses the validation rule: the sign of a stalled local fit.
 
     Stage 1, every candidate: LM with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
@@ -792,11 +792,11 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         # one full Jacobian each, Broyden updates after it
         ref = refit(data, ref.model, max_iter=polish_iter, full_every=polish_iter + 1,
                     pool=pool, should_stop=should_stop)
-        # input effects (free play, current lag) are far from linear in their magnitude and
-        # often look poor after stage 1: they are always polished
+        # effects far from linear in their magnitude (free play, current lag) often look poor
+        # after stage 1: they are always polished
         polish = order[:polish_top] + [n for n in order[polish_top:]
-                                       if EFFECTS[n].kind == "input"]
-        polish_iters = {n: polish_iter if EFFECTS[n].kind != "input" else 3 * polish_iter
+                                       if EFFECTS[n].stalls_from_zero]
+        polish_iters = {n: 3 * polish_iter if EFFECTS[n].stalls_from_zero else polish_iter
                         for n in polish}
         tick = _ticker(say, 0.7, 0.2, sum(polish_iters.values()), "polishing the best candidates")
 
@@ -810,7 +810,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         results.update(zip(polish, side_by_side.map(polished, polish)))
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
     if fresh_start is not None:
-        for name in [n for n in results if EFFECTS[n].kind == "input"]:
+        for name in [n for n in results if EFFECTS[n].stalls_from_zero]:
             sc = Score.of(name, data, results[name].force_N, results[name].rss_train,
                           results[name].n_params)
             dbic = sc.bic - ref_score.bic
@@ -1045,12 +1045,12 @@ class Diagnosis:
         the candidate with its loop shape centred, and the fitting engine's multi-start fit
         with all the model's effects. The base may have bent its Spencer numbers to mimic the
         missing effect, a valley a local refit does not leave (generator B's fluid inertia:
-        warm 51.6 N on the training cycles, cold 2.6 N). By default `fresh` is on for input
-        effects (free play, current lag), where that happens most. `progress(fraction,
+        warm 51.6 N on the training cycles, cold 2.6 N). By default `fresh` is on for effects
+        that stall from zero (free play, current lag), where that happens most. `progress(fraction,
         message)` hears each start; stopped (`should_stop`), it keeps the best refit so far."""
         say = progress or (lambda fraction, message: None)
         if fresh is None:
-            fresh = get_effect(effect).kind == "input"
+            fresh = get_effect(effect).stalls_from_zero
         get_effect(effect)
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")

@@ -5,9 +5,9 @@ understands, the signature it leaves in the residual, and exactly one hook, chos
 
     "input"      transform(p, sig, state) -> (sig, state)    changes what the damper sees
                  (its stroke, velocity or field command) before the Spencer model runs;
-    "parameter"  scaling(p) -> ParameterScaling               scales Spencer parameters by the
-                 heat the model itself has dissipated or by the stroke's direction
-                 (evaluated inside the compiled loop);
+    "parameter"  scaling(p) -> ParameterScaling               acts inside the compiled loop:
+                 scales Spencer parameters by the heat the model itself has dissipated or by
+                 the stroke's direction, or puts a mount with play between rod and piston;
     "force"      force(p, sig) -> array                       an additive force beside Spencer's;
     "output"     apply(p, force, sig, state) -> (force, state) changes the force as recorded;
     "series"     deflection_m(p, force) -> array              how far the load path gives under
@@ -28,7 +28,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
-from numba import njit
 from scipy.interpolate import Akima1DInterpolator
 
 from fits.spencer_kernel import first_order_lag
@@ -65,7 +64,8 @@ class Signals:
 
 @dataclass(frozen=True)
 class ParameterScaling:
-    """How a parameter effect scales Spencer columns ("c0", "alpha", ...), inside the loop:
+    """How a parameter effect acts inside the compiled loop. It scales Spencer columns ("c0",
+    "alpha", ...):
 
     × exp(−heat_per_joule[c]·Q), Q the heat stored in the damper (J): it integrates the
       Spencer force times velocity and leaks with `cooling_time_s` (a lumped temperature);
@@ -76,6 +76,9 @@ class ParameterScaling:
     cooling_time_s: float = math.inf
     velocity_sign: Mapping[str, float] = field(default_factory=dict)
     velocity_smoothing_m_s: float = 1.0
+    #: half the gap of a mount with play between the rod and the piston: no force passes
+    #: while it is open (the piston then moves so that the damper's own force is zero)
+    play_half_gap_m: float = 0.0
 
 
 class Effect:
@@ -94,6 +97,9 @@ class Effect:
     #: extra starting magnitudes for a fit (besides zero) where the force is far from linear
     #: in the magnitude, so that a fit from zero alone can stall
     trial_magnitudes: ClassVar[tuple[float, ...]] = ()
+    #: a local refit from the base model often stalls (free play, current lag): the diagnosis
+    #: polishes it longer and tries fresh starts
+    stalls_from_zero: ClassVar[bool] = False
 
     def param(self, name: str) -> EffectParam:
         for p in self.params:
@@ -199,110 +205,6 @@ class GasSpring(Effect):
 # ---------------------------------------------------------------------------------- input kind
 
 
-@njit(cache=True, nogil=True)
-def _play(x, v, half_gap, start, x_before, engaged_before):
-    """Backlash (play operator): the piston follows the rod only at either end of the gap.
-
-    Returns the piston's position and velocity per sample, its last position, and per sample
-    where the rod took the piston up inside the interval before it: the fraction of that
-    interval at which it did (x taken as linear between samples), −1 where it did not."""
-    n = x.shape[0]
-    xd = np.empty(n)
-    vd = np.empty(n)
-    taken_at = np.full(n, -1.0)
-    d = start
-    xp = x_before
-    was_engaged = engaged_before
-    for i in range(n):
-        lo = x[i] - half_gap
-        hi = x[i] + half_gap
-        crossed = 0.0          # how far the rod went past the gap end since the last sample
-        if d < lo:
-            crossed = lo - d
-            d = lo
-        elif d > hi:
-            crossed = d - hi
-            d = hi
-        # engaged while the rod pushes at an end: at the lower end (d = x − gap/2) moving up,
-        # at the upper end moving down (a reversal inside the interval disengages; x also
-        # repeats exactly near reversals when quantised)
-        engaged = (d == lo and v[i] > 0.0) or (d == hi and v[i] < 0.0)
-        step = abs(x[i] - xp)
-        if engaged and not was_engaged and 0.0 < crossed < step:
-            taken_at[i] = 1.0 - crossed / step
-        xd[i] = d
-        vd[i] = v[i] if engaged else 0.0
-        xp = x[i]
-        was_engaged = engaged
-    return xd, vd, d, was_engaged, taken_at
-
-
-#: width of the piston's velocity jump at take-up, as a fraction of the sample interval
-TAKE_UP_WIDTH = 1e-3
-
-
-class FreePlay(Effect):
-    name = "free_play"
-    kind = "input"
-    explanation = ("A loose mount or worn bush lets the rig move a little before the damper "
-                   "starts to stroke, so after every reversal the force stays flat for a moment.")
-    signature = ("flat force for a short stretch after each reversal; the residual sits at the "
-                 "loop's ends and is relatively strongest at small stroke amplitude")
-    params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),)
-    magnitude = "gap_m"
-    fitted = ("gap_m",)
-    trial_magnitudes = (0.0001, 0.0004)
-
-    def transform(self, p, sig: Signals, state):
-        """The piston's motion, with two time points added inside every interval where the
-        rod takes the piston up: the piston's velocity jumps there, between samples, and the
-        integrator must see the jump where it happens (at the sample, the force would move
-        by a whole c0·v step whenever the take-up crossed a sample)."""
-        t = np.asarray(sig.time_s, dtype=np.float64)
-        x = np.ascontiguousarray(sig.displacement_m, dtype=np.float64)
-        v = np.ascontiguousarray(sig.velocity_m_s, dtype=np.float64)
-        c = np.asarray(sig.current_A, dtype=np.float64)
-        a = sig.acceleration_m_s2
-        # carried: the piston's position and engagement, the previous chunk's last input point
-        d0, engaged0, *before = (float(x[0]), True, np.nan, float(x[0]), 0.0, 0.0, 0.0) \
-            if state is None else state
-        xd, vd, d, engaged, taken_at = _play(x, v, 0.5 * p["gap_m"], d0, before[1], engaged0)
-        last = (float(d), bool(engaged), float(t[-1]), float(x[-1]), float(v[-1]),
-                float(c[-1]), 0.0 if a is None else float(a[-1]))
-        at = np.flatnonzero(taken_at >= 0.0)
-        if at.size == 0:
-            return sig.with_(displacement_m=xd, velocity_m_s=vd), last
-
-        def between(arr, first, f):
-            """arr linear between the point before each take-up sample (the previous chunk's
-            last for the first sample) and that sample, at fraction f of the interval."""
-            b = np.concatenate(([first], arr))[at]
-            return b + f * (arr[at] - b)
-
-        t_b, _, v_b, c_b, a_b = before
-        f1 = np.clip(taken_at[at], TAKE_UP_WIDTH, 1.0 - 2.0 * TAKE_UP_WIDTH)   # times stay apart
-        f2 = f1 + TAKE_UP_WIDTH
-        dt = between(t, t_b, 1.0) - between(t, t_b, 0.0)
-        v2 = between(v, v_b, f2)                 # the rod's velocity, which the piston takes
-        piston = np.concatenate(([d0], xd))[at]  # where the piston waited
-        where = np.repeat(at, 2)
-
-        def insert(arr, first, second):
-            return np.insert(arr, where, np.column_stack((first, second)).ravel())
-
-        samples = np.arange(len(t)) + np.searchsorted(where, np.arange(len(t)), side="right")
-        if sig.samples is not None:
-            samples = samples[sig.samples]
-        refined = Signals(
-            insert(t, between(t, t_b, f1), between(t, t_b, f2)),
-            insert(xd, piston, piston + v2 * TAKE_UP_WIDTH * dt),
-            insert(vd, np.zeros(at.size), v2),
-            insert(c, between(c, c_b, f1), between(c, c_b, f2)),
-            None if a is None else insert(a, between(a, a_b, f1), between(a, a_b, f2)),
-            samples)
-        return refined, last
-
-
 class CurrentLag(Effect):
     name = "current_lag"
     kind = "input"
@@ -314,6 +216,7 @@ class CurrentLag(Effect):
     # Up to two first-order lags of the command (the driver or coil, and the eddy currents),
     # in series with Spencer's own η filter: three real poles between a critically damped
     # eddy-current lag and a single slow driver. Either stage at zero is off.
+    stalls_from_zero = True
     params = (EffectParam("tau_s", 0.0, 0.0, 0.3, "s"),
               EffectParam("second_tau_s", 0.0, 0.0, 0.3, "s"))
     magnitude = "tau_s"
@@ -393,6 +296,29 @@ class ValveAsymmetry(Effect):
         return ParameterScaling(velocity_sign={"c0": p["viscous_asymmetry"],
                                                "alpha": p["yield_asymmetry"]},
                                 velocity_smoothing_m_s=self.FLOW_SMOOTHING_M_S)
+
+
+class FreePlay(Effect):
+    name = "free_play"
+    kind = "parameter"
+    explanation = ("A loose mount or worn bush leaves a gap between the rig and the damper: "
+                   "after every reversal the rig crosses it before the damper is taken up, "
+                   "and while it does no force passes, so the force sits near zero for a moment.")
+    signature = ("the force stays near zero for a short stretch after each reversal; the "
+                 "residual sits at the loop's ends and is relatively strongest at small stroke "
+                 "amplitude")
+    # Evaluated inside the compiled loop (spencer_kernel.advance_with_play): in contact the
+    # piston sits at an end of the gap and the force can only push; in the open gap the
+    # piston is massless and moves so that the damper's own force is zero.
+    params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),)
+    magnitude = "gap_m"
+    fitted = ("gap_m",)
+    trial_magnitudes = (0.0001, 0.0004)
+    stalls_from_zero = True
+
+    def scaling(self, p) -> ParameterScaling:
+        return ParameterScaling(play_half_gap_m=0.5 * p["gap_m"])
+
 
 
 # ------------------------------------------------------------------------------- series kind

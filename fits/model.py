@@ -41,6 +41,7 @@ from sessions.signals import derivative
 jit_cache.drop_if_changed(__file__, _k)      # _spencer_loop inlines the kernel's `advance`
 
 SEP = "__"
+_K1, _X0 = LEVEL_PARAM_NAMES.index("k1"), LEVEL_PARAM_NAMES.index("x0")
 _SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)
                                 if f.name not in ("command_unit", "source"))
 
@@ -50,14 +51,17 @@ _SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)
 
 @njit(cache=True, nogil=True)
 def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat, power,
-                  heat_rate, cooling_time_s, v_asym, v_smooth, has_prev, t_p, x_p, v_p, u_p):
+                  heat_rate, cooling_time_s, v_asym, v_smooth, has_prev, t_p, x_p, v_p, u_p,
+                  g2, xd, side, f_p):
     """Spencer force with scaled parameters; continues from the previous sample if given.
 
     Heat Q follows dQ/dt = F·v − Q/τc with F the Spencer force (explicit in the power, which
     moves slowly); column c is multiplied by exp(−heat_rate[c]·Q) and by
     (1 − v_asym[c]·tanh(v/v_smooth)) over each sample interval (v at its middle: the direction
     of the flow through the valves). Constant within an interval, so the adaptive integrator
-    sees no switch inside a step.
+    sees no switch inside a step. With g2 > 0 the rod drives the piston through a mount with
+    play of that half-width (`spencer_kernel.advance_with_play`): `xd` the piston's position,
+    `side` its contact, `f_p` the previous sample's force.
     The rate coefficients are recomputed only where the field or the scaling changes (most
     samples of a constant-current segment reuse them: 2-3× faster than per sample)."""
     n = t.shape[0]
@@ -105,18 +109,30 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
         if i > 0 or has_prev:
             t0, x0, v0 = (t[i - 1], x[i - 1], v[i - 1]) if i > 0 else (t_p, x_p, v_p)
             varying = many and u[i] != u_before
-            y, z, h = _k._advance(t0, t[i], x0, x[i], v0, v[i], u_before, u[i], levels, scaled,
-                                  extrap, y, z, h, rtol, z_scale, p, c_start, varying)
+            if g2 > 0.0:
+                y, z, h, xd, side, f_p = _k.advance_with_play(
+                    t0, t[i], x0, x[i], v0, v[i], u_before, u[i], levels, scaled, extrap, y, z,
+                    h, rtol, z_scale, p, c_start, varying, g2, xd, side, f_p)
+            else:
+                y, z, h = _k._advance(t0, t[i], x0, x[i], v0, v[i], u_before, u[i], levels,
+                                      scaled, extrap, y, z, h, rtol, z_scale, p, c_start,
+                                      varying)
         if u[i] != u_before or i == 0:
             c_start = _k._coefficients_at(u[i], levels, scaled, extrap, p)
-        f_i = _k._force(x[i], v[i], y, z, c_start)
+        if g2 <= 0.0:
+            f_i = _k._force(x[i], v[i], y, z, c_start)
+        elif i > 0 or has_prev:
+            f_i = f_p
+        else:
+            f_i = 0.0 if side == 0 else _k._force(x[i] - side * g2, v[i], y, z, c_start)
+        f_p = f_i
         force[i] = f_i
         ys[i] = y
         zs[i] = z
         qs[i] = heat
         power = f_i * v[i]
         u_before = u[i]
-    return force, ys, zs, qs, y, z, h, heat, power
+    return force, ys, zs, qs, y, z, h, heat, power, xd, side, f_p
 
 
 @dataclass
@@ -133,6 +149,9 @@ class _KernelState:
     h: float
     heat: float
     power: float
+    piston: float = math.nan         # the piston's position behind a mount with play
+    side: int = 0                    # its contact (±1; 0: the gap is open)
+    force: float = 0.0               # the last sample's Spencer force
 
 
 @dataclass
@@ -384,19 +403,26 @@ class DamperModel:
             v_smooth = min(v_smooth, sc.velocity_smoothing_m_s)
             # several heat effects add their rates; the fastest cooling wins (rarely > 1)
             cooling = min(cooling, sc.cooling_time_s)
+        g2 = max([sc.play_half_gap_m for sc in scaling], default=0.0)
+        # at rest, the piston is pressed against the end of the gap its gas force pushes it to
+        side0 = 0 if g2 <= 0.0 else (1 if table.rows[0][_K1] * (
+            float(x[0]) - table.rows[0][_X0]) >= 0.0 else -1)
+        xd0, f0 = float(x[0]) - side0 * g2, 0.0
         if prev is None:
-            y0, z0, h0, q0, p0 = float(x[0]), 0.0, 0.0, 0.0, 0.0
+            y0, z0, h0, q0, p0 = xd0, 0.0, 0.0, 0.0, 0.0
             has_prev, tp, xp, vp, upv = False, 0.0, 0.0, 0.0, 0.0
         else:
             y0, z0, h0, q0, p0 = prev.y, prev.z, prev.h, prev.heat, prev.power
             has_prev, tp, xp, vp, upv = True, prev.t, prev.x, prev.v, prev.field
+            if math.isfinite(prev.piston):
+                xd0, side0, f0 = prev.piston, prev.side, prev.force
         z_scale = _k.z_scale_of(table.rows)
-        force, ys, zs, qs, y, z, h, q, pw = _spencer_loop(
+        force, ys, zs, qs, y, z, h, q, pw, xd, side, f_last = _spencer_loop(
             t, x, v, u, table.levels, table.rows, bool(table.extrapolate), y0, z0, h0,
             self.rtol, z_scale, q0, p0, heat_rate, cooling, v_asym, v_smooth, has_prev, tp, xp,
-            vp, upv)
+            vp, upv, g2, xd0, side0, f0)
         ks = _KernelState(float(t[-1]), float(x[-1]), float(v[-1]), float(cmd[-1]),
-                          float(u[-1]), y, z, h, q, pw)
+                          float(u[-1]), y, z, h, q, pw, xd, int(side), f_last)
         return force, ys, zs, u, qs, ks
 
     def simulate_samples(self, samples, *, components: bool = True) -> ModelOutput:

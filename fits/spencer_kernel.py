@@ -486,3 +486,131 @@ def first_order_lag(t, command, eta, u0):
         decay = math.exp(-eta * h)
         u[i] = command[i] - slope / eta + (u[i - 1] - command[i - 1] + slope / eta) * decay
     return u
+
+
+# ------------------------------------------------------------ a dead band in the mount (play)
+#
+# The rod drives the piston through a mount with a total gap of 2·g2. In contact on side s
+# (±1) the piston sits at x − s·g2 and moves with the rod, and the force can only push
+# (s·F ≥ 0). In the open gap no force passes: the piston is massless, so it moves just so that
+# the damper's own force is zero (its Bouc-Wen and gas forces relax through the oil) until the
+# rod takes it up at the other end. Events are located inside the sample interval (the force's
+# zero crossing, the gap closing), so the force is a smooth function of the gap.
+
+FREE_SUBSTEPS_MAX = 400
+
+
+@njit(cache=True, nogil=True)
+def _free_rates(xd, y, z, c):
+    """(ẋd, ẏ, ż) of the piston in an open gap, from F = c1·ẏ + k1·(xd − x0) = 0."""
+    gas = c[_FK1] * (xd - c[_FX0])
+    s = c[_FC1] / (1.0 - c[_CY])                     # c0 + c1
+    ydot = -gas / c[_FC1]
+    w = -(c[_AY] * z + c[_KY] * (xd - y)) / c[_CY] - gas / (c[_CY] * s)
+    zn1, zn = _powers(abs(z), c[_NN])
+    zdot = -c[_GAM] * abs(w) * z * zn1 - c[_BET] * w * zn + c[_AA] * w
+    return w + ydot, ydot, zdot
+
+
+@njit(cache=True, nogil=True)
+def free_span(span, xd, y, z, c):
+    """Advance the free piston (xd, y, z) by `span` seconds: classical RK4 with as many
+    substeps as the z equation's rate needs for stability (capped), z kept in its bound."""
+    zn1, _ = _powers(abs(z), c[_NN])
+    w0 = abs(-(c[_AY] * z + c[_KY] * (xd - y)) / c[_CY])
+    rate = (c[_AA] * c[_AY] + c[_KY]) / c[_CY] + c[_NN] * (abs(c[_GAM]) + abs(c[_BET])) * (
+        w0 * zn1 + abs(z) * zn1 * c[_AY] / c[_CY])
+    m = int(min(max(math.ceil(span * rate / 2.0), 1.0), FREE_SUBSTEPS_MAX))
+    h = span / m
+    bound = c[_BOUND]
+    for _ in range(m):
+        a1, b1, c1 = _free_rates(xd, y, z, c)
+        a2, b2, c2 = _free_rates(xd + 0.5 * h * a1, y + 0.5 * h * b1, _clip(z + 0.5 * h * c1, bound), c)
+        a3, b3, c3 = _free_rates(xd + 0.5 * h * a2, y + 0.5 * h * b2, _clip(z + 0.5 * h * c2, bound), c)
+        a4, b4, c4 = _free_rates(xd + h * a3, y + h * b3, _clip(z + h * c3, bound), c)
+        xd += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        y += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        z = _clip(z + h / 6.0 * (c1 + 2.0 * c2 + 2.0 * c3 + c4), bound)
+    return xd, y, z
+
+
+EVENT_ITERATIONS = 3          # regula falsi steps that place an event inside an interval
+
+
+@njit(cache=True, nogil=True)
+def _hermite(theta, span, x0, x1, v0, v1):
+    """The rod's position at fraction theta of an interval, cubic in x and ẋ at its ends: the
+    contact events sit near reversals, where the chord misses a sine by A·ω²·Δt²/8."""
+    t2 = theta * theta
+    t3 = t2 * theta
+    return ((2.0 * t3 - 3.0 * t2 + 1.0) * x0 + (t3 - 2.0 * t2 + theta) * span * v0
+            + (3.0 * t2 - 2.0 * t3) * x1 + (t3 - t2) * span * v1)
+
+
+@njit(cache=True, nogil=True)
+def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
+                      z_scale, p, c, varying, g2, xd, side, f0):
+    """`_advance` over one sample interval through a mount with play of half-width g2:
+    `xd` the piston's position, `side` the contact (±1, 0 while the gap is open), `f0` the
+    force at t0. Returns (y, z, h, xd, side, force at t1)."""
+    span = t1 - t0
+    c_end = _coefficients_at(u1, levels, rows, extrap, p) if varying else c
+    ta, xa, va, ua = t0, x0, v0, u0
+    if side != 0:
+        yn, zn, hn = _advance(t0, t1, x0 - side * g2, x1 - side * g2, v0, v1, u0, u1, levels,
+                              rows, extrap, y, z, h, rtol, z_scale, p, c, varying)
+        f1 = _force(x1 - side * g2, v1, yn, zn, c_end)
+        if side * f1 >= 0.0:
+            return yn, zn, hn, x1 - side * g2, side, f1
+        # the contact opens where the force through it reaches zero
+        lo, f_lo, hi, f_hi = 0.0, side * f0, 1.0, side * f1
+        theta = 0.0
+        y_e, z_e, h_e = y, z, h
+        if f_lo > 0.0:
+            for _ in range(EVENT_ITERATIONS):
+                theta = lo + (hi - lo) * f_lo / (f_lo - f_hi)
+                tm = t0 + theta * span
+                xm = _hermite(theta, span, x0, x1, v0, v1)
+                vm, um = v0 + theta * (v1 - v0), u0 + theta * (u1 - u0)
+                y_e, z_e, h_e = _advance(t0, tm, x0 - side * g2, xm - side * g2, v0, vm, u0, um,
+                                         levels, rows, extrap, y, z, h, rtol, z_scale, p, c,
+                                         varying)
+                fm = side * _force(xm - side * g2, vm, y_e, z_e,
+                                   _coefficients_at(um, levels, rows, extrap, p) if varying else c)
+                if fm > 0.0:
+                    lo, f_lo = theta, fm
+                else:
+                    hi, f_hi = theta, fm
+        ta = t0 + theta * span
+        xa = _hermite(theta, span, x0, x1, v0, v1)
+        va, ua = v0 + theta * (v1 - v0), u0 + theta * (u1 - u0)
+        y, z, h = y_e, z_e, h_e
+        xd = xa - side * g2
+        side = 0
+    xn, yn, zn = free_span(t1 - ta, xd, y, z, c)
+    e1 = x1 - xn
+    if abs(e1) < g2:
+        return yn, zn, h, xn, 0, 0.0
+    # the rod takes the piston up where x − xd reaches ±g2
+    s = 1 if e1 > 0.0 else -1
+    lo, g_lo, hi, g_hi = 0.0, s * (xa - xd) - g2, 1.0, s * e1 - g2
+    theta = 0.0
+    xd_e, y_e, z_e = xd, y, z
+    rest = t1 - ta
+    if g_lo < 0.0:
+        for _ in range(EVENT_ITERATIONS):
+            theta = lo + (hi - lo) * g_lo / (g_lo - g_hi)
+            xd_e, y_e, z_e = free_span(theta * rest, xd, y, z, c)
+            gm = s * (_hermite(theta, rest, xa, x1, va, v1) - xd_e) - g2
+            if gm < 0.0:
+                lo, g_lo = theta, gm
+            else:
+                hi, g_hi = theta, gm
+    tb = ta + theta * rest
+    xb, vb, ub = _hermite(theta, rest, xa, x1, va, v1), va + theta * (v1 - va), ua + theta * (
+        u1 - ua)
+    y, z = y_e, z_e
+    if t1 - tb > 1e-9 * span:
+        y, z, h = _advance(tb, t1, xb - s * g2, x1 - s * g2, vb, v1, ub, u1, levels, rows,
+                           extrap, y, z, h, rtol, z_scale, p, c, varying)
+    return y, z, h, x1 - s * g2, s, _force(x1 - s * g2, v1, y, z, c_end)

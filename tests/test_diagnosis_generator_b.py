@@ -61,11 +61,12 @@ def test_generator_b_effect_is_named_and_added_to_the_floor(case):
         assert after < 1.5 * floor, (diag.history[0].validation_rmse_N, after, floor)
 
 
-@pytest.mark.xfail(reason="generator B's free play is a dead band with a compliant contact "
-                          "(zero force while the gap is open); the catalogue's free play holds "
-                          "the piston still in the gap and reports its force, and the "
-                          "diagnosis names series compliance instead", strict=False)
-def test_generator_b_free_play_is_named():
-    ranking, _, _ = diagnose("free_play", ("free_play", "series_compliance", "channel_skew"),
-                             False)
+def test_generator_b_free_play_is_named_and_adding_it_removes_a_quarter_of_the_error():
+    # B's mount: a dead band with a compliant contact. The catalogue's play passes no force
+    # while the gap is open, as B's, but its contact is rigid: after adding, 35.2 → 26.3 N
+    # held out against a clean floor of 1.6 N (the force rises from zero more softly than B's)
+    ranking, diag, _ = diagnose("free_play", ("free_play", "series_compliance", "channel_skew"),
+                                True)
     assert ranking.finding == "free_play"
+    before, after = diag.history[0].validation_rmse_N, diag.history[-1].validation_rmse_N
+    assert after < 0.8 * before, (before, after)

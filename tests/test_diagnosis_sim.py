@@ -79,6 +79,7 @@ def test_injected_magnitudes_are_realistic(case):
     samples, _ = simulated_session(case, 5, short=True)
     size = effect_size(case, samples)
     # RMS change ≤ 4 % of the peak-to-peak; only the delay-like effects exceed 10 %
-    # pointwise, for a few ms after reversals or current steps
+    # pointwise, for a few ms after reversals or current steps (free play: 35 %, where no
+    # force passes the open gap)
     assert 0.004 < size["rms"] <= 0.04, size
-    assert size["max"] <= (0.35 if case in DELAY_LIKE else 0.10), size
+    assert size["max"] <= (0.4 if case in DELAY_LIKE else 0.10), size

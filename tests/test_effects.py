@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fits.effects import EFFECTS, KINDS, EffectParam, _play
+from fits.effects import EFFECTS, KINDS, EffectParam
 from fits.model import DamperModel
 from fits.spencer import sim_rig_damper
 
@@ -127,14 +127,13 @@ def test_free_play_is_relatively_strongest_at_small_amplitude():
         d = run({"free_play": {"gap_m": 0.0005}}, rec).force_N - base
         rel.append(np.sqrt(np.mean(d ** 2)) / np.ptp(base))
     assert rel[0] > 2.0 * rel[1]
-    # flat force just after each reversal: the piston waits in the gap
+    # no force passes while the rig crosses the gap after each reversal
     rec = steady(stroke(1.0))
     f = run({"free_play": {"gap_m": 0.001}}, rec).force_N
     v = rec[2]
     rev = np.flatnonzero((v[:-1] > 0) & (v[1:] <= 0))
-    after = [np.ptp(f[i + 5:i + 40]) for i in rev]
-    before = [np.ptp(f[i - 40:i - 5]) for i in rev]
-    assert np.mean(after) < 0.01 * np.mean(before)
+    assert all(np.sum(f[i:i + 150] == 0.0) > 20 for i in rev)
+    assert np.mean(f == 0.0) < 0.25                     # and only there
 
 
 def test_free_play_at_1kHz_is_the_same_physics_as_at_40kHz():
@@ -154,7 +153,9 @@ def test_free_play_at_1kHz_is_the_same_physics_as_at_40kHz():
 
 def test_free_play_force_is_robust_to_lvdt_noise_and_quantisation():
     # 2 µm of noise on a 1.5 µm-LSB displacement, conditioned as every model input is
-    # (signals.smoothed), moves the take-up by a fraction of a sample
+    # (signals.smoothed), moves the take-up by a fraction of a sample; through a rigid contact
+    # the force then rises from zero steeply, so the sample after it moves most (5 % of the
+    # loop's height at most, 0.13 % RMS)
     from sessions.signals import smoothed
     rec = steady(stroke(1.0, current=1.0))
     t, x, v, c, a = rec
@@ -162,16 +163,27 @@ def test_free_play_force_is_robust_to_lvdt_noise_and_quantisation():
     noisy_x = np.round((x + np.random.default_rng(0).normal(0, 2e-6, len(x))) / 1.5e-6) * 1.5e-6
     f = run({"free_play": {"gap_m": 0.0003}}, (t, smoothed(t, noisy_x), v, c, a)).force_N
     ptp = np.ptp(clean)
-    assert np.max(np.abs(f - clean)) < 0.03 * ptp
-    assert np.sqrt(np.mean((f - clean) ** 2)) < 0.001 * ptp
+    assert np.max(np.abs(f - clean)) < 0.07 * ptp
+    assert np.sqrt(np.mean((f - clean) ** 2)) < 0.002 * ptp
 
 
-def test_free_play_disengages_when_the_rod_reverses_between_equal_samples():
-    # a peak exactly midway between two samples repeats x: the rod no longer pushes
-    x = np.array([0.0, 1e-4, 2e-4, 2e-4, 1e-4, 0.0])
-    v = np.array([0.1, 0.1, 0.05, -0.05, -0.1, -0.1])
-    _, vd, _, _, _ = _play(x, v, 1e-4, -1e-4, -1e-4, True)
-    assert vd[2] == pytest.approx(0.05) and vd[3] == 0.0
+def test_free_play_passes_no_force_while_the_rod_crosses_the_gap():
+    # a triangle stroke at ±20 mm/s: after each reversal the force falls to zero, the contact
+    # opens and the rod crosses the 0.4 mm gap in 20 ms while the free piston, pushed by
+    # nothing, moves only as its own oil lets it (the Bouc-Wen and gas forces relax)
+    fs, speed, gap = 10000.0, 0.02, 0.0004
+    t = np.arange(int(2.0 * fs)) / fs
+    period = 0.5
+    phase = (t % period) / period
+    x = speed * period / 2 * np.where(phase < 0.5, phase, 1.0 - phase) * 2 - 0.0025
+    v = np.where(phase < 0.5, speed, -speed)
+    f = run({"free_play": {"gap_m": gap}}, (t, x, v, np.full(t.shape, 1.0), np.zeros_like(t))
+            ).force_N
+    open_s = []
+    for k in range(1, 4):                       # the top reversals after the first cycle
+        window = (t > k * period + 0.25) & (t < k * period + 0.45)
+        open_s.append(np.sum(window & (f == 0.0)) / fs)
+    assert open_s == pytest.approx([gap / speed] * 3, rel=0.25)
 
 
 def test_channel_skew_of_half_a_sample_matches_the_damper_sampled_late():
