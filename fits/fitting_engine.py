@@ -100,7 +100,8 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
                 progress: Callable[[float, str], None] | None = None,
                 should_stop: Callable[[], bool] | None = None,
                 decimate: int = 1, fixed: dict | None = None,
-                polish_nfev: int | None = None, refine: bool = True) -> EngineResult:
+                polish_nfev: int | None = None, refine: bool = True,
+                stderr: bool = True) -> EngineResult:
     t_start = time.perf_counter()
     say = progress or (lambda f, m: None)
     coarse = problem.decimated(decimate)
@@ -184,7 +185,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
                 if c < best_cost:
                     best, best_cost = cand, c
     say(1.0, "fit done")
-    out = _summarise(problem, best, nfev, time.perf_counter() - t_start)
+    out = _summarise(problem, best, nfev, time.perf_counter() - t_start, stderr)
     out.stages = stages
     return out
 
@@ -215,9 +216,10 @@ def _polish(problem, params, polish_nfev, should_stop, on_eval=None):
                      rtol=1e-5, tol=1e-8, should_stop=should_stop, on_eval=on_eval)
 
 
-def _summarise(problem: Problem, res, nfev: int, seconds: float) -> EngineResult:
+def _summarise(problem: Problem, res, nfev: int, seconds: float,
+               stderr_wanted: bool = True) -> EngineResult:
     p = res.params
-    if res.covar is None:
+    if res.covar is None and stderr_wanted:
         # lmfit gives no covariance when the evaluation budget ran out: take the Jacobian here
         res.jac = _jacobian(problem, res)
         _covariance_from_jacobian(res)
@@ -238,7 +240,7 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float) -> EngineResult
             stderr[label] = float(se * _linear_scale(problem, name, si["k1"]))
         if par.correl:
             corr[label] = {_label(o, si)[0]: float(c) for o, c in par.correl.items()}
-    if res.covar is None:
+    if res.covar is None and stderr_wanted:
         warns.append("covariance not available: parameters may be degenerate or at a bound")
     elif getattr(res, "_pinv_rank_deficient", False):
         warns.append("the Jacobian is rank deficient: some parameter combination is not "
