@@ -686,7 +686,8 @@ def size_text(c: Candidate) -> str:
     """The fitted magnitude(s) with unit, e.g. "7.1 N", "−12.4 ms", "0.08, −0.02" (several
     magnitudes, in the order of `Effect.magnitude_names`)."""
     eff = EFFECTS[c.effect]
-    values = [(c.values.get(n), eff.param(n).unit) for n in eff.magnitude_names()]
+    values = [(c.values.get(n), eff.param(n).unit)
+              for n in eff.magnitude_names() + eff.size_params]
     if any(v is None for v, _ in values):
         return "?"
     return ", ".join(_value_text(v, unit) for v, unit in values)

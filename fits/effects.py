@@ -79,6 +79,8 @@ class ParameterScaling:
     #: half the gap of a mount with play between the rod and the piston: no force passes
     #: while it is open (the piston then moves so that the damper's own force is zero)
     play_half_gap_m: float = 0.0
+    #: the mount's compliance beyond the gap (m/N); 0: a rigid contact
+    play_compliance_m_N: float = 0.0
 
 
 class Effect:
@@ -97,6 +99,8 @@ class Effect:
     #: extra starting magnitudes for a fit (besides zero) where the force is far from linear
     #: in the magnitude, so that a fit from zero alone can stall
     trial_magnitudes: ClassVar[tuple[float, ...]] = ()
+    #: parameters shown beside the magnitudes where a fitted size is reported
+    size_params: ClassVar[tuple[str, ...]] = ()
     #: a local refit from the base model often stalls (free play, current lag): the diagnosis
     #: polishes it longer and tries fresh starts
     stalls_from_zero: ClassVar[bool] = False
@@ -310,14 +314,25 @@ class FreePlay(Effect):
     # Evaluated inside the compiled loop (spencer_kernel.advance_with_play): in contact the
     # piston sits at an end of the gap and the force can only push; in the open gap the
     # piston is massless and moves so that the damper's own force is zero.
-    params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),)
+    # Beyond the gap the contact may give (a rubber bush): a compliance, 0 for a rigid one
+    # (spencer_kernel.advance_mount; generator B's worn mount: 0.2 mm and 5 MN/m, fitted as
+    # 0.199 mm and 0.197 mm/kN).
+    params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),
+              EffectParam("contact_compliance_m_N", 0.0, 0.0, 2.0e-6, "m/N"))
     magnitude = "gap_m"
-    fitted = ("gap_m",)
+    fitted = ("gap_m", "contact_compliance_m_N")
     trial_magnitudes = (0.0001, 0.0004)
     stalls_from_zero = True
 
+    size_params = ("contact_compliance_m_N",)
+
     def scaling(self, p) -> ParameterScaling:
-        return ParameterScaling(play_half_gap_m=0.5 * p["gap_m"])
+        # without a gap it is no free play (a load path's compliance alone is
+        # series_compliance): neutral, so that a fit of it to zero gap means "not there"
+        if p["gap_m"] <= 0.0:
+            return ParameterScaling()
+        return ParameterScaling(play_half_gap_m=0.5 * p["gap_m"],
+                                play_compliance_m_N=p["contact_compliance_m_N"])
 
 
 

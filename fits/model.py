@@ -42,6 +42,9 @@ jit_cache.drop_if_changed(__file__, _k)      # _spencer_loop inlines the kernel'
 
 SEP = "__"
 _K1, _X0 = LEVEL_PARAM_NAMES.index("k1"), LEVEL_PARAM_NAMES.index("x0")
+#: the compliant mount's three states take a looser tolerance: at 10 × rtol it runs at 1.6×
+#: Spencer's cost per sample and is within 0.08 N RMS of rtol = 1e-8 (at 1 × rtol: 3.4×)
+MOUNT_RTOL_FACTOR = 10.0
 _SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)
                                 if f.name not in ("command_unit", "source"))
 
@@ -52,7 +55,7 @@ _SPENCER_PARAMS_NUMERIC = tuple(f.name for f in fields(SpencerParams)
 @njit(cache=True, nogil=True)
 def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat, power,
                   heat_rate, cooling_time_s, v_asym, v_smooth, has_prev, t_p, x_p, v_p, u_p,
-                  g2, xd, side, f_p):
+                  g2, cm, xd, side, f_p):
     """Spencer force with scaled parameters; continues from the previous sample if given.
 
     Heat Q follows dQ/dt = F·v − Q/τc with F the Spencer force (explicit in the power, which
@@ -61,7 +64,9 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     of the flow through the valves). Constant within an interval, so the adaptive integrator
     sees no switch inside a step. With g2 > 0 the rod drives the piston through a mount with
     play of that half-width (`spencer_kernel.advance_with_play`): `xd` the piston's position,
-    `side` its contact, `f_p` the previous sample's force.
+    `side` its contact, `f_p` the previous sample's force; with a compliance cm > 0 the mount
+    is a spring beyond the gap (`spencer_kernel.advance_mount`, the field at the interval's
+    start).
     The rate coefficients are recomputed only where the field or the scaling changes (most
     samples of a constant-current segment reuse them: 2-3× faster than per sample)."""
     n = t.shape[0]
@@ -109,7 +114,11 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
         if i > 0 or has_prev:
             t0, x0, v0 = (t[i - 1], x[i - 1], v[i - 1]) if i > 0 else (t_p, x_p, v_p)
             varying = many and u[i] != u_before
-            if g2 > 0.0:
+            if cm > 0.0:
+                xd, y, z, h, f_p = _k.advance_mount(t0, t[i], x0, x[i], xd, y, z, h,
+                                                    MOUNT_RTOL_FACTOR * rtol, z_scale,
+                                                    c_start, g2, cm)
+            elif g2 > 0.0:
                 y, z, h, xd, side, f_p = _k.advance_with_play(
                     t0, t[i], x0, x[i], v0, v[i], u_before, u[i], levels, scaled, extrap, y, z,
                     h, rtol, z_scale, p, c_start, varying, g2, xd, side, f_p)
@@ -119,10 +128,12 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
                                       varying)
         if u[i] != u_before or i == 0:
             c_start = _k._coefficients_at(u[i], levels, scaled, extrap, p)
-        if g2 <= 0.0:
+        if g2 <= 0.0 and cm <= 0.0:
             f_i = _k._force(x[i], v[i], y, z, c_start)
         elif i > 0 or has_prev:
             f_i = f_p
+        elif cm > 0.0:
+            f_i = 0.0          # at rest against the end of the gap: the mount unloaded
         else:
             f_i = 0.0 if side == 0 else _k._force(x[i] - side * g2, v[i], y, z, c_start)
         f_p = f_i
@@ -404,6 +415,7 @@ class DamperModel:
             # several heat effects add their rates; the fastest cooling wins (rarely > 1)
             cooling = min(cooling, sc.cooling_time_s)
         g2 = max([sc.play_half_gap_m for sc in scaling], default=0.0)
+        cm = max([sc.play_compliance_m_N for sc in scaling], default=0.0)
         # at rest, the piston is pressed against the end of the gap its gas force pushes it to
         side0 = 0 if g2 <= 0.0 else (1 if table.rows[0][_K1] * (
             float(x[0]) - table.rows[0][_X0]) >= 0.0 else -1)
@@ -420,7 +432,7 @@ class DamperModel:
         force, ys, zs, qs, y, z, h, q, pw, xd, side, f_last = _spencer_loop(
             t, x, v, u, table.levels, table.rows, bool(table.extrapolate), y0, z0, h0,
             self.rtol, z_scale, q0, p0, heat_rate, cooling, v_asym, v_smooth, has_prev, tp, xp,
-            vp, upv, g2, xd0, side0, f0)
+            vp, upv, g2, cm, xd0, side0, f0)
         ks = _KernelState(float(t[-1]), float(x[-1]), float(v[-1]), float(cmd[-1]),
                           float(u[-1]), y, z, h, q, pw, xd, int(side), f_last)
         return force, ys, zs, u, qs, ks

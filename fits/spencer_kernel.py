@@ -614,3 +614,118 @@ def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z
         y, z, h = _advance(tb, t1, xb - s * g2, x1 - s * g2, vb, v1, ub, u1, levels, rows,
                            extrap, y, z, h, rtol, z_scale, p, c, varying)
     return y, z, h, x1 - s * g2, s, _force(x1 - s * g2, v1, y, z, c_end)
+
+
+# A compliant contact: beyond the gap the mount is a spring of compliance `cm` (m/N), and the
+# massless piston moves so that the damper's force equals the mount's, F = a + b·ẋd (the
+# Spencer force is affine in the piston's velocity). One stiff ODE in (xd, y, z) for both the
+# open gap (mount force zero) and contact, integrated by the same ode23s pair with a 3×3
+# Jacobian taken by differences.
+
+@njit(cache=True, nogil=True)
+def _mount_force(e, g2, cm):
+    if e > g2:
+        return (e - g2) / cm
+    if e < -g2:
+        return (e + g2) / cm
+    return 0.0
+
+
+@njit(cache=True, nogil=True)
+def _mount_rates(x, xd, y, z, c, g2, cm):
+    """(ẋd, ẏ, ż, mount force) behind a compliant mount with play."""
+    fm = _mount_force(x - xd, g2, cm)
+    # F = c1·ẏ + k1·(xd − x0) with ẏ = (α z + c0 ẋd + k0 (xd − y))/(c0 + c1): F = a + b·ẋd
+    a = c[_FC1] * (c[_AY] * z + c[_KY] * (xd - y)) + c[_FK1] * (xd - c[_FX0])
+    b = c[_FC1] * c[_CY]
+    xd_dot = (fm - a) / b
+    ydot = c[_AY] * z + c[_CY] * xd_dot + c[_KY] * (xd - y)
+    w = xd_dot - ydot
+    zn1, zn = _powers(abs(z), c[_NN])
+    zdot = -c[_GAM] * abs(w) * z * zn1 - c[_BET] * w * zn + c[_AA] * w
+    return xd_dot, ydot, zdot, fm
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _solve3(a11, a12, a13, a21, a22, a23, a31, a32, a33, r1, r2, r3):
+    """Cramer's rule for a 3×3 system; returns (ok, s1, s2, s3)."""
+    c11 = a22 * a33 - a23 * a32
+    c12 = a23 * a31 - a21 * a33
+    c13 = a21 * a32 - a22 * a31
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    if not (abs(det) > 1e-300) or not math.isfinite(det):
+        return False, 0.0, 0.0, 0.0
+    inv = 1.0 / det
+    s1 = (r1 * c11 + a12 * (a23 * r3 - r2 * a33) + a13 * (r2 * a32 - a22 * r3)) * inv
+    s2 = (a11 * (r2 * a33 - a23 * r3) + r1 * c12 + a13 * (a21 * r3 - r2 * a31)) * inv
+    s3 = (a11 * (a22 * r3 - r2 * a32) + a12 * (r2 * a31 - a21 * r3) + r1 * c13) * inv
+    return True, s1, s2, s3
+
+
+@njit(cache=True, nogil=True)
+def advance_mount(t0, t1, x0, x1, xd, y, z, h, rtol, z_scale, c, g2, cm):
+    """Advance (xd, y, z) from t0 to t1 behind a compliant mount, the rod's position linear in
+    between; returns (xd, y, z, h, mount force at t1). Adaptive ode23s substeps."""
+    span = t1 - t0
+    if h <= 0.0 or h > span:
+        h = span
+    h_floor = span / MAX_SUBSTEPS
+    atol_x = rtol * 1e-3
+    atol_z = rtol * z_scale
+    dxdt = (x1 - x0) / span
+    bound = c[_BOUND]
+    tau = t0
+    guard = 0
+    while tau < t1 and guard < 50 * MAX_SUBSTEPS:
+        guard += 1
+        last = tau + h >= t1 - 1e-12 * span
+        if last:
+            h = t1 - tau
+        xa = x0 + (tau - t0) * dxdt
+        f0a, f0b, f0c, _ = _mount_rates(xa, xd, y, z, c, g2, cm)
+        # the Jacobian in (xd, y, z) and ∂f/∂t (through the rod) by differences
+        dx_ = 1e-7 * max(abs(xd), 1e-6)
+        dy_ = 1e-7 * max(abs(y), 1e-6)
+        dz_ = 1e-7 * max(abs(z), atol_z * 1e3, 1e-12)
+        r1a, r1b, r1c, _ = _mount_rates(xa, xd + dx_, y, z, c, g2, cm)
+        r2a, r2b, r2c, _ = _mount_rates(xa, xd, y + dy_, z, c, g2, cm)
+        r3a, r3b, r3c, _ = _mount_rates(xa, xd, y, z + dz_, c, g2, cm)
+        rta, rtb, rtc, _ = _mount_rates(xa + dx_, xd, y, z, c, g2, cm)
+        hd = h * _D
+        ta_, tb_, tc_ = ((rta - f0a) / dx_ * dxdt, (rtb - f0b) / dx_ * dxdt,
+                         (rtc - f0c) / dx_ * dxdt)
+        w11, w12, w13 = 1.0 - hd * (r1a - f0a) / dx_, -hd * (r2a - f0a) / dy_, -hd * (r3a - f0a) / dz_
+        w21, w22, w23 = -hd * (r1b - f0b) / dx_, 1.0 - hd * (r2b - f0b) / dy_, -hd * (r3b - f0b) / dz_
+        w31, w32, w33 = -hd * (r1c - f0c) / dx_, -hd * (r2c - f0c) / dy_, 1.0 - hd * (r3c - f0c) / dz_
+        err = np.inf
+        nx, ny, nz = xd, y, z
+        ok, k1a, k1b, k1c = _solve3(w11, w12, w13, w21, w22, w23, w31, w32, w33,
+                                    f0a + hd * ta_, f0b + hd * tb_, f0c + hd * tc_)
+        if ok:
+            f1a, f1b, f1c, _ = _mount_rates(xa + 0.5 * h * dxdt, xd + 0.5 * h * k1a,
+                                            y + 0.5 * h * k1b, _clip(z + 0.5 * h * k1c, bound),
+                                            c, g2, cm)
+            ok, s1, s2, s3 = _solve3(w11, w12, w13, w21, w22, w23, w31, w32, w33,
+                                     f1a - k1a, f1b - k1b, f1c - k1c)
+            k2a, k2b, k2c = s1 + k1a, s2 + k1b, s3 + k1c
+            nx, ny, nz = xd + h * k2a, y + h * k2b, z + h * k2c
+            f2a, f2b, f2c, _ = _mount_rates(xa + h * dxdt, nx, ny, _clip(nz, bound), c, g2, cm)
+            ok3, k3a, k3b, k3c = _solve3(
+                w11, w12, w13, w21, w22, w23, w31, w32, w33,
+                f2a - _E32 * (k2a - f1a) - 2.0 * (k1a - f0a) + hd * ta_,
+                f2b - _E32 * (k2b - f1b) - 2.0 * (k1b - f0b) + hd * tb_,
+                f2c - _E32 * (k2c - f1c) - 2.0 * (k1c - f0c) + hd * tc_)
+            if ok and ok3:
+                err = max(abs(h / 6.0 * (k1a - 2.0 * k2a + k3a)) / (atol_x + rtol * max(abs(xd), abs(nx))),
+                          abs(h / 6.0 * (k1b - 2.0 * k2b + k3b)) / (atol_x + rtol * max(abs(y), abs(ny))),
+                          abs(h / 6.0 * (k1c - 2.0 * k2c + k3c)) / (atol_z + rtol * max(abs(z), abs(nz))))
+        if not math.isfinite(err):
+            h *= 0.25
+            if h < span * 1e-9:
+                break
+            continue
+        if err <= 1.0 or h <= h_floor:
+            tau = t1 if last else tau + h
+            xd, y, z = nx, ny, _clip(nz, bound)
+        h = _next_h(h, err, h_floor)
+    return xd, y, z, h, _mount_force(x1 - xd, g2, cm)

@@ -61,12 +61,14 @@ def test_generator_b_effect_is_named_and_added_to_the_floor(case):
         assert after < 1.5 * floor, (diag.history[0].validation_rmse_N, after, floor)
 
 
-def test_generator_b_free_play_is_named_and_adding_it_removes_a_quarter_of_the_error():
-    # B's mount: a dead band with a compliant contact. The catalogue's play passes no force
-    # while the gap is open, as B's, but its contact is rigid: after adding, 35.2 → 26.3 N
-    # held out against a clean floor of 1.6 N (the force rises from zero more softly than B's)
-    ranking, diag, _ = diagnose("free_play", ("free_play", "series_compliance", "channel_skew"),
-                                True)
+def test_generator_b_free_play_is_named_and_its_mount_recovered():
+    # B's mount: a 0.2 mm dead band with a 5 MN/m contact; the catalogue's play passes no
+    # force through the open gap and its contact gives (35.2 → 2.20 N held out, 1.37× the
+    # clean floor of 1.60 N; the rigid contact alone had stopped at 26.3 N)
+    ranking, diag, floor = diagnose("free_play", ("free_play", "series_compliance",
+                                                  "channel_skew"), True)
     assert ranking.finding == "free_play"
-    before, after = diag.history[0].validation_rmse_N, diag.history[-1].validation_rmse_N
-    assert after < 0.8 * before, (before, after)
+    fitted = diag.model.effects["free_play"]
+    assert fitted["gap_m"] == pytest.approx(0.0002, rel=0.15)
+    assert fitted["contact_compliance_m_N"] == pytest.approx(2e-7, rel=0.3)
+    assert diag.history[-1].validation_rmse_N < 1.5 * floor

@@ -288,3 +288,34 @@ def test_series_compliance_acts_like_a_delay_that_changes_with_stroke_and_freque
     fast = effect(5.0, 0.01)
     assert large[1] > 0 and fast[1] > 0          # the force lags, like a late force channel
     assert large[1] > 1.5 * fast[1]              # ... but by no constant time
+
+
+def test_free_play_with_a_compliant_contact_tends_to_the_rigid_one_and_chunks_seamlessly():
+    t, x, v, c, a = stroke(2.0, amp_m=0.005, current=1.0)
+    rigid = run({"free_play": {"gap_m": 3e-4}}, (t, x, v, c, a)).force_N
+    ptp = np.ptp(rigid[1000:])
+
+    def soft(compliance, rec=(t, x, v, c, a)):
+        return run({"free_play": {"gap_m": 3e-4, "contact_compliance_m_N": compliance}},
+                   rec).force_N
+    rms = {cm: np.sqrt(np.mean((soft(cm) - rigid)[1000:] ** 2)) / ptp for cm in (1e-9, 2e-7)}
+    assert rms[1e-9] < 0.002 < 0.02 < rms[2e-7], rms      # 0.09 % and 4.4 %
+    # the same physics sampled 20 times finer: the stiff three-state integration holds
+    t20 = np.arange(int(3.0 * 20000)) / 20000.0
+    w = 2 * np.pi * 2.0
+    fine = soft(2e-7, (t20, 0.005 * np.sin(w * t20), 0.005 * w * np.cos(w * t20),
+                       np.ones(t20.size), None))[::20]
+    assert np.sqrt(np.mean((fine - soft(2e-7))[1000:] ** 2)) < 5e-4 * ptp     # 8e-5
+    model = DamperModel(sim_rig_damper(), {"free_play": {"gap_m": 3e-4,
+                                                          "contact_compliance_m_N": 2e-7}})
+    whole = model.simulate(t, x, v, c, components=False)[0].force_N
+    first, state = model.simulate(t[:1500], x[:1500], v[:1500], c[:1500], components=False)
+    second, _ = model.simulate(t[1500:], x[1500:], v[1500:], c[1500:], state=state,
+                               components=False)
+    assert np.array_equal(np.r_[first.force_N, second.force_N], whole)
+
+
+def test_free_play_without_a_gap_is_neutral_whatever_its_contact():
+    rec = stroke(2.0)
+    assert np.array_equal(run({"free_play": {"contact_compliance_m_N": 2e-7}}, rec).force_N,
+                          run({}, rec).force_N)
