@@ -555,6 +555,7 @@ class Candidate:
     explanation: str
     seconds: float
     model: DamperModel | None = None
+    cold_checked: bool = False       # refitted from the loops' rough model as well
 
     def to_dict(self) -> dict:
         return {"effect": self.effect, "size": size_text(self), "note": candidate_note(self),
@@ -735,13 +736,16 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  progress: Callable[[float, str], None] | None = None,
                  fresh_start: Callable[[list[str]], DamperModel | None] | None = None,
                  should_stop=None, metadata: dict | None = None,
-                 threads: int = THREADS) -> Ranking:
+                 threads: int = THREADS,
+                 cold_start: Callable[[str], DamperModel] | None = None) -> Ranking:
     """Fit base + each effect (not already in the base) and rank them on held-out data.
 
     `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
     effects); it is tried for an effect that stalls from zero whose polished fit the data want
     (ΔBIC below the threshold) and which gains a little held out (more than FRESH_START_GAIN)
-    but misses the validation rule: the sign of a stalled local fit.
+    but misses the validation rule: the sign of a stalled local fit. `cold_start(effect_name)` gives the
+    loops' rough model with the base's effects and that one: when two candidates are
+    significant, both are refitted from it before the verdict.
 
     Stage 1, every candidate: LM with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
@@ -754,6 +758,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     n_sp = len(spencer_free_params(base.model))
     base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
     half = max(1, candidate_iter // 2)
+    cold_checked: set[str] = set()
     with ThreadPoolExecutor(threads) as pool, ThreadPoolExecutor(threads) as side_by_side:
         # a fresh finite-difference Jacobian at the base (the base's own may be a Broyden
         # update, too rough to freeze)
@@ -826,6 +831,47 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                     if alt.rss_train < results[name].rss_train:
                         alt.seconds += results[name].seconds
                         results[name] = alt
+    cands = _candidates(data, results, ref_score)
+    sig = [c for c in cands if c.significant]
+    if cold_start is not None and len(sig) >= 2:
+        # two effects the data want: the base may have bent its Spencer numbers towards one
+        # of them, a valley the warm refits do not leave (generator B's 2 ms skew on the
+        # standard protocol: warm −0.39 ms and 21.9 N held out, so fluid inertia won at
+        # 16.0 N; from the loops' rough model the skew reaches 1.79 N). Both contenders are
+        # refitted from the cold start before the verdict.
+        contenders = [c.effect for c in sig[:2]]
+        tick = _ticker(say, 0.92, 0.08, 2 * COLD_ITER, "checking the two best from a cold start")
+
+        def from_cold(name: str) -> RefitResult:
+            return refit(data, cold_start(name), effects_to_fit=[name], max_iter=COLD_ITER,
+                         full_every=3, should_stop=should_stop, on_iter=tick)
+        # side by side: between full Jacobians each LM step is one serial simulation
+        with ThreadPoolExecutor(threads) as side_by_side:
+            colds = list(side_by_side.map(from_cold, contenders))
+        for name, cold in zip(contenders, colds):
+            if cold.rss_train < results[name].rss_train:
+                cold.seconds += results[name].seconds
+                results[name] = cold
+            cold_checked.add(name)
+        cands = _candidates(data, results, ref_score)
+        sig = [c for c in cands if c.significant]
+    for c in cands:
+        c.cold_checked = c.effect in cold_checked
+    verdict = None
+    if sig:
+        # held-out errors this close do not tell the candidates apart: the training data
+        # (ΔBIC) decide (the rig's 1 ms skew: compliance 5.131 N, skew 5.169 N held out,
+        # ΔBIC −4320 against −4580; adding the skew reaches the floor, the compliance not)
+        close = [c for c in sig if c.score.validation_rmse_N
+                 <= (1.0 + VALIDATION_TIE) * sig[0].score.validation_rmse_N]
+        verdict = min(close, key=lambda c: c.delta_bic).effect
+    return Ranking(base_score, ref_score, cands, verdict, time.perf_counter() - tic,
+                   field_lag_of(base.model, data, metadata))
+
+
+def _candidates(data: DiagnosisData, results: dict[str, RefitResult], ref_score: Score
+                ) -> list[Candidate]:
+    """The refits scored against the reference, best held-out first."""
     cands = []
     for name, res in results.items():
         sc = Score.of(name, data, res.force_N, res.rss_train, res.n_params)
@@ -837,17 +883,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         cand.significant = is_significant(dbic, gain) and not fitted_to_zero(cand)
         cands.append(cand)
     cands.sort(key=lambda c: (c.score.validation_rmse_N, c.delta_bic))
-    sig = [c for c in cands if c.significant]
-    verdict = None
-    if sig:
-        # held-out errors this close do not tell the candidates apart: the training data
-        # (ΔBIC) decide (the rig's 1 ms skew: compliance 5.131 N, skew 5.169 N held out,
-        # ΔBIC −4320 against −4580; adding the skew reaches the floor, the compliance not)
-        close = [c for c in sig if c.score.validation_rmse_N
-                 <= (1.0 + VALIDATION_TIE) * sig[0].score.validation_rmse_N]
-        verdict = min(close, key=lambda c: c.delta_bic).effect
-    return Ranking(base_score, ref_score, cands, verdict, time.perf_counter() - tic,
-                   field_lag_of(base.model, data, metadata))
+    return cands
 
 
 def _validation_rmse(data: DiagnosisData, force: np.ndarray) -> float:
@@ -1030,10 +1066,18 @@ class Diagnosis:
     def model(self) -> DamperModel:
         return self.current.model
 
+    def cold_model(self, effect: str) -> DamperModel:
+        """The loops' rough model (`initial_model`) with the current model's effects and
+        `effect` at its defaults: a start that knows nothing of the base's bent numbers."""
+        mode = self._source[2]
+        return with_field_lag(initial_model(self.data, mode), self.data).with_values(
+            {f"{n}{SEP}{k}": v for n, p in self.model.effects.items() for k, v in p.items()})
+
     def rank(self, effects: Sequence[str] | None = None, **kw) -> Ranking:
         samples, metadata, mode = self._source
         if samples is not None and "fresh_start" not in kw:
             kw["fresh_start"] = lambda names: base_from_fitter(samples, metadata, mode, names)
+        kw.setdefault("cold_start", self.cold_model)
         kw.setdefault("metadata", metadata)
         self.last_ranking = rank_effects(self.data, self.current, effects=effects, **kw)
         return self.last_ranking
@@ -1055,11 +1099,11 @@ class Diagnosis:
         get_effect(effect)
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")
-        start = self.model
+        start, cold_done = self.model, False
         if self.last_ranking is not None:
             for c in self.last_ranking.candidates:
                 if c.effect == effect and c.model is not None:
-                    start = c.model
+                    start, cold_done = c.model, c.cold_checked
         samples, metadata, mode = self._source
         best = None
 
@@ -1076,11 +1120,12 @@ class Diagnosis:
                 best = res
 
         warm_to, cold_to = (0.25, 0.45) if fresh else (0.6, 1.0)
+        if cold_done:            # the ranking's candidate is already the better of both
+            warm_to = cold_to
         start_from("from the ranking's candidate", start, max_iter, 0.0, warm_to, full_every=3)
-        cold = with_field_lag(initial_model(self.data, mode), self.data).with_values(
-            {f"{n}{SEP}{k}": v for n, p in self.model.effects.items() for k, v in p.items()})
-        start_from("from the loops' rough model", cold, COLD_ITER, warm_to, cold_to,
-                   full_every=3)
+        if not cold_done:
+            start_from("from the loops' rough model", self.cold_model(effect), COLD_ITER,
+                       warm_to, cold_to, full_every=3)
         if fresh:
             start_from("loop shape centred", with_centred_loop_shape(start), max_iter, 0.45, 0.55)
             other = None if samples is None else base_from_fitter(

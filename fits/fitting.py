@@ -529,10 +529,12 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle,
     def sub_progress(fr, msg):
         say(0.35 + 0.6 * fr, msg)
     # quick (a start for the diagnosis, which refits it on every training sample): the best
-    # start's local fit alone, no convergence stage, no standard errors
+    # start's local fit alone, no convergence stage, no retries of the other starts when the
+    # fit is poor (a start with effects missing always is), no standard errors
     eng = fit_problem(prob, starts, n_local=1 if quick else 2, decimate=_decimation(prob),
                       progress=sub_progress, should_stop=should_stop, refine=not quick,
-                      polish_nfev=1 if quick else None, stderr=not quick)
+                      polish_nfev=1 if quick else None, stderr=not quick,
+                      retry_poor=not quick)
     result = _assemble(rec, [fd.LevelData(float(np.median(rec.i)), [], idx)], [prob], [eng],
                        "global", effects)
     glob = prob.spencer_object(eng.si)

@@ -101,7 +101,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
                 should_stop: Callable[[], bool] | None = None,
                 decimate: int = 1, fixed: dict | None = None,
                 polish_nfev: int | None = None, refine: bool = True,
-                stderr: bool = True) -> EngineResult:
+                stderr: bool = True, retry_poor: bool = True) -> EngineResult:
     t_start = time.perf_counter()
     say = progress or (lambda f, m: None)
     coarse = problem.decimated(decimate)
@@ -172,7 +172,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
                         "samples": problem.n_samples}
     best_cost = float(np.mean(best.residual ** 2))
     # 4. global stage: remaining starts when the fit is poor.
-    if math.sqrt(best_cost) > POOR_NRMSE and len(ranked) > n_local:
+    if retry_poor and math.sqrt(best_cost) > POOR_NRMSE and len(ranked) > n_local:
         say(0.8, "fit poor: trying the remaining starts")
         for _, _k, p in ranked[n_local:]:
             res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4,
