@@ -4,6 +4,8 @@ backend without its driver, the protocol editor's TOML round trip, and the event
 during a faster-than-real-time run of the standard protocol."""
 from __future__ import annotations
 
+import math
+
 import pytest
 from PySide6.QtCore import QSettings
 
@@ -149,6 +151,37 @@ def test_protocol_editor_round_trip(qtbot, window, tmp_path):
     ed.set_protocol(short_protocol())
     ed.load(path)
     assert ed.protocol() == p
+
+
+def test_protocol_editor_keeps_the_step_keys_it_has_no_column_for(qtbot, window, tmp_path,
+                                                                  monkeypatch):
+    # a characterisation protocol's steps carry their test and warm-up cycles: loaded, edited
+    # and saved through the editor's buttons, a step keeps them (the analyses find their
+    # steps by the test label); an edited frequency drops the peak velocity it came from
+    from PySide6.QtCore import Qt
+    from PySide6.QtWidgets import QFileDialog, QPushButton
+
+    from workbench.protocol import save_protocol
+    steps = (Step(0.5, 1.0, 0.01, duration_s=3.0, settle_s=0.5, warmup_cycles=1.0,
+                  test="characteristic", peak_velocity_m_s=0.02 * math.pi),
+             Step(1.0, 2.0, 0.005, cycles=4.0, settle_s=0.5, test="current_step"))
+    source, saved = tmp_path / "char.toml", tmp_path / "edited.toml"
+    save_protocol(Protocol(steps=steps, name="char"), source)
+    ed = window.rig_tab.editor
+    button = {b.text(): b for b in ed.findChildren(QPushButton)}
+    monkeypatch.setattr(QFileDialog, "getOpenFileName",
+                        staticmethod(lambda *a, **k: (str(source), "")))
+    qtbot.mouseClick(button["Load…"], Qt.LeftButton)
+    ed.table.item(1, 1).setText("3")                  # the second step's frequency, as typed
+    monkeypatch.setattr(QFileDialog, "getSaveFileName",
+                        staticmethod(lambda *a, **k: (str(saved), "")))
+    qtbot.mouseClick(button["Save…"], Qt.LeftButton)
+    first, second = load_protocol(saved).steps
+    assert first == steps[0]
+    assert (second.test, second.warmup_cycles, second.frequency_Hz) == ("current_step", 0.0, 3.0)
+    ed.table.item(0, 2).setText("20")                 # 20 mm: no longer the 0.0628 m/s record
+    assert ed.protocol().steps[0].peak_velocity_m_s is None
+    assert ed.protocol().steps[0].test == "characteristic"
 
 
 def test_fast_standard_protocol_loses_no_block(qtbot, window, freeze_monitor):

@@ -1,10 +1,13 @@
 """Protocol editor: a table of steps (current, frequency, amplitude, duration or cycles, settle)
-with load/save of the same TOML files `workbench acquire --protocol` reads."""
+with load/save of the same TOML files `workbench acquire --protocol` reads. A step's other
+keys (its test label, warm-up cycles, the peak velocity its frequency came from) are not
+columns; each row keeps them, so that a protocol passes through the editor whole."""
 from __future__ import annotations
 
+from dataclasses import asdict, replace
 from pathlib import Path
 
-from PySide6.QtCore import Signal
+from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
     QDoubleSpinBox,
     QFileDialog,
@@ -27,6 +30,9 @@ from workbench.protocol import Protocol, ProtocolError, Step, load_protocol, sav
 COLUMNS = (("I [A]", "current_A", 1.0), ("f [Hz]", "frequency_Hz", 1.0),
            ("ampl. [mm]", "amplitude_m", 1e3), ("duration [s]", "duration_s", 1.0),
            ("cycles", "cycles", 1.0), ("settle [s]", "settle_s", 1.0))
+_SHOWN = {key for _, key, _ in COLUMNS}
+#: a row's step as loaded, kept on its first cell: the keys that are not columns come from it
+_STEP_ROLE = Qt.UserRole + 1
 
 
 class ProtocolEditor(QWidget):
@@ -87,6 +93,21 @@ class ProtocolEditor(QWidget):
         for c, (_, key, scale) in enumerate(COLUMNS):
             v = getattr(step, key)
             self.table.setItem(r, c, QTableWidgetItem("" if v is None else f"{v * scale:g}"))
+        self.table.item(r, 0).setData(_STEP_ROLE, step)
+
+    @staticmethod
+    def _with_hidden_keys(values: dict, original: Step | None) -> Step:
+        """The row's step: its columns, and the other keys of the step it was loaded as. The
+        peak velocity a frequency came from no longer holds once frequency or amplitude is
+        edited."""
+        if original is None:
+            return Step(**values)
+        hidden = {k: v for k, v in asdict(original).items() if k not in _SHOWN}
+        step = Step(**values, **hidden)
+        if (step.frequency_Hz, step.amplitude_m) != (original.frequency_Hz,
+                                                     original.amplitude_m):
+            step = replace(step, peak_velocity_m_s=None)
+        return step
 
     def protocol(self) -> Protocol:
         """The protocol in the table; ProtocolError names the step and field that is wrong."""
@@ -105,7 +126,8 @@ class ProtocolEditor(QWidget):
             missing = [k for k in ("current_A", "frequency_Hz", "amplitude_m") if k not in values]
             if missing:
                 raise ProtocolError(f"step {r + 1}: {', '.join(missing)} missing")
-            steps.append(Step(**values))
+            first = self.table.item(r, 0)
+            steps.append(self._with_hidden_keys(values, first.data(_STEP_ROLE) if first else None))
         return Protocol(steps=tuple(steps), name=self.name.text().strip() or "protocol",
                         description=self._description, sample_rate_Hz=self.rate.value(),
                         ramp_s=self.ramp.value(), limits=dict(self._limits))
