@@ -64,10 +64,16 @@ def test_generator_b_effect_is_named_and_added_to_the_floor(case):
 def test_generator_b_free_play_is_named_and_its_mount_recovered():
     # B's mount: a 0.2 mm dead band with a 5 MN/m contact; the catalogue's play passes no
     # force through the open gap and its contact gives (35.2 → 2.20 N held out, 1.37× the
-    # clean floor of 1.60 N; the rigid contact alone had stopped at 26.3 N)
-    ranking, diag, floor = diagnose("free_play", ("free_play", "series_compliance",
-                                                  "channel_skew"), True)
+    # clean floor of 1.60 N; the rigid contact alone had stopped at 26.3 N). The add runs from
+    # the ranking's candidate and the cold start only: 1.2 s instead of 18 s with the fresh
+    # starts, to the same 2.18 N (test_diagnosis checks the fresh starts)
+    from fits.diagnosis import Diagnosis
+    samples, meta, floors, _ = b_session("free_play", SEED, short=True)
+    diag = Diagnosis.start(samples, metadata=meta)
+    ranking = diag.rank(effects=("free_play", "series_compliance"))
     assert ranking.finding == "free_play"
+    diag.add("free_play", fresh=False)
+    floor, _ = floors(diag)
     fitted = diag.model.effects["free_play"]
     assert fitted["gap_m"] == pytest.approx(0.0002, rel=0.15)
     assert fitted["contact_compliance_m_N"] == pytest.approx(2e-7, rel=0.3)
