@@ -743,9 +743,9 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
     effects); it is tried for an effect that stalls from zero whose polished fit the data want
     (ΔBIC below the threshold) and which gains a little held out (more than FRESH_START_GAIN)
-    but misses the validation rule: the sign of a stalled local fit. `cold_start(effect_name)` gives the
-    loops' rough model with the base's effects and that one: when two candidates are
-    significant, both are refitted from it before the verdict.
+    but misses the validation rule: the sign of a stalled local fit. `cold_start(effect_name)`
+    gives the loops' rough model with the base's effects and that one: when two candidates
+    are significant, both are refitted from it before the verdict.
 
     Stage 1, every candidate: LM with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
@@ -1069,9 +1069,10 @@ class Diagnosis:
     def cold_model(self, effect: str) -> DamperModel:
         """The loops' rough model (`initial_model`) with the current model's effects and
         `effect` at its defaults: a start that knows nothing of the base's bent numbers."""
-        mode = self._source[2]
-        return with_field_lag(initial_model(self.data, mode), self.data).with_values(
-            {f"{n}{SEP}{k}": v for n, p in self.model.effects.items() for k, v in p.items()})
+        values = {f"{n}{SEP}{k}": v for n, p in self.model.effects.items() for k, v in p.items()}
+        values.update({f"{effect}{SEP}{p.name}": p.default for p in get_effect(effect).params})
+        return with_field_lag(initial_model(self.data, self._source[2]), self.data).with_values(
+            values)
 
     def rank(self, effects: Sequence[str] | None = None, **kw) -> Ranking:
         samples, metadata, mode = self._source
@@ -1091,8 +1092,10 @@ class Diagnosis:
         with all the model's effects. The base may have bent its Spencer numbers to mimic the
         missing effect, a valley a local refit does not leave (generator B's fluid inertia:
         warm 51.6 N on the training cycles, cold 2.6 N). By default `fresh` is on for effects
-        that stall from zero (free play, current lag), where that happens most. `progress(fraction,
-        message)` hears each start; stopped (`should_stop`), it keeps the best refit so far."""
+        that stall from zero (free play, current lag), where that happens most. The cold start
+        is skipped when the ranking has already refitted this candidate from it.
+        `progress(fraction, message)` hears each start; stopped (`should_stop`), it keeps the
+        best refit so far."""
         say = progress or (lambda fraction, message: None)
         if fresh is None:
             fresh = get_effect(effect).stalls_from_zero
