@@ -501,15 +501,19 @@ FREE_SUBSTEPS_MAX = 400
 
 
 @njit(cache=True, nogil=True)
+def _piston_rates(f_mount, xd, y, z, c):
+    """(ẋd, ẏ, ż) of a massless piston pushed by the force `f_mount`: the Spencer force is
+    affine in the piston's velocity, F = a + b·ẋd, and equals it."""
+    a = c[_FC1] * (c[_AY] * z + c[_KY] * (xd - y)) + c[_FK1] * (xd - c[_FX0])
+    xd_dot = (f_mount - a) / (c[_FC1] * c[_CY])
+    ydot, zdot = _rates(xd, xd_dot, y, z, c)
+    return xd_dot, ydot, zdot
+
+
+@njit(cache=True, nogil=True)
 def _free_rates(xd, y, z, c):
-    """(ẋd, ẏ, ż) of the piston in an open gap, from F = c1·ẏ + k1·(xd − x0) = 0."""
-    gas = c[_FK1] * (xd - c[_FX0])
-    s = c[_FC1] / (1.0 - c[_CY])                     # c0 + c1
-    ydot = -gas / c[_FC1]
-    w = -(c[_AY] * z + c[_KY] * (xd - y)) / c[_CY] - gas / (c[_CY] * s)
-    zn1, zn = _powers(abs(z), c[_NN])
-    zdot = -c[_GAM] * abs(w) * z * zn1 - c[_BET] * w * zn + c[_AA] * w
-    return w + ydot, ydot, zdot
+    """(ẋd, ẏ, ż) of the piston in an open gap: no force passes."""
+    return _piston_rates(0.0, xd, y, z, c)
 
 
 @njit(cache=True, nogil=True)
@@ -635,14 +639,7 @@ def _mount_force(e, g2, cm):
 def _mount_rates(x, xd, y, z, c, g2, cm):
     """(ẋd, ẏ, ż, mount force) behind a compliant mount with play."""
     fm = _mount_force(x - xd, g2, cm)
-    # F = c1·ẏ + k1·(xd − x0) with ẏ = (α z + c0 ẋd + k0 (xd − y))/(c0 + c1): F = a + b·ẋd
-    a = c[_FC1] * (c[_AY] * z + c[_KY] * (xd - y)) + c[_FK1] * (xd - c[_FX0])
-    b = c[_FC1] * c[_CY]
-    xd_dot = (fm - a) / b
-    ydot = c[_AY] * z + c[_CY] * xd_dot + c[_KY] * (xd - y)
-    w = xd_dot - ydot
-    zn1, zn = _powers(abs(z), c[_NN])
-    zdot = -c[_GAM] * abs(w) * z * zn1 - c[_BET] * w * zn + c[_AA] * w
+    xd_dot, ydot, zdot = _piston_rates(fm, xd, y, z, c)
     return xd_dot, ydot, zdot, fm
 
 
