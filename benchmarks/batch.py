@@ -39,7 +39,7 @@ def build_archive(root: Path, n: int, seed: int = 0) -> list[Path]:
     import numpy as np
 
     from drivers.simrig import simulate_session
-    from fits.spencer import sim_rig_damper
+    from fits.spencer.parameters import sim_rig_damper
     from sessions.store import write_session
     from workbench.protocol import Protocol, Step
 

@@ -110,8 +110,8 @@ def recorded_session(case: str, seed: int, short: bool = False):
 
 
 def true_model(case: str):
-    from fits.model import DamperModel
-    from fits.spencer import sim_rig_damper
+    from fits.model.damper import DamperModel
+    from fits.spencer.parameters import sim_rig_damper
     effects = {} if case == "none" else {case: dict(MAGNITUDES[case])}
     return DamperModel(sim_rig_damper(), effects)
 
@@ -121,7 +121,7 @@ def effect_size(case: str, samples) -> dict[str, float]:
     99th percentile and maximum of |with − without| on the scored samples."""
     if case == "none":
         return {"rms": 0.0, "p99": 0.0, "max": 0.0}
-    from fits.diagnosis import DiagnosisData, simulate_force
+    from fits.diagnosis.ranking import DiagnosisData, simulate_force
     data = DiagnosisData.from_samples(samples)
     diff = np.abs(simulate_force(true_model(case), data)
                   - simulate_force(true_model("none"), data))[data.scored]
@@ -132,14 +132,14 @@ def effect_size(case: str, samples) -> dict[str, float]:
 
 def noise_floor(case: str, data) -> float:
     """Validation RMS of measured − true force, offset removed: no model can do better."""
-    from fits.diagnosis import simulate_force
+    from fits.diagnosis.ranking import simulate_force
     e = (data.force_N - simulate_force(true_model(case), data))[data.valid]
     return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
 
 
 def no_effect_floor(seed: int, short: bool = False) -> float:
     """The floor of the effect-free session of the same seed (the issue's yardstick)."""
-    from fits.diagnosis import DiagnosisData
+    from fits.diagnosis.ranking import DiagnosisData
     samples, meta = recorded_session("none", seed, short)
     return noise_floor("none", DiagnosisData.from_samples(samples, metadata=meta))
 
@@ -148,7 +148,7 @@ def diagnose_case(case: str, seed: int, short: bool = False, add: bool = True,
                   effects=None) -> dict:
     """Diagnose one simulated session; `effects` limits the ranking to those candidates
     (default: the whole catalogue)."""
-    from fits.diagnosis import Diagnosis
+    from fits.diagnosis.ranking import Diagnosis
     samples, meta = recorded_session(case, seed, short)
     tic = time.perf_counter()
     diag = Diagnosis.start(samples, metadata=meta)

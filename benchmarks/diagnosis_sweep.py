@@ -76,7 +76,7 @@ def rig_session(case: str, seed: int, short: bool):
     """(samples, metadata, floors) for the simulated rig; floors(diag) → (clean, own)."""
     from benchmarks.diagnosis import noise_floor, protocol_for, recorded_session, true_model
     from drivers.simrig import simulate_session
-    from fits.diagnosis import DiagnosisData, simulate_force
+    from fits.diagnosis.ranking import DiagnosisData, simulate_force
 
     samples, meta = recorded_session(case, seed, short)
 
@@ -148,7 +148,7 @@ def run_job(generator: str, case: str, seed: int, short: bool, direct: bool = Fa
         else:
             samples, meta, floors, extra = b_session(case, seed, short, direct)
         out.update(extra)
-        from fits.diagnosis import Diagnosis
+        from fits.diagnosis.ranking import Diagnosis
         tic = time.perf_counter()
         diag = Diagnosis.start(samples, metadata=meta)
         out["seconds_start"] = time.perf_counter() - tic

@@ -3,16 +3,16 @@
     python -m benchmarks fit_scaling            # 0.1, 1 and 10 M samples (several minutes)
     python -m benchmarks.fit_scaling 0.1 1      # chosen sizes, in millions of samples
 
-The record: the simulated rig's damper (fits.spencer.sim_rig_damper) at 0 A then 1 A (two
+The record: the simulated rig's damper (fits.spencer.parameters.sim_rig_damper) at 0 A then 1 A (two
 levels, two segments), 2 Hz ± 10 mm sampled at 1 kHz, 2 N force noise.
 
-- cycle_starts: `fits.fitting_data.cycle_starts` on the whole velocity; the baseline is the old
+- cycle_starts: `fits.estimation.data.cycle_starts` on the whole velocity; the baseline is the old
   algorithm (kept here as `cycle_starts_quadratic`), which searched the rest of the record
   afresh for every cycle, at 0.1 and 1 M only (10 M would take hours).
-- preparation: what `fits.fitting.fit` does before its optimiser starts (record, conditioning,
+- preparation: what `fits.estimation.fit.fit` does before its optimiser starts (record, conditioning,
   settle mask, levels, blocks, held-out cycles, starts, decimation), once with the new
   `cycle_starts` and, at 0.1 and 1 M, with the old one.
-- fit: the whole `fits.fitting.fit(parallel=False)` with a reduced budget (one local start, no
+- fit: the whole `fits.estimation.fit.fit(parallel=False)` with a reduced budget (one local start, no
   coarse refinement, a full-data polish of one evaluation per free parameter, no covariance
   Jacobian when the polish stops on its budget), because the
   full-data stages dominate and each is a simulation of every sample; it prints the number of
@@ -58,7 +58,7 @@ def cycle_starts_quadratic(v: np.ndarray, hysteresis: float = 0.1) -> np.ndarray
 
 def session(n: int, seed: int = 0) -> pd.DataFrame:
     """Two consecutive segments (0 A, 1 A) of a 2 Hz ± 10 mm stroke, `n` samples in all."""
-    from fits import spencer
+    from fits.spencer import parameters as spencer
 
     rng = np.random.default_rng(seed)
     t = np.arange(n) / RATE_HZ
@@ -75,9 +75,9 @@ def session(n: int, seed: int = 0) -> pd.DataFrame:
 
 
 def prepare(samples: pd.DataFrame) -> list:
-    """The steps of `fits.fitting.fit` (per level) before the optimiser: its preparation."""
-    from fits import fitting as F
-    from fits import fitting_data as fd
+    """The steps of `fits.estimation.fit.fit` (per level) before the optimiser: its preparation."""
+    from fits.estimation import data as fd
+    from fits.estimation import fit as F
 
     rec = fd.record_from_samples(samples)
     fd.current_varies(rec)
@@ -93,7 +93,7 @@ def prepare(samples: pd.DataFrame) -> list:
 
 @contextmanager
 def old_cycle_starts():
-    from fits import fitting_data as fd
+    from fits.estimation import data as fd
 
     new = fd.cycle_starts
     fd.cycle_starts = cycle_starts_quadratic
@@ -105,7 +105,7 @@ def old_cycle_starts():
 
 @contextmanager
 def reduced_budget():
-    from fits import fitting_engine as E
+    from fits.estimation import engine as E
 
     saved = E.N_LOCAL, E.REFINE_NFEV, E.POLISH_NFEV, E._jacobian
     E.N_LOCAL, E.REFINE_NFEV, E.POLISH_NFEV = 1, 0, 1
@@ -117,7 +117,7 @@ def reduced_budget():
 
 
 def one_simulation(samples: pd.DataFrame):
-    from fits import spencer
+    from fits.spencer import parameters as spencer
 
     return spencer.simulate(samples["time_s"], samples["displacement_m"],
                             samples["velocity_m_s"], samples["current_A"],
@@ -131,8 +131,8 @@ def _timed(fn, *args):
 
 
 def main(sizes_m=SIZES_M) -> dict:
-    from fits import fitting_data as fd
-    from fits.fitting import fit
+    from fits.estimation import data as fd
+    from fits.estimation.fit import fit
 
     print(f"record: 2 levels (0 A, 1 A), 2 Hz ± 10 mm at {RATE_HZ:g} Hz; fit budget reduced "
           "(1 local start, no coarse refinement, polish 1 evaluation per free parameter, no "

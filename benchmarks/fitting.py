@@ -57,8 +57,8 @@ def load_files(paths):
 def fit_file(path: Path) -> dict:
     """The file fitted as the reference did (every sample scored), and as a user's import
     fits it by default (its flagged run-in and stop left out of scoring)."""
-    from fits import metrics
-    from fits.fitting import fit
+    from fits.estimation import metrics
+    from fits.estimation.fit import fit
     from sessions.store import with_transients_scored
     samples, meta = load_files([path])
     t0 = time.perf_counter()
@@ -120,7 +120,7 @@ def table(workers: int = 2) -> list[dict]:
 
 
 def global_fit() -> dict:
-    from fits.fitting import fit
+    from fits.estimation.fit import fit
     samples, meta = load_files([file_of("10mm1Hz", c) for c in CURRENTS])
     t0 = time.perf_counter()
     res = fit(samples, mode="global", holdout="last_cycles")
@@ -156,7 +156,7 @@ def fit_samples_of(samples, metadata):
 
 
 def speed() -> dict:
-    from fits.fitting import fit
+    from fits.estimation.fit import fit
     samples, meta = standard_session()
     fs = fit_samples_of(samples, meta)
     t0 = time.perf_counter()
@@ -180,13 +180,13 @@ def speed() -> dict:
 
 
 def baseline_one_level(fs, cap_s: float = 120.0) -> dict:
-    """A plain fit: lmfit least_squares over fits.spencer_reference.simulate_scipy, one start."""
+    """A plain fit: lmfit least_squares over fits.spencer.reference.simulate_scipy, one start."""
     import lmfit
 
-    from fits import initial_guess as ig
-    from fits import metrics
-    from fits.spencer import SpencerLevel
-    from fits.spencer_reference import simulate_scipy
+    from fits.estimation import metrics
+    from fits.estimation import starts as ig
+    from fits.spencer.parameters import SpencerLevel
+    from fits.spencer.reference import simulate_scipy
     lvl = fs[fs["current_A"].between(0.4, 0.6)]
     seg = lvl[lvl["segment"] == lvl["segment"].iloc[0]]        # one segment of the level
     t = seg["time_s"].to_numpy()
@@ -241,8 +241,9 @@ def sim_recovery() -> dict:
     different β/γ reach the same residual, below the noise floor), and k1 alone (k1·x at 10 mm
     is ~5 N, traded against k0). Their relative standard errors (lmfit covariance) are shown,
     but a local covariance does not see this non-linear degeneracy."""
-    from fits import metrics, spencer
-    from fits.fitting import fit
+    from fits.estimation import metrics
+    from fits.estimation.fit import fit
+    from fits.spencer import parameters as spencer
     samples, meta = standard_session()
     truth = spencer.sim_rig_damper()
     res = fit(samples, metadata=meta, mode="per_level", holdout=None)

@@ -33,7 +33,7 @@ def _csv(path: Path, t, x, f, i, time_decimals: int = 6) -> Path:
 
 def protocol(tmp: Path) -> None:
     from drivers.simrig import simulate_session
-    from fits.fitting import fit
+    from fits.estimation.fit import fit
     from sessions.importers import import_files
     from workbench.protocol import standard_protocol
 
@@ -75,8 +75,8 @@ def random_stroke(rate_Hz: float, seconds: float, seed: int = 0):
 
 
 def random_excitation(tmp: Path) -> None:
-    from fits import spencer
-    from fits.fitting import fit
+    from fits.estimation.fit import fit
+    from fits.spencer import parameters as spencer
     from sessions.importers import import_files
     from sessions.store import fit_mask
 

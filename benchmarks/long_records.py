@@ -9,7 +9,7 @@ The file is written the way a rig exports a whole protocol: headerless whitespac
 time_s, displacement_mm, force_N, current_A (or a CSV with that header, `--format csv`) at
 5 kHz; a 2 Hz ± 10 mm sine stroke that starts from rest, ramps up, ramps down and stops; the
 measured coil current stepping through 0, 0.25, 0.5, 0.75 and 1 A (a first-order coil rise and
-0.004 A of noise); the force of the simulated rig's damper (`fits.spencer.simulate` in its
+0.004 A of noise); the force of the simulated rig's damper (`fits.spencer.parameters.simulate` in its
 fast simulation mode) with 3 N of noise.
 
 Each step runs in its own subprocess and is measured there: wall time and peak RSS (the
@@ -70,7 +70,7 @@ def record(rows: int, seed: int = 0) -> dict[str, np.ndarray]:
     """The whole protocol in SI: time, displacement, force, measured current."""
     from scipy.signal import lfilter
 
-    from fits import spencer
+    from fits.spencer import parameters as spencer
 
     shortest = int(RATE_HZ * (2 * REST_S + 2 * RAMP_S + 2 * len(LEVELS_A)))
     if rows < shortest:

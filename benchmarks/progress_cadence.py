@@ -29,8 +29,8 @@ class Clock:
 
 def main(argv=()) -> int:
     from drivers.simrig import simulate_session
-    from fits.diagnosis import Diagnosis
-    from fits.fitting import fit
+    from fits.diagnosis.ranking import Diagnosis
+    from fits.estimation.fit import fit
     from workbench.protocol import standard_protocol
 
     samples, meta = simulate_session(standard_protocol(), seed=0,

@@ -27,7 +27,7 @@ def import_session(row: str, out: Path):
 
 def base_errors(session, include_transients: bool) -> tuple[float, float, float]:
     """(training RMSE, held-out RMSE, seconds) of the diagnosis base, global mode."""
-    from fits.diagnosis import Diagnosis
+    from fits.diagnosis.ranking import Diagnosis
     from sessions.store import with_transients_scored
     meta = with_transients_scored(session.metadata, include_transients)
     t0 = time.perf_counter()
@@ -37,7 +37,7 @@ def base_errors(session, include_transients: bool) -> tuple[float, float, float]
 
 def diagnosis_row(session) -> str:
     """Verdict and the three best candidates (size, held-out gain, why) of a whole diagnosis."""
-    from fits.diagnosis import Diagnosis, candidate_note, ranked_for_display, size_text
+    from fits.diagnosis.ranking import Diagnosis, candidate_note, ranked_for_display, size_text
     t0 = time.perf_counter()
     diag = Diagnosis.start(session.samples, metadata=session.metadata, mode="global")
     ranking = diag.rank()

@@ -16,13 +16,13 @@ import time
 
 import numpy as np
 
-from fits import spencer
-from fits.spencer_reference import simulate_scipy
+from fits.spencer import parameters as spencer
+from fits.spencer.reference import simulate_scipy
 
 COLD_SNIPPET = """
 import time; t0 = time.perf_counter()
 import numpy as np
-from fits import spencer
+from fits.spencer import parameters as spencer
 t = np.arange(0, 1, 1e-3); x = 0.01*np.sin(6.28*t); v = 0.0628*np.cos(6.28*t)
 spencer.simulate(t, x, v, 0.5, spencer.spencer_1997())
 print(time.perf_counter() - t0)

@@ -119,7 +119,7 @@ def soft_off_damper():
     is softer than Table 3's passive one (what a semi-active law needs to have room)."""
     from dataclasses import replace
 
-    from fits.spencer import sim_rig_damper
+    from fits.spencer.parameters import sim_rig_damper
     from workbench.vehicle.control import MRDamper
 
     s = sim_rig_damper()

@@ -9,9 +9,9 @@ motion) at sample-exact times. Two front ends use it:
 * `drivers.simbackend.SimBackend` — the streaming `Backend` for acquisition (real time or as
   fast as possible), driven by `workbench.acquire`.
 
-Damper: `fits.spencer.sim_rig_damper()` unless given (current-dependent, field lag η), simulated
-by the composite model `fits.model.DamperModel` with any effects of the diagnosis catalogue
-(`fits.effects`) switched on by name, `{"thermal_fade": {"fade_per_kJ": 0.05}}`.
+Damper: `fits.spencer.parameters.sim_rig_damper()` unless given (current-dependent, field lag η), simulated
+by the composite model `fits.model.damper.DamperModel` with any effects of the diagnosis catalogue
+(`fits.model.effects`) switched on by name, `{"thermal_fade": {"fade_per_kJ": 0.05}}`.
 `channel_skew` (`delay_s`) is a property of the measuring chain, not of the damper: it is
 handled here, exactly, by sampling the force physics at t − delay (see signal_chain.py).
 
@@ -34,7 +34,7 @@ from drivers.base import ChannelCalibration
 from drivers.shaker import SliderCrank
 from drivers.signal_chain import NoiseSource, SignalChain
 from drivers.thermal import ThermalModel, ThermalState
-from fits import spencer
+from fits.spencer import parameters as spencer
 
 SKEW_EFFECT = "channel_skew"
 SKEW_PARAM_NAMES = ("delay_s", "tau_s")      # the catalogue calls it delay_s
@@ -61,14 +61,14 @@ def _split_effects(effects: Mapping[str, Mapping[str, float]] | None):
 class DamperPhysics:
     """Damper force with its internal state carried from block to block.
 
-    The composite model `fits.model.DamperModel` (Spencer + catalogue effects) integrates each
+    The composite model `fits.model.damper.DamperModel` (Spencer + catalogue effects) integrates each
     block continuing from the previous block's last sample, so any block sizes give the same
     force to rounding. The very first call gets one extra sample in front (the rig at rest,
     command 0 A, one sample before t = 0) so the coil field starts from zero.
     """
 
     def __init__(self, damper: spencer.SpencerParams, effects: Mapping[str, Mapping] | None):
-        from fits.model import DamperModel
+        from fits.model.damper import DamperModel
 
         self.damper = damper
         self.effects = {k: dict(v) for k, v in (effects or {}).items()}

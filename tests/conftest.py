@@ -51,14 +51,14 @@ def freeze_monitor(request):
 def no_work(monkeypatch):
     """Any fit, diagnosis, plot or vehicle simulation starting fails the test: a refusal of bad
     input or of an output path must come before the work."""
-    import fits.diagnosis
-    import fits.fitting
-    import fits.plots
+    import fits.diagnosis.ranking
+    import fits.estimation.fit
+    import fits.report.comparison
     import workbench.vehicle.simulator
 
     def started(*a, **k):
         raise AssertionError("the work started before the input was checked")
-    monkeypatch.setattr(fits.fitting, "fit", started)
-    monkeypatch.setattr(fits.diagnosis.Diagnosis, "start", started)
-    monkeypatch.setattr(fits.plots, "save_comparison_plots", started)
+    monkeypatch.setattr(fits.estimation.fit, "fit", started)
+    monkeypatch.setattr(fits.diagnosis.ranking.Diagnosis, "start", started)
+    monkeypatch.setattr(fits.report.comparison, "save_comparison_plots", started)
     monkeypatch.setattr(workbench.vehicle.simulator, "simulate", started)

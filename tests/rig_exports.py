@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import lfilter
 
-from fits import spencer
+from fits.spencer import parameters as spencer
 
 LEVELS_A = (0.0, 0.25, 0.5, 0.75, 1.0)
 

@@ -239,8 +239,8 @@ def test_store_lock_and_foreign_files(tmp_path):
 
 
 def test_diagnose_task_names_the_hidden_effect_on_one_thread(tmp_path):
-    from fits.model import DamperModel
-    from fits.spencer import sim_rig_damper
+    from fits.model.damper import DamperModel
+    from fits.spencer.parameters import sim_rig_damper
     from sessions.store import write_session
     from workbench.batch.tasks import diagnose_columns, normalise_diagnose
     t = np.arange(8000) / 1000.0

@@ -267,7 +267,7 @@ def friction_rig():
     """lab-friction and lab-gas on a damper whose only low-speed hysteresis is the injected
     Coulomb friction (no MR yield at 0 A: α_a = 0; k0 = 0 makes the Spencer part a plain
     viscous damper plus its accumulator spring k1·(x − x0))."""
-    from fits import spencer
+    from fits.spencer import parameters as spencer
     damper = replace(spencer.sim_rig_damper(), alpha_a=0.0, k0=0.0)
     effects = {"coulomb_friction": {"force_N": 40.0, "smoothing_m_s": 0.0005},
                "gas_spring": {"stiffness_N_m": 5000.0, "gas_length_m": 0.03}}
@@ -279,7 +279,7 @@ def friction_rig():
 
 
 def gas_truth(damper, effects, x):
-    from fits.effects import EFFECTS, Signals
+    from fits.model.effects import EFFECTS, Signals
     eff = EFFECTS["gas_spring"]
     sig = Signals(np.zeros_like(x), x, np.zeros_like(x), np.zeros_like(x))
     return damper.k1 * (x - damper.x0) + eff.force(eff.resolve(effects["gas_spring"]), sig)
@@ -313,7 +313,7 @@ def two_lag_t90(tau1, tau2):
 
 
 def test_sim_rig_step_response_t90_within_5_percent_of_the_truth():
-    from fits import spencer
+    from fits.spencer import parameters as spencer
     tau = 0.02
     r = characterise(lab_session("lab-current-step", effects={"current_lag": {"tau_s": tau}},
                                  seed=1))

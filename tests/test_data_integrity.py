@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from benchmarks.fit_scaling import cycle_starts_quadratic
-from fits import fitting_data as fd
+from fits.estimation import data as fd
 from sessions.live import LiveWriter, read_chunk
 from sessions.store import write_session
 from workbench.cli import main
@@ -90,7 +90,7 @@ def base(tmp_path_factory):
     root = tmp_path_factory.mktemp("integrity")
     write_session(root / "S", samples(), {"source": "test", "operator": "ana"})
     spencer_fit = root / "fit.json"
-    from fits.spencer import sim_rig_damper
+    from fits.spencer.parameters import sim_rig_damper
     levels = [{"current_A": c, "params": sim_rig_damper().at(c).to_dict()} for c in (0.0, 1.0)]
     spencer_fit.write_text(json.dumps({"format": "damper-workbench-fit/1", "mode": "per_level",
                                        "levels": levels, "effects": {}}))

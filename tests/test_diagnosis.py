@@ -9,11 +9,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fits import diagnosis as D
-from fits.model import DamperModel
-from fits.residuals import residual_views
-from fits.sparse_hint import sparse_hint
-from fits.spencer import sim_rig_damper
+from fits.diagnosis import ranking as D
+from fits.diagnosis.residuals import residual_views
+from fits.diagnosis.sparse_hint import sparse_hint
+from fits.model.damper import DamperModel
+from fits.spencer.parameters import sim_rig_damper
 
 pytestmark = pytest.mark.xdist_group("diagnosis")
 
@@ -151,7 +151,7 @@ def test_refit_recovers_an_effect_from_the_true_spencer():
 
 
 def test_centred_loop_shape_keeps_where_z_saturates():
-    from fits.spencer import CurrentTable, SpencerLevel
+    from fits.spencer.parameters import CurrentTable, SpencerLevel
     bent = DamperModel(sim_rig_damper()).with_values({"beta": 1e3, "gamma": 9e6,
                                                       "free_play__gap_m": 3e-4})
     centred = D.with_centred_loop_shape(bent).flat_values()
@@ -222,7 +222,7 @@ def test_diagnosis_history_and_add(tmp_path):
     assert diag.model.effects["coulomb_friction"]["force_N"] == pytest.approx(60.0, rel=0.1)
     d = diag.to_dict(ranking)
     assert {"base", "candidates", "verdict", "history"} <= set(d)
-    from fits.report import write_report
+    from fits.report.diagnosis import write_report
     page = write_report(tmp_path / "rep", diag.views(), d, hint_text=diag.hint().text)
     assert page.exists() and (tmp_path / "rep" / "history.png").stat().st_size > 1000
     assert (tmp_path / "rep" / "residual_xv_maps.png").exists()
@@ -275,7 +275,7 @@ def test_cli_diagnose_json_and_report(tmp_path, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     # the diagnosed model is a fit file the simulator and evaluate load, effect included
-    from fits.fitfile import load_damper
+    from fits.estimation.fitfile import load_damper
     spencer, effects = load_damper(tmp_path / "diagnosed.json")
     assert effects["fluid_inertia"]["mass_kg"] == pytest.approx(25.0, rel=0.1)
     assert out["fit_file"] == str(tmp_path / "diagnosed.json")
@@ -296,5 +296,5 @@ def test_cli_bad_input_is_one_sentence(tmp_path, capsys):
 
 
 def _fit_format() -> str:
-    from fits.fitfile import FORMAT
+    from fits.estimation.fitfile import FORMAT
     return FORMAT

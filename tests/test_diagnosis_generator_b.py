@@ -38,7 +38,7 @@ CASES = {
 
 
 def diagnose(case: str, candidates: tuple[str, ...], add: bool):
-    from fits.diagnosis import Diagnosis
+    from fits.diagnosis.ranking import Diagnosis
     samples, meta, floors, _ = b_session(case, SEED, short=True)
     diag = Diagnosis.start(samples, metadata=meta)
     ranking = diag.rank(effects=candidates)
@@ -67,7 +67,7 @@ def test_generator_b_free_play_is_named_and_its_mount_recovered():
     # clean floor of 1.60 N; the rigid contact alone had stopped at 26.3 N). The add runs from
     # the ranking's candidate and the cold start only: 1.2 s instead of 18 s with the fresh
     # starts, to the same 2.18 N (test_diagnosis checks the fresh starts)
-    from fits.diagnosis import Diagnosis
+    from fits.diagnosis.ranking import Diagnosis
     samples, meta, floors, _ = b_session("free_play", SEED, short=True)
     diag = Diagnosis.start(samples, metadata=meta)
     ranking = diag.rank(effects=("free_play", "series_compliance"))

@@ -8,7 +8,7 @@ import sessions
 from drivers.shaker import SliderCrank
 from drivers.signal_chain import SignalChain
 from drivers.simrig import SimRigEngine, simulate_session
-from fits import spencer
+from fits.spencer import parameters as spencer
 from sessions.schema import validate_samples
 from workbench.protocol import Protocol, Step, standard_protocol
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fits.effects import EFFECTS, KINDS, EffectParam
-from fits.model import DamperModel
-from fits.spencer import sim_rig_damper
+from fits.model.damper import DamperModel
+from fits.model.effects import EFFECTS, KINDS, EffectParam
+from fits.spencer.parameters import sim_rig_damper
 
 pytestmark = pytest.mark.xdist_group("diagnosis")
 

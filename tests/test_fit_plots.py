@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from test_fit_sim import sine_session  # tests/ is on sys.path (rootdir conftest, no package)
 
-from fits.plots import comparison_figure, levels_of, save_comparison_plots
+from fits.report.comparison import comparison_figure, levels_of, save_comparison_plots
 
 pytestmark = pytest.mark.xdist_group("fitting")
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from benchmarks.fitting import COLUMNS, reference_nrmse
-from fits.fitting import fit
+from fits.estimation.fit import fit
 from sessions.importers import import_files
 
 pytestmark = [pytest.mark.xdist_group("fitting"), pytest.mark.realdata]

@@ -8,8 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fits import fitfile, metrics, spencer
-from fits.fitting import FitCancelled, FitResult, fit
+from fits.estimation import fitfile, metrics
+from fits.estimation.fit import FitCancelled, FitResult, fit
+from fits.spencer import parameters as spencer
 
 pytestmark = pytest.mark.xdist_group("fitting")
 
@@ -163,7 +164,7 @@ def test_global_mode_linear_current_law():
 
 
 def test_effect_fitted_jointly_with_spencer():
-    from fits.model import DamperModel
+    from fits.model.damper import DamperModel
     df = sine_session(freqs=(1.0, 3.0), dur=3.0, seed=8)
     true = DamperModel(TRUTH.at(0.5), {"coulomb_friction": {"force_N": 40.0}})
     out, _ = true.simulate(df.time_s.to_numpy(), df.displacement_m.to_numpy(),
@@ -174,7 +175,7 @@ def test_effect_fitted_jointly_with_spencer():
     res = fit(df, holdout=None, parallel=False, effects=["coulomb_friction"])
     assert res.effects["coulomb_friction"]["force_N"] == pytest.approx(40.0, rel=0.1)
     assert res.metrics["rmse_N"] < 0.6 * plain.metrics["rmse_N"]
-    from fits.effects import EFFECTS
+    from fits.model.effects import EFFECTS
     fitted = len(EFFECTS["coulomb_friction"].fitted)       # sliding, break-away, their speeds
     assert res.metrics["n_params"] == plain.metrics["n_params"] + fitted
     assert metrics.rmse(df.force_N, res.predict(df)) < 1.1 * res.metrics["rmse_N"]
@@ -185,7 +186,7 @@ def test_effect_fitted_jointly_with_spencer():
 def test_fit_inputs_carry_the_smoothed_displacement_without_smearing_breaks():
     # what every fitted model sees (free play's contact decision needs it); a jump between two
     # imported files stays a jump
-    from fits import fitting_data as fd
+    from fits.estimation import data as fd
     df = sine_session(freqs=(1.0,), dur=2.0)
     df.loc[1000:, "displacement_m"] += 0.004          # a second file, 4 mm off
     df.loc[1000:, "time_s"] += 1.0                    # after a pause

@@ -101,7 +101,7 @@ def test_diagnose_add_and_use_model(tab, session, qtbot, monkeypatch):
     assert asked and other in asked[0] and "not significant" in asked[0]
     assert tab.job is None and len(tab.view.diagnosis.history) == 1
     tab.table.selectRow(1)
-    # residual views drawn from fits.residuals
+    # residual views drawn from fits.diagnosis.residuals
     views = tab.view.views
     assert 1000 < tab.vs_plots["velocity"].dots.point_count() <= min(len(views.residual_N), 6000)
     x, mean = tab.vs_plots["velocity"].mean.getData()
@@ -125,7 +125,7 @@ def test_diagnose_add_and_use_model(tab, session, qtbot, monkeypatch):
     path = state.fit_file
     assert path is not None and path.is_file() and state.fit is not None
     assert "coulomb_friction" in state.fit.effects
-    from fits.fitting import FitResult
+    from fits.estimation.fit import FitResult
     from workbench.vehicle.control import damper_from_fit
     loaded = FitResult.from_json(path)
     assert loaded.effects["coulomb_friction"]["force_N"] == pytest.approx(40.0, rel=0.25)

@@ -78,8 +78,8 @@ def test_road_and_control_fields_build_the_run(tab, qtbot):
 
 
 def test_a_run_beyond_the_fitted_data_says_so(tab, qtbot, tmp_path):
-    from fits.fitting import FitResult, LevelFit
-    from fits.spencer import sim_rig_damper
+    from fits.estimation.fit import FitResult, LevelFit
+    from fits.spencer.parameters import sim_rig_damper
     sp = sim_rig_damper()
     levels = [LevelFit(c, sp.at(c).to_dict()) for c in (0.0, 0.5, 1.0)]
     path = tmp_path / "narrow.json"
@@ -98,8 +98,8 @@ def test_a_run_beyond_the_fitted_data_says_so(tab, qtbot, tmp_path):
 
 
 def test_parameter_set_from_the_state_drives_the_mr_run(tab, qtbot, tmp_path):
-    from fits.fitting import FitResult, LevelFit
-    from fits.spencer import sim_rig_damper
+    from fits.estimation.fit import FitResult, LevelFit
+    from fits.spencer.parameters import sim_rig_damper
     sp = sim_rig_damper()
     levels = [LevelFit(c, sp.at(c).to_dict()) for c in (0.0, 0.5, 1.0)]
     path = tmp_path / "fit.json"

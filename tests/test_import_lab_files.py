@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fits.fitting import fit
+from fits.estimation.fit import fit
 from sessions.importers import ImportFileError, import_files
 from sessions.store import fit_mask, with_transients_scored
 from tests.rig_exports import LEVELS_A, protocol_record, write_csv

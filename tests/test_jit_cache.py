@@ -1,9 +1,9 @@
-"""numba's cache does not notice an edited callee in another file; fits.jit_cache does."""
+"""numba's cache does not notice an edited callee in another file; fits.spencer.jit_cache does."""
 from __future__ import annotations
 
 import types
 
-from fits import jit_cache
+from fits.spencer import jit_cache
 
 
 def test_cache_of_a_dependent_is_dropped_when_a_dependency_changes(tmp_path):

@@ -8,8 +8,8 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from fits import fitting_data as fd
-from fits.fitting import fit
+from fits.estimation import data as fd
+from fits.estimation.fit import fit
 from sessions import schema, store
 from sessions.importers import ImportFileError, import_files
 from sessions.store import SessionError, open_session, write_session

@@ -1,10 +1,10 @@
-"""The metrics are defined once (fits/metrics.py): check them against hand computations."""
+"""The metrics are defined once (fits/estimation/metrics.py): check them against hand computations."""
 import math
 
 import numpy as np
 import pytest
 
-from fits import metrics
+from fits.estimation import metrics
 
 pytestmark = pytest.mark.xdist_group("fitting")
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fits.effects import EFFECTS
-from fits.model import DamperModel
-from fits.spencer import CurrentTable, SpencerLevel, sim_rig_damper, simulate
+from fits.model.damper import DamperModel
+from fits.model.effects import EFFECTS
+from fits.spencer.parameters import CurrentTable, SpencerLevel, sim_rig_damper, simulate
 
 pytestmark = pytest.mark.xdist_group("diagnosis")
 

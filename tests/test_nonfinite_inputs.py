@@ -22,9 +22,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_data_integrity import digest, refused, samples  # tests/ is on sys.path
 
-from fits import spencer
-from fits.fitfile import LEVEL_BOUNDS, FitFileError, load_damper
-from fits.fitting import FitResult, LevelFit
+from fits.estimation.fit import FitResult, LevelFit
+from fits.estimation.fitfile import LEVEL_BOUNDS, FitFileError, load_damper
+from fits.spencer import parameters as spencer
 from sessions.store import write_session
 from workbench.cli import main
 
@@ -278,10 +278,10 @@ def _fake_fit(r2: float, c0: float = 2100.0) -> FitResult:
 
 
 def test_fit_with_r2_at_most_zero_warns_in_stderr_and_json(S, monkeypatch, capsys):
-    import fits.fitting
+    import fits.estimation.fit
 
     folder, before = S
-    monkeypatch.setattr(fits.fitting, "fit", lambda *a, **k: _fake_fit(-6.6e32))
+    monkeypatch.setattr(fits.estimation.fit, "fit", lambda *a, **k: _fake_fit(-6.6e32))
     assert main(["fit", str(folder), "--json"]) == 0
     out, err = capsys.readouterr()
     report = strict_json(out)                                     # bic NaN became null
@@ -292,17 +292,17 @@ def test_fit_with_r2_at_most_zero_warns_in_stderr_and_json(S, monkeypatch, capsy
     assert warn and all(ln.startswith("workbench fit: warning: ") for ln in warn)
     assert main(["fit", str(folder)]) == 0
     assert "R² = -6.6e+32 ≤ 0" in capsys.readouterr().err
-    monkeypatch.setattr(fits.fitting, "fit", lambda *a, **k: _fake_fit(0.97))
+    monkeypatch.setattr(fits.estimation.fit, "fit", lambda *a, **k: _fake_fit(0.97))
     assert main(["fit", str(folder), "--json"]) == 0
     assert "R²" not in capsys.readouterr().err
     assert digest(folder) == before
 
 
 def test_fit_with_non_finite_parameters_is_not_written(S, tmp_path, monkeypatch, capsys):
-    import fits.fitting
+    import fits.estimation.fit
 
     folder, _ = S
-    monkeypatch.setattr(fits.fitting, "fit", lambda *a, **k: _fake_fit(0.9, c0=float("nan")))
+    monkeypatch.setattr(fits.estimation.fit, "fit", lambda *a, **k: _fake_fit(0.9, c0=float("nan")))
     refused(capsys, ["fit", folder, "--out", tmp_path / "f.json"], "c0", "not written")
     assert not (tmp_path / "f.json").exists()
 

@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fits import spencer
-from fits.spencer import CurrentTable, SpencerLevel
-from fits.spencer_reference import simulate_scipy
+from fits.spencer import parameters as spencer
+from fits.spencer.parameters import CurrentTable, SpencerLevel
+from fits.spencer.reference import simulate_scipy
 
 pytestmark = pytest.mark.xdist_group("spencer")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from drivers.nidaq import RigConfigError, load_rig_config
-from fits.fitfile import FitFileError, read_dict
+from fits.estimation.fitfile import FitFileError, read_dict
 from sessions.store import SessionError, read_metadata
 from workbench.cli import main
 from workbench.protocol import ProtocolError, load_protocol

@@ -262,7 +262,7 @@ def test_cli_sweep_and_table4(capsys):
 
 
 def _write_fit(path, mode):
-    from fits.spencer import LEVEL_PARAM_NAMES, sim_rig_damper
+    from fits.spencer.parameters import LEVEL_PARAM_NAMES, sim_rig_damper
 
     s = sim_rig_damper()
     levels = [{"current_A": i, "params": s.at(i).to_dict()} for i in (0.0, 0.5, 1.0)]
@@ -278,7 +278,7 @@ def _write_fit(path, mode):
 
 @pytest.mark.parametrize("mode", ["global", "per_level"])
 def test_fitted_damper_file_drives_the_vehicle(tmp_path, mode, capsys):
-    pytest.importorskip("fits.fitfile")
+    pytest.importorskip("fits.estimation.fitfile")
     from workbench.cli import main
     from workbench.vehicle.control import damper_from_fit
 
@@ -307,7 +307,7 @@ def test_skyhook_beats_every_constant_current_when_the_off_state_is_soft():
     """A sign error in the law would make skyhook worse than a fixed setting."""
     from dataclasses import replace
 
-    from fits.spencer import sim_rig_damper
+    from fits.spencer.parameters import sim_rig_damper
     from workbench.vehicle.comfort import body_metrics
     from workbench.vehicle.control import MRDamper
 

@@ -11,8 +11,8 @@ import importlib
 
 import numpy as np
 
-HEAVY_MODULES = ("scipy.stats", "fits.plots", "fits.fitting", "fits.diagnosis",
-                 "fits.sparse_hint", "fits.report", "workbench.vehicle")
+HEAVY_MODULES = ("scipy.stats", "fits.report.comparison", "fits.estimation.fit", "fits.diagnosis.ranking",
+                 "fits.diagnosis.sparse_hint", "fits.report.diagnosis", "workbench.vehicle")
 _done = False
 
 
@@ -23,9 +23,9 @@ def warm_up() -> None:
     for name in HEAVY_MODULES:
         importlib.import_module(name)
     from drivers.simbackend import SimBackend
-    from fits.effects import EFFECTS
-    from fits.model import DamperModel
-    from fits.spencer import sim_rig_damper
+    from fits.model.damper import DamperModel
+    from fits.model.effects import EFFECTS
+    from fits.spencer.parameters import sim_rig_damper
 
     for rig_effects in (None, {"coulomb_friction": {"force_N": 1.0}}):   # the read path too
         rig = SimBackend(1000.0, effects=rig_effects)

@@ -12,7 +12,7 @@ import math
 import re
 from collections.abc import Iterable
 
-from fits.spencer import LEVEL_PARAM_NAMES, LEVEL_PARAM_UNITS
+from fits.spencer.parameters import LEVEL_PARAM_NAMES, LEVEL_PARAM_UNITS
 
 #: the columns every row has (failed rows too); the rest depend on the task and the session
 ID_COLUMNS = ("session_id", "damper_id", "session_path", "task", "settings_hash",

@@ -127,8 +127,8 @@ def run_task(task: str, path: str | os.PathLike, settings: Mapping[str, Any],
 
 
 #: the modules each task needs, loaded by `warm_up` before the first session
-WARM_MODULES = {"fit": ("fits.fitting", "fits.fitfile"), "diagnose": ("fits.diagnosis",),
-                "characterise": ()}
+WARM_MODULES = {"fit": ("fits.estimation.fit", "fits.estimation.fitfile"),
+                "diagnose": ("fits.diagnosis.ranking",), "characterise": ()}
 
 
 def warm_up(task: str = "fit") -> str:
@@ -202,7 +202,7 @@ def level_params_columns(level_params: Mapping[float, Mapping[str, float]]) -> d
 def spencer_at_currents(spencer_model, currents) -> dict[float, dict[str, float]]:
     """Level parameters of any Spencer model (per-level table, current-dependent set or one
     level) at each current."""
-    from fits.spencer import SpencerLevel
+    from fits.spencer.parameters import SpencerLevel
 
     if isinstance(spencer_model, SpencerLevel):
         return {c: spencer_model.to_dict() for c in currents}
@@ -224,7 +224,7 @@ def open_for_task(path: Path, include_transients: bool = False):
 
 
 def _effect_names(value, what: str) -> list[str]:
-    from fits.effects import EFFECTS
+    from fits.model.effects import EFFECTS
 
     names = [str(n) for n in (value or [])]
     bad = [n for n in names if n not in EFFECTS]
@@ -275,8 +275,8 @@ def _metrics_columns(prefix: str, m: Mapping[str, Any]) -> dict:
 
 
 def fit_columns(path: Path, settings: dict) -> dict:
-    from fits.fitfile import fit_to_dict
-    from fits.fitting import fit
+    from fits.estimation.fit import fit
+    from fits.estimation.fitfile import fit_to_dict
 
     samples, meta = open_for_task(path, settings["include_transients"])
     result = fit(samples, mode=settings["mode"], effects=tuple(settings["effects"]),
@@ -325,7 +325,7 @@ def normalise_diagnose(settings: Mapping[str, Any]) -> dict:
 
 
 def diagnose_columns(path: Path, settings: dict) -> dict:
-    from fits.diagnosis import Diagnosis, check_diagnosable
+    from fits.diagnosis.ranking import Diagnosis, check_diagnosable
 
     samples, meta = open_for_task(path, settings["include_transients"])
     check_diagnosable(samples, meta)

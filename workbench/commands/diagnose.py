@@ -36,7 +36,7 @@ def register(subparsers) -> None:
 
 
 def _check_effects(names, what: str) -> None:
-    from fits.effects import EFFECTS
+    from fits.model.effects import EFFECTS
     bad = [n for n in names if n not in EFFECTS]
     if bad:
         raise UserError(f"unknown effect(s) {', '.join(bad)} in {what}; the catalogue has "
@@ -46,8 +46,8 @@ def _check_effects(names, what: str) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from fits.diagnosis import Diagnosis, check_diagnosable
-    from fits.model import DamperModel
+    from fits.diagnosis.ranking import Diagnosis, check_diagnosable
+    from fits.model.damper import DamperModel
     from workbench.commands.fit import open_session_or_fail
 
     _check_effects(args.add, "--add")
@@ -59,7 +59,7 @@ def run(args) -> int:
         check_output(args.out, "--out", "file")
     base_model = None
     if args.fit:
-        from fits.fitfile import FitFileError, load_damper
+        from fits.estimation.fitfile import FitFileError, load_damper
         try:
             sp, effects = load_damper(args.fit)
             base_model = DamperModel(sp, effects)
@@ -97,11 +97,11 @@ def run(args) -> int:
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise UserError(f"{args.session}: cannot {stage} ({' '.join(str(exc).split())})") from None
     if args.out:
-        from fits.diagnosed_fit import fit_result_of
+        from fits.diagnosis.diagnosed_fit import fit_result_of
         fit_result_of(diag, str(meta.get("session_id", ""))).to_json(args.out)
         result["fit_file"] = str(args.out)
     if args.report:
-        from fits.report import write_report
+        from fits.report.diagnosis import write_report
         page = write_report(args.report, views, result, hint_text=hint.text)
         result["report"] = str(page)
     if args.json:

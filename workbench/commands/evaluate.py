@@ -2,7 +2,7 @@
 
 The model's parameters stay as saved; only each block's initial internal state (y0, z0: two
 numbers per continuous block) is fitted, so no block starts from an arbitrary state. The metrics
-are the fit's (fits/metrics.py), overall and per current level.
+are the fit's (fits/estimation/metrics.py), overall and per current level.
 """
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ def register(subparsers) -> None:
 
 
 def load_fit_or_fail(path):
-    from fits.fitfile import FitFileError
-    from fits.fitting import FitResult
+    from fits.estimation.fit import FitResult
+    from fits.estimation.fitfile import FitFileError
     try:
         return FitResult.from_json(path)
     except FitFileError as exc:
@@ -33,8 +33,8 @@ def load_fit_or_fail(path):
 
 
 def evaluate(result, samples, meta) -> dict:
-    from fits import metrics
-    from fits.plots import levels_of
+    from fits.estimation import metrics
+    from fits.report.comparison import levels_of
     from sessions.store import fit_mask
     pred = result.predict(samples)
     rows = fit_mask(samples, meta)

@@ -5,7 +5,7 @@
 
 With --json one JSON object goes to stdout: rmse_N, nrmse, r2, metrics, validation (the same
 metrics on held-out cycles), levels [{current_A, params, stderr, rmse_N, nrmse, ...}], global,
-effects, warnings. Otherwise a short table. The fit is saved with --out (fits/fitfile.py format).
+effects, warnings. Otherwise a short table. The fit is saved with --out (fits/estimation/fitfile.py format).
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def register(subparsers) -> None:
     mode.add_argument("--global", dest="mode", action="store_const", const="global",
                       help="one current-dependent parameter set (α, c0, c1 linear in current)")
     p.add_argument("--with", dest="effects", action="append", default=[], metavar="EFFECT",
-                   help="also fit a physical effect from fits.effects (repeatable)")
+                   help="also fit a physical effect from fits.model.effects (repeatable)")
     p.add_argument("--out", help="write the fit as JSON here")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--no-holdout", action="store_true",
@@ -89,14 +89,14 @@ def print_table(summary: dict, out=None) -> None:
 
 
 def run(args) -> int:
-    from fits.fitting import fit
+    from fits.estimation.fit import fit
     check_finite(holdout_fraction=args.holdout_fraction)
     if not 0.0 <= args.holdout_fraction < 0.9:
         raise UserError("--holdout-fraction must be between 0 and 0.9")
     if args.out:
         check_output(args.out, "--out", "file")
     if args.effects:
-        from fits.effects import EFFECTS
+        from fits.model.effects import EFFECTS
         bad = [n for n in args.effects if n not in EFFECTS]
         if bad:
             raise UserError(f"unknown effect(s) {', '.join(bad)}; the catalogue has "
@@ -117,7 +117,7 @@ def run(args) -> int:
     if progress:
         print(file=sys.stderr)
     if args.out:
-        from fits.fitfile import FitFileError, check_fit_dict, fit_to_dict
+        from fits.estimation.fitfile import FitFileError, check_fit_dict, fit_to_dict
         try:        # what is written must load again: finite and within physical bounds
             check_fit_dict(fit_to_dict(result), "the fitted parameters")
         except FitFileError as exc:

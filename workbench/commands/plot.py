@@ -23,7 +23,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from fits.plots import save_comparison_plots
+    from fits.report.comparison import save_comparison_plots
     from sessions.store import fit_mask
     check_finite(level=args.level)
     check_output(args.out, "--out", "dir")

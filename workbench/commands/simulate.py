@@ -85,7 +85,7 @@ def _vehicle(args):
 
 
 def _damper(args):
-    from fits.spencer import PRESETS
+    from fits.spencer.parameters import PRESETS
     from workbench.vehicle.control import damper_from_fit, damper_from_preset
 
     spec = args.damper.strip()
@@ -102,7 +102,7 @@ def _damper(args):
     elif spec.lower().endswith(".json") or Path(spec).exists():
         if not Path(spec).is_file():
             raise UserError(f"--damper: fit file {spec} not found")
-        from fits.fitfile import FitFileError
+        from fits.estimation.fitfile import FitFileError
         try:
             damper = damper_from_fit(spec)
         except FitFileError as exc:

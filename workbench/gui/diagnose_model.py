@@ -1,4 +1,4 @@
-"""Glue between fits.diagnosis and the GUI (no Qt): the jobs the Diagnose tab runs off the GUI
+"""Glue between fits.diagnosis.ranking and the GUI (no Qt): the jobs the Diagnose tab runs off the GUI
 thread, and the conversion of a diagnosed model into a parameter set the simulator can load.
 
 The jobs call exactly what `workbench diagnose` calls: Diagnosis.start, .rank, .add, .views.
@@ -8,10 +8,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 # Imported here, at window start-up, not first in a worker thread: module imports hold the GIL
-# and a first import of fits.diagnosis (scipy.signal, numba) froze the GUI for ~0.3-1 s.
-import fits.diagnosis  # noqa: E402,F401
-import fits.residuals  # noqa: E402,F401
-import fits.sparse_hint  # noqa: E402,F401
+# and a first import of fits.diagnosis.ranking (scipy.signal, numba) froze the GUI for ~0.3-1 s.
+import fits.diagnosis.ranking  # noqa: E402,F401
+import fits.diagnosis.residuals  # noqa: E402,F401
+import fits.diagnosis.sparse_hint  # noqa: E402,F401
 
 
 @dataclass
@@ -42,7 +42,7 @@ BASE_SHARE = 0.6        # of the progress bar for the base fit (about 21 of 33 s
 def start_diagnosis(samples, metadata, *, base_model=None, mode: str = "global",
                     effects=None, context=None) -> DiagnosisView:
     """Base fit then ranking of the catalogue (as `workbench diagnose SESSION [--fit]`)."""
-    from fits.diagnosis import Diagnosis
+    from fits.diagnosis.ranking import Diagnosis
 
     base_progress = _part_of_bar(context, 0.0, BASE_SHARE)
 

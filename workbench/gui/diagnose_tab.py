@@ -1,6 +1,6 @@
 """Diagnose tab: where the model misses, which physical effect explains it, add it, iterate.
 
-Runs what `workbench diagnose` runs (fits.diagnosis via workbench/gui/diagnose_model.py), every
+Runs what `workbench diagnose` runs (fits.diagnosis.ranking via workbench/gui/diagnose_model.py), every
 step off the GUI thread. The diagnosis object goes to `state.set_diagnosis`; "Use this model"
 turns the current model into a fit (state.set_fit) and a fit file (state.set_fit_file) so the
 Simulator tab can drive it.
@@ -37,8 +37,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from fits.diagnosed_fit import fit_result_of
-from fits.diagnosis import candidate_note, ranked_for_display, size_text
+from fits.diagnosis.diagnosed_fit import fit_result_of
+from fits.diagnosis.ranking import candidate_note, ranked_for_display, size_text
 from workbench.gui import diagnose_model as dm
 from workbench.gui import workers
 from workbench.gui.plots import HistoryChart, MapImage, PointCloud, styled_plot, thin
@@ -272,7 +272,7 @@ class DiagnoseTab(QWidget):
         fit = self.state.fit
         if fit is None or not self.from_fit.isChecked():
             return None
-        from fits.model import DamperModel
+        from fits.model.damper import DamperModel
         return DamperModel(fit.spencer_model(), fit.effects)
 
     def start(self) -> None:
@@ -544,7 +544,7 @@ class DiagnoseTab(QWidget):
         ranking = ranking or self._stale
         if not name or ranking is None:
             return
-        from fits.effects import get_effect
+        from fits.model.effects import get_effect
         eff = get_effect(name)
         cand = next((c for c in ranking.candidates if c.effect == name), None)
         params, why = "", ""
@@ -558,7 +558,7 @@ class DiagnoseTab(QWidget):
 
 
 def ranking_rule() -> str:
-    from fits.diagnosis import verdict_rule
+    from fits.diagnosis.ranking import verdict_rule
     return verdict_rule()
 
 

@@ -1,6 +1,6 @@
 """Fit tab: choose levels, model and effects; fit off the GUI thread; compare; save or load.
 
-It calls the same function as `workbench fit` (fits.fitting.fit) and the same prediction as
+It calls the same function as `workbench fit` (fits.estimation.fit.fit) and the same prediction as
 `workbench evaluate` (FitResult.predict). The fit goes to `state.set_fit`, a saved or loaded
 parameter file to `state.set_fit_file`; the tab redraws from `state.fit_changed`, so a fit
 set by anyone (e.g. the Diagnose tab) shows here too.
@@ -36,7 +36,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-import fits.fitting  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
+import fits.estimation.fit  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
 from workbench.gui import workers
 from workbench.gui.plots import COMPARISON_KEY, ComparisonPanel
 from workbench.gui.signals import on_click
@@ -52,7 +52,7 @@ CORRELATION_WARN = 0.95
 
 # ---- glue (no Qt): what the tab fits and shows ---------------------------------------------
 def session_levels(samples) -> list[float]:
-    from fits.plots import levels_of
+    from fits.report.comparison import levels_of
     return levels_of(samples, LEVEL_TOL_A)
 
 
@@ -66,8 +66,8 @@ def select_levels(samples, levels):
 
 
 def run_fit(samples, metadata, *, mode: str, effects, holdout: bool, context=None):
-    """fits.fitting.fit with the job's progress and cancel; returns (FitResult, samples)."""
-    from fits.fitting import fit
+    """fits.estimation.fit.fit with the job's progress and cancel; returns (FitResult, samples)."""
+    from fits.estimation.fit import fit
     result = fit(samples, mode=mode, effects=tuple(effects), metadata=metadata,
                  holdout="last_cycles" if holdout else None,
                  progress=context.progress if context else None,
@@ -88,7 +88,7 @@ def predict_on(result, samples, metadata, context=None):
 def parameter_rows(result, level_index: int) -> list[tuple[str, float, float, str]]:
     """(name, value, standard error, unit) for the table: the chosen level (per level) or the
     global law, then the fitted effects."""
-    from fits import spencer
+    from fits.spencer import parameters as spencer
     units = dict(spencer.LEVEL_PARAM_UNITS)
     units.update({"alpha_a": "N/m", "alpha_b": "N/(m·A)", "c0a": "N·s/m", "c0b": "N·s/(m·A)",
                   "c1a": "N·s/m", "c1b": "N·s/(m·A)", "eta": "1/s"})
@@ -105,7 +105,7 @@ def parameter_rows(result, level_index: int) -> list[tuple[str, float, float, st
             rows.append((k, float(lv.params.get(k, math.nan)),
                          float(lv.stderr.get(k, math.nan)), units.get(k, "")))
     for name, params in (result.effects or {}).items():
-        from fits.effects import get_effect
+        from fits.model.effects import get_effect
         eff = get_effect(name)
         for p in eff.params:
             if p.name in params:
@@ -198,7 +198,7 @@ class FitTab(QWidget):
 
     # -- layout ---------------------------------------------------------------------------
     def _build(self) -> None:
-        from fits.effects import EFFECTS
+        from fits.model.effects import EFFECTS
         controls = QWidget()
         form = QVBoxLayout(controls)
         form.addWidget(QLabel("Current levels to fit"))
@@ -526,7 +526,7 @@ class FitTab(QWidget):
         return path
 
     def load_fit(self, path) -> None:
-        from fits.fitting import FitResult
+        from fits.estimation.fit import FitResult
         result = FitResult.from_json(path)
         self._samples = None
         self.state.set_fit(result)
@@ -549,7 +549,7 @@ class FitTab(QWidget):
         path, _ = QFileDialog.getOpenFileName(self, "Load parameter set", str(start),
                                               "Fit files (*.json)")
         if path:
-            from fits.fitfile import FitFileError
+            from fits.estimation.fitfile import FitFileError
             try:
                 self.load_fit(path)
             except FitFileError as exc:

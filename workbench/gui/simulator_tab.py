@@ -103,7 +103,7 @@ def run_simulation(k1_N_m: float, road_spec: str, control_spec: str, source: str
         context.progress(1.0, "done")
     beyond = ()
     if mr is not None and source == FIT_FILE:
-        from fits.fitfile import read_dict
+        from fits.estimation.fitfile import read_dict
         from workbench.vehicle.domain import extrapolation_notes
         beyond = tuple(extrapolation_notes(read_dict(fit_file).get("data_range"), mr))
     return SimRun(road.describe(), vehicle, passive, mr, pm, mm,
@@ -144,7 +144,7 @@ class SimulatorTab(QWidget):
         self.on_fit_file(state.fit_file)
 
     def _build(self) -> None:
-        from fits.spencer import PRESETS
+        from fits.spencer.parameters import PRESETS
         left = QWidget()
         ll = QVBoxLayout(left)
         form = QFormLayout()

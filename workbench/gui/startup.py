@@ -16,10 +16,10 @@ from PySide6.QtWidgets import QApplication, QLabel, QProgressBar, QVBoxLayout, Q
 
 #: (module to import, what the user reads while it loads), in import order
 STEPS = (("pyqtgraph", "plotting library"),
-         ("fits.spencer_kernel", "Spencer model kernel"),
-         ("fits.model", "damper model and effect catalogue"),
-         ("fits.fitting", "fitting engine"),
-         ("fits.diagnosis", "diagnosis"),
+         ("fits.spencer.kernel", "Spencer model kernel"),
+         ("fits.model.damper", "damper model and effect catalogue"),
+         ("fits.estimation.fit", "fitting engine"),
+         ("fits.diagnosis.ranking", "diagnosis"),
          ("workbench.vehicle.simulator", "ride simulator"),
          ("workbench.gui.main_window", "window"))
 

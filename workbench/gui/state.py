@@ -9,9 +9,9 @@ from PySide6.QtCore import QObject, QSettings, Signal
 
 class AppState(QObject):
     session_changed = Signal(object)      # sessions.Session or None
-    fit_changed = Signal(object)          # fits.fitting.FitResult or None
+    fit_changed = Signal(object)          # fits.estimation.fit.FitResult or None
     fit_file_changed = Signal(object)     # pathlib.Path of a saved fit JSON, or None
-    diagnosis_changed = Signal(object)    # fits.diagnosis result / session object, or None
+    diagnosis_changed = Signal(object)    # fits.diagnosis.ranking result / session object, or None
     status = Signal(str)                  # one-line messages for the status bar
 
     def __init__(self, settings: QSettings | None = None, parent: QObject | None = None):

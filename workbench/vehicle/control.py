@@ -135,8 +135,8 @@ class MRDamper:
 
     @classmethod
     def from_spencer(cls, params, *, name: str = "MR", i_range=None, notes=()) -> MRDamper:
-        """From `fits.spencer.SpencerParams` (linear law) or `CurrentTable` (per-level)."""
-        from fits.spencer import CurrentTable, SpencerParams
+        """From `fits.spencer.parameters.SpencerParams` (linear law) or `CurrentTable` (per-level)."""
+        from fits.spencer.parameters import CurrentTable, SpencerParams
 
         if isinstance(params, SpencerParams):
             table = params.table()
@@ -162,13 +162,13 @@ class MRDamper:
 
 
 def damper_from_preset(name: str) -> MRDamper:
-    from fits.spencer import preset
+    from fits.spencer.parameters import preset
 
     return MRDamper.from_spencer(preset(name), name=name, i_range=PRESET_RANGES.get(name))
 
 
 def damper_from_fit(path) -> MRDamper:
-    """A fitted damper JSON (`fits.fitfile.load_damper`).
+    """A fitted damper JSON (`fits.estimation.fitfile.load_damper`).
 
     The command range is the span of fitted current levels (0–1 A when none are listed). The
     field lag is the fit's η; a fitted `current_lag` effect (time constant τ) is folded in as one
@@ -177,9 +177,9 @@ def damper_from_fit(path) -> MRDamper:
     and says why.
     """
     try:
-        from fits.fitfile import load_damper, read_dict
+        from fits.estimation.fitfile import load_damper, read_dict
     except ImportError:
-        raise ValueError("fitted damper files need fits.fitfile.load_damper, which this "
+        raise ValueError("fitted damper files need fits.estimation.fitfile.load_damper, which this "
                          "installation does not have yet; use a preset "
                          f"({', '.join(PRESET_RANGES)})") from None
     spencer, effects = load_damper(path)

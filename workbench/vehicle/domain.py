@@ -1,6 +1,6 @@
 """Where a ride run drives the fitted damper beyond the data it was fitted on.
 
-A fit file carries `data_range` (fits.fitfile.data_range): the [min, max] of the stroke,
+A fit file carries `data_range` (fits.estimation.fitfile.data_range): the [min, max] of the stroke,
 stroke velocity, current and force of the samples the model was fitted to. Over a bump the
 suspension can reach velocities several times those of a characterisation test; there the
 forces are the model's extrapolation, and the comfort figures rest on them.

@@ -23,8 +23,9 @@ import math
 import numpy as np
 from numba import njit
 
-from fits import jit_cache, spencer_kernel
-from fits.spencer_kernel import N_PARAMS, advance, derivatives, interpolate_into, z_scale_of
+from fits.spencer import jit_cache
+from fits.spencer import kernel as spencer_kernel
+from fits.spencer.kernel import N_PARAMS, advance, derivatives, interpolate_into, z_scale_of
 
 jit_cache.drop_if_changed(__file__, spencer_kernel)    # the kernels here inline `advance`
 

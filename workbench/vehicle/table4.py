@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fits.spencer import SpencerLevel, SpencerParams
+from fits.spencer.parameters import SpencerLevel, SpencerParams
 from workbench.vehicle.control import Control, MRDamper, damper_from_preset
 from workbench.vehicle.model import BODIES, BODY_LABELS, VehicleParams, boileau_rakheja, paper
 from workbench.vehicle.roads import HalfSineBump

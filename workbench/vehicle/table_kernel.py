@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from fits import jit_cache
+from fits.spencer import jit_cache
 from workbench.vehicle import kernel
 from workbench.vehicle.kernel import (
     CONSTANT,

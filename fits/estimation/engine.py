@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import lmfit
 import numpy as np
 
-from fits.fitting_model import Problem
+from fits.estimation.problem import Problem
 
 
 class FitCancelled(RuntimeError):

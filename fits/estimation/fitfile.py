@@ -27,14 +27,14 @@ import os
 from pathlib import Path
 from typing import Any
 
-from fits import spencer
+from fits.spencer import parameters as spencer
 from sessions.textfiles import read_json
 from sessions.version import __version__
 
 FORMAT = "damper-workbench-fit/1"
 
 #: (lowest, highest) accepted value of each per-level parameter, SI (see LEVEL_PARAM_UNITS).
-#: Physical signs from the model (fits/spencer.py): damping, stiffness k0, α, β, γ ≥ 0, A > 0,
+#: Physical signs from the model (fits/spencer/parameters.py): damping, stiffness k0, α, β, γ ≥ 0, A > 0,
 #: 1 ≤ n ≤ 4 (the kernel's tested range). k1 may be negative: the fitter allows it (and warns).
 #: x0 alone is unbounded (x0 = −f0/k1 grows as k1 → 0); the offset force k1·x0 is bounded.
 LEVEL_BOUNDS: dict[str, tuple[float, float]] = {
@@ -237,7 +237,7 @@ def _check_effects(effects) -> None:
         return
     if not isinstance(effects, dict):
         raise FitFileError(f"'effects' must be an object, not {_shown(effects)}")
-    from fits.effects import EFFECTS
+    from fits.model.effects import EFFECTS
     for name, values in effects.items():
         if name not in EFFECTS:
             raise FitFileError(f"unknown effect {name!r}; the catalogue has "
@@ -364,7 +364,7 @@ def load_damper(path) -> tuple[spencer.SpencerParams | spencer.CurrentTable, dic
 
 def read_fit(path):
     """A FitResult (without the fitted data) from a fit file."""
-    from fits.fitting import FitResult, LevelFit
+    from fits.estimation.fit import FitResult, LevelFit
     data = read_dict(path)
     model = _spencer_of(data, path)
     levels = [LevelFit(current_A=float(lv["current_A"]),

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from fits.spencer import SpencerLevel
+from fits.spencer.parameters import SpencerLevel
 
 
 def simulate_scipy(time_s: np.ndarray, displacement: Callable[[float], float],

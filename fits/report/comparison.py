@@ -19,7 +19,7 @@ import numpy as np
 # the backend of a GUI that also uses matplotlib.
 from matplotlib.figure import Figure
 
-from fits import metrics
+from fits.estimation import metrics
 
 KINDS = {"time": ("time_s", "time [s]", 1.0), "displacement": ("displacement_m",
                                                                "displacement [mm]", 1e3),

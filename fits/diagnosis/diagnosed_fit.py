@@ -7,14 +7,14 @@ import math
 
 import numpy as np
 
-from fits.fitfile import data_range
-from fits.fitting import FitResult, LevelFit
-from fits.residuals import current_levels
-from fits.spencer import LEVEL_PARAM_NAMES, SpencerLevel, SpencerParams
+from fits.diagnosis.residuals import current_levels
+from fits.estimation.fit import FitResult, LevelFit
+from fits.estimation.fitfile import data_range
+from fits.spencer.parameters import LEVEL_PARAM_NAMES, SpencerLevel, SpencerParams
 
 
 def fit_result_of(diag, session_id: str = "") -> FitResult:
-    """A fits.fitting.FitResult of the diagnosis's current model (Spencer + added effects), so
+    """A fits.estimation.fit.FitResult of the diagnosis's current model (Spencer + added effects), so
     it can be saved as a fit file (FitResult.to_json) and driven by the simulator."""
     model = diag.model
     sp = model.spencer

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import lmfit
 import numpy as np
 
-from fits import spencer
-from fits.initial_guess import A_FIXED, N_FIXED
+from fits.estimation.starts import A_FIXED, N_FIXED
+from fits.spencer import parameters as spencer
 
 LOG_NAMES = ("alpha", "c0", "c1", "k0", "beta", "gamma")
 CURRENT_LAW = ("alpha", "c0", "c1")
@@ -56,7 +56,7 @@ class Problem:
     i_lo: float = 0.0
     i_hi: float = 0.0
     fit_eta: bool = False
-    effects: dict = field(default_factory=dict)   # {name: Effect} from fits.effects, if any
+    effects: dict = field(default_factory=dict)   # {name: Effect} from fits.model.effects, if any
     fit_n: bool = False
 
     def decimated(self, k: int) -> Problem:
@@ -202,7 +202,7 @@ class Problem:
 
 
 def simulate_block(model, effects: dict, blk: Block, state0, rtol: float) -> np.ndarray:
-    """Force over one block from state0 = (y0, z0); with effects, fits.model.DamperModel."""
+    """Force over one block from state0 = (y0, z0); with effects, fits.model.damper.DamperModel."""
     try:
         if effects:
             force = _simulate_composite(model, effects, blk, state0, rtol)
@@ -218,7 +218,7 @@ def _simulate_composite(model, effects: dict, blk: Block, state0, rtol: float) -
     """DamperModel starts at rest; to start from a given (y0, z0) hand it a carry-over state
     a negligible instant (1e-6 sample interval) before the block, so the bridging step moves
     nothing (a full-interval bridge would saturate a stiff z before the first sample)."""
-    from fits.model import DamperModel, ModelState, _KernelState
+    from fits.model.damper import DamperModel, ModelState, _KernelState
     dm = DamperModel(model, effects=effects, rtol=rtol)
     dt = 1e-6 * float(blk.t[1] - blk.t[0])
     v0 = float(blk.v[0])

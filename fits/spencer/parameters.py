@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from fits import spencer_kernel as _kernel
+from fits.spencer import kernel as _kernel
 
 #: Order of the columns of a parameter table handed to the kernel.
 LEVEL_PARAM_NAMES: tuple[str, ...] = _kernel.LEVEL_PARAM_NAMES

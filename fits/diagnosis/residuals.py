@@ -10,7 +10,7 @@
   shape the effect's signature predicts (REFERENCE §6);
 * `where` — error per level and per part of the loop (reversals, fast strokes, stroke ends).
 
-These feed the CLI report (fits.report) and the GUI alike.
+These feed the CLI report (fits.report.diagnosis) and the GUI alike.
 """
 from __future__ import annotations
 

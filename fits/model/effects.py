@@ -12,10 +12,10 @@ understands, the signature it leaves in the residual, and exactly one hook, chos
     "output"     apply(p, force, sig, state) -> (force, state) changes the force as recorded;
     "series"     deflection_m(p, force) -> array              how far the load path gives under
                  the force, so that the damper strokes less than the rig (solved by one
-                 fixed-point pass in `fits.model`).
+                 fixed-point pass in `fits.model.damper`).
 
 lmfit composes outputs only (op(left, right)); effects that act on the model's insides are the
-"input" and "parameter" kinds, and `fits.model.DamperModel` runs them in this order:
+"input" and "parameter" kinds, and `fits.model.damper.DamperModel` runs them in this order:
 inputs → Spencer (with parameter scaling) → + forces → outputs, and a series effect wraps
 that whole chain. Every effect is neutral when
 its `magnitude` parameter is zero, so the base model is the augmented one at zero magnitude.
@@ -30,7 +30,7 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy.interpolate import Akima1DInterpolator
 
-from fits.spencer_kernel import first_order_lag
+from fits.spencer.kernel import first_order_lag
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """Keep numba's on-disk cache honest across files.
 
 numba invalidates a cached function only when the file that defines it changes, not when a
-compiled function it calls from another file does. A kernel edited in fits/spencer_kernel.py
-would then still run, inlined in its old form, inside fits/model.py's and the vehicle's cached
+compiled function it calls from another file does. A kernel edited in fits/spencer/kernel.py
+would then still run, inlined in its old form, inside fits/model/damper.py's and the vehicle's cached
 loops, and give old numbers next to new ones. `drop_if_changed` is called at import by each
 module whose kernels call into another file's: it stamps the dependencies' source hash and
 deletes the module's cache files when the hash differs.

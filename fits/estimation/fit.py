@@ -6,7 +6,7 @@
     force = result.predict(other_samples)            # score on data it was not fitted to
     result.to_json("fit.json"); FitResult.from_json("fit.json")
 
-How a fit runs (see fits/fitting_engine.py for the optimiser, fits/fitting_model.py for the
+How a fit runs (see fits/estimation/engine.py for the optimiser, fits/estimation/problem.py for the
 parameterisation): each level's samples are split into blocks over which the damper state carries
 (a break in the record starts a block with a fitted initial state); the last `holdout_fraction` of
 whole cycles of every segment is held out (simulated, state carried through, but not fitted) and
@@ -29,11 +29,12 @@ from multiprocessing import get_context
 import numpy as np
 import pandas as pd
 
-from fits import fitfile, metrics, spencer
-from fits import fitting_data as fd
-from fits import initial_guess as ig
-from fits.fitting_engine import EngineResult, FitCancelled, fit_problem
-from fits.fitting_model import Block, Problem
+from fits.estimation import data as fd
+from fits.estimation import fitfile, metrics
+from fits.estimation import starts as ig
+from fits.estimation.engine import EngineResult, FitCancelled, fit_problem
+from fits.estimation.problem import Block, Problem
+from fits.spencer import parameters as spencer
 
 __all__ = ["fit", "FitResult", "LevelFit", "FitCancelled"]
 
@@ -107,10 +108,10 @@ class FitResult:
         return spencer.CurrentTable.from_levels({lv.current_A: lv.level() for lv in self.levels})
 
     def damper_model(self):
-        """The Spencer object, or the composite `fits.model.DamperModel` when effects were fitted."""
+        """The Spencer object, or the composite `fits.model.damper.DamperModel` when effects were fitted."""
         model = self.spencer_model()
         if self.effects:
-            from fits.model import DamperModel
+            from fits.model.damper import DamperModel
             return DamperModel(model, effects=self.effects)
         return model
 
@@ -127,12 +128,12 @@ class FitResult:
 
     # ---- files -------------------------------------------------------------------------------
     def to_json(self, path) -> None:
-        from fits.fitfile import write_fit
+        from fits.estimation.fitfile import write_fit
         write_fit(self, path)
 
     @classmethod
     def from_json(cls, path) -> FitResult:
-        from fits.fitfile import read_fit
+        from fits.estimation.fitfile import read_fit
         return read_fit(path)
 
     def summary(self) -> dict:
@@ -161,7 +162,7 @@ def _params_dict(p: spencer.SpencerParams) -> dict:
 # ---- prediction ----------------------------------------------------------------------------------
 def predict_force(model, effects: dict, samples: pd.DataFrame,
                   initial_state: str = "fit") -> np.ndarray:
-    from fits.fitting_model import simulate_block
+    from fits.estimation.problem import simulate_block
     if initial_state not in ("fit", "warmup"):
         raise ValueError(f"unknown initial_state {initial_state!r}; use 'fit' or 'warmup'")
     cols = ["time_s", "displacement_m", "velocity_m_s", "current_A"]
@@ -191,7 +192,7 @@ def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[f
     """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
     from scipy.optimize import least_squares
 
-    from fits.fitting_model import simulate_block
+    from fits.estimation.problem import simulate_block
     x_scale = max(0.5 * float(np.ptp(blk.x)), 1e-9)
     f_scale = max(float(np.ptp(blk.f)), 1e-9)
     z_s = _z_saturation(model, float(blk.i[0]))
@@ -328,7 +329,7 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
 def _effect_objects(names: Sequence[str]) -> dict:
     if not names:
         return {}
-    from fits.effects import EFFECTS
+    from fits.model.effects import EFFECTS
     unknown = [n for n in names if n not in EFFECTS]
     if unknown:
         raise ValueError(f"unknown effect(s) {', '.join(unknown)}; choose from "

@@ -34,11 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from fits.effects import EFFECTS, get_effect
-from fits.fitting import fit
-from fits.fitting_data import segment_positions
-from fits.model import SEP, DamperModel
-from fits.spencer import CurrentTable, SpencerLevel, SpencerParams
+from fits.estimation.data import segment_positions
+from fits.estimation.fit import fit
+from fits.model.damper import SEP, DamperModel
+from fits.model.effects import EFFECTS, get_effect
+from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams
 from sessions.signals import derivative, smoothed_in_blocks
 
 BIC_THRESHOLD = -10.0
@@ -263,7 +263,7 @@ def simulate_force(model: DamperModel, data: DiagnosisData) -> np.ndarray:
 
 
 def bic(rss: float, n: int, k: int) -> float:
-    """n·ln(RSS/n) + k·ln(n), as fits.metrics (Gaussian, variance profiled out)."""
+    """n·ln(RSS/n) + k·ln(n), as fits.estimation.metrics (Gaussian, variance profiled out)."""
     return n * math.log(max(rss, 1e-300) / n) + k * math.log(n)
 
 
@@ -897,7 +897,7 @@ def _validation_rmse(data: DiagnosisData, force: np.ndarray) -> float:
 def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
     """A rough Spencer model from the loops alone (per level: offset, stiffness, post-yield
     slope, yield force), good enough for the base refit to converge from."""
-    from fits.residuals import current_levels
+    from fits.diagnosis.residuals import current_levels
     ids, reps = current_levels(data.command_A[data.scored])
     m_idx = np.flatnonzero(data.scored)
     rows = {}
@@ -937,7 +937,7 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
 
 def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = (), *,
                      progress=None, should_stop=None) -> DamperModel | None:
-    """The fitting engine's fit (fits.fitting: data-driven multi-start, optionally with
+    """The fitting engine's fit (fits.estimation.fit: data-driven multi-start, optionally with
     effects), as a start; None if it fails or is stopped (the diagnosis then starts from
     `initial_model`, `add()` from its other starts)."""
     try:
@@ -1145,7 +1145,7 @@ class Diagnosis:
         return entry
 
     def views(self):
-        from fits.residuals import residual_views
+        from fits.diagnosis.residuals import residual_views
         d = self.data
         return residual_views(d.time_s, d.displacement_m, d.velocity_m_s, d.acceleration_m_s2,
                               d.command_A, d.force_N, self.current.force_N, mask=d.scored)
@@ -1163,8 +1163,8 @@ class Diagnosis:
         return heat
 
     def hint(self):
-        """Sparse regression of the current residual on the term library (fits.sparse_hint)."""
-        from fits.sparse_hint import sparse_hint
+        """Sparse regression of the current residual on the term library (fits.diagnosis.sparse_hint)."""
+        from fits.diagnosis.sparse_hint import sparse_hint
         d = self.data
         m = d.scored
         r = d.force_N - self.current.force_N

@@ -4,7 +4,7 @@
     out, state = model.simulate(t, x, v, current)        # out.force_N, out.components
     out2, state = model.simulate(t2, x2, v2, c2, state=state)   # the next block, seamless
 
-Order of composition (see fits.effects): input effects → Spencer (parameter effects scale its
+Order of composition (see fits.model.effects): input effects → Spencer (parameter effects scale its
 parameters by the heat it has dissipated or by the stroke's direction) → + force effects →
 output effects; a series effect (compliance) wraps that chain. `components` holds each
 part's contribution, as lmfit's eval_components: "spencer" is the Spencer force on the raw
@@ -32,10 +32,10 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 from numba import njit
 
-from fits import jit_cache
-from fits import spencer_kernel as _k
-from fits.effects import EFFECTS, KINDS, Effect, Signals, get_effect
-from fits.spencer import LEVEL_PARAM_NAMES, CurrentTable, SpencerLevel, SpencerParams
+from fits.model.effects import EFFECTS, KINDS, Effect, Signals, get_effect
+from fits.spencer import jit_cache
+from fits.spencer import kernel as _k
+from fits.spencer.parameters import LEVEL_PARAM_NAMES, CurrentTable, SpencerLevel, SpencerParams
 from sessions.signals import derivative
 
 jit_cache.drop_if_changed(__file__, _k)      # _spencer_loop inlines the kernel's `advance`

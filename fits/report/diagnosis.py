@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fits.effects import EFFECTS  # noqa: E402
-from fits.residuals import ResidualViews  # noqa: E402
+from fits.diagnosis.residuals import ResidualViews  # noqa: E402
+from fits.model.effects import EFFECTS  # noqa: E402
 
 
 def _save(fig, path: Path) -> str:

@@ -1,0 +1,1 @@
+"""Figures: the paper-style comparison plots and the diagnosis report (matplotlib, Agg)."""

@@ -1,0 +1,2 @@
+"""The Spencer (modified Bouc-Wen) model: typed SI parameters, the compiled integrator, its
+plain-scipy reference, and the numba cache guard."""
