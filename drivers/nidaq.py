@@ -166,6 +166,20 @@ def example_rig_config() -> RigConfig:
         shaker=ShakerConfig(enable_line="cDAQ1Mod5/port0/line0", speed_channel="cDAQ1Mod4/ao1"))
 
 
+def driver_problem() -> str:
+    """'' when the NI-DAQmx driver answers, else the one sentence the backend would raise (the
+    Rig tab says it before the user picks the backend)."""
+    try:
+        import nidaqmx.system
+
+        _ = nidaqmx.system.System.local().driver_version
+        return ""
+    except ImportError:
+        return "the nidaqmx Python package is not installed, so the NI cDAQ backend cannot run"
+    except Exception as exc:
+        return str(_fault_from(exc, "looking for the NI-DAQmx driver"))
+
+
 def _fault_from(exc: Exception, what: str) -> DaqFault:
     """One sentence for the user from a nidaqmx exception."""
     from nidaqmx.errors import DaqError, DaqNotFoundError

@@ -198,15 +198,6 @@ class SimRigEngine:
                 "thermal": None if self.thermal is None else self.thermal.to_dict()}
 
 
-def step_ramp_s(protocol, k: int) -> float:
-    """Shaker ramp at the start of step k: from rest over `ramp_s` for the first step, then
-    within the step's settle time. Shared by the fast path and the acquisition loop."""
-    step = protocol.steps[k]
-    if k == 0:
-        return float(protocol.ramp_s)
-    return float(min(protocol.ramp_s, step.settle_s))
-
-
 def sim_channels(chain: SignalChain) -> dict[str, ChannelCalibration]:
     """Channel descriptions (with calibration) of the simulated rig, for session metadata."""
     units = {"displacement_m": "m", "velocity_m_s": "m/s", "force_N": "N", "current_A": "A",
@@ -268,7 +259,7 @@ def simulate_session(protocol, *, effects: Mapping[str, Mapping[str, float]] | N
     for k, (step, times) in enumerate(zip(protocol.steps, protocol.step_times())):
         n = int(round((times[2] - times[0]) * protocol.sample_rate_Hz))
         engine.set_current(step.current_A)
-        engine.set_motion(step.frequency_Hz, step.amplitude_m, step_ramp_s(protocol, k))
+        engine.set_motion(step.frequency_Hz, step.amplitude_m, protocol.step_ramp_s(k))
         events.append({"time_s": times[0], "kind": "current_step",
                        "message": f"step {k + 1}: {step.current_A:g} A, {step.frequency_Hz:g} Hz, "
                                   f"{step.amplitude_m * 1e3:g} mm"})

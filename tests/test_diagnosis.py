@@ -298,3 +298,24 @@ def test_cli_bad_input_is_one_sentence(tmp_path, capsys):
 def _fit_format() -> str:
     from fits.estimation.fitfile import FORMAT
     return FORMAT
+
+
+def test_a_per_level_models_field_lag_survives_its_fit_file(tmp_path):
+    """The diagnosis fits η on a per-level table too; the fit file must carry it to the next
+    diagnosis (`--fit`), to evaluate and to the vehicle, instead of dropping it."""
+    from fits.diagnosis.diagnosed_fit import fit_result_of
+    from fits.estimation.fit import FitResult
+    from fits.estimation.fitfile import load_model, read_dict
+    from fits.model.damper import DamperModel
+    from fits.spencer.parameters import CurrentTable
+    s = session_table(seconds=1.0, freqs=(2.0,), currents=(0.0, 1.0))
+    sp = sim_rig_damper()
+    table = CurrentTable.from_levels({0.0: sp.at(0.0), 1.0: sp.at(1.0)})
+    diag = D.Diagnosis(D.DiagnosisData.from_samples(s),
+                       D.refit(D.DiagnosisData.from_samples(s), DamperModel(table, eta=150.0),
+                               fit_spencer=False, max_iter=0))
+    path = tmp_path / "diagnosed.json"
+    fit_result_of(diag).to_json(path)
+    assert read_dict(path)["eta_1_s"] == pytest.approx(150.0)
+    assert load_model(path).eta == pytest.approx(150.0)
+    assert FitResult.from_json(path).damper_model().eta == pytest.approx(150.0)

@@ -33,7 +33,6 @@ from typing import Any
 import numpy as np
 
 from drivers.base import Backend, Block, DaqFault, EndOfRecord
-from drivers.simrig import step_ramp_s
 from sessions.live import LiveWriter
 from sessions.store import Session, software_version
 from workbench.protocol import Protocol, ProtocolError
@@ -182,7 +181,7 @@ class Acquisition:
                                 value=breach.value, limit=breach.limit)
                     break
                 be.set_current(step.current_A)
-                ramp = proto.ramp_s if resume_from_rest else step_ramp_s(proto, k)
+                ramp = proto.ramp_s if resume_from_rest else proto.step_ramp_s(k)
                 be.set_motion(step.frequency_Hz, step.amplitude_m, ramp)
                 resume_from_rest = False
                 n_settle = int(round(step.settle_s * rate))

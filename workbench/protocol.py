@@ -130,6 +130,12 @@ class Protocol:
     def recorded_s(self) -> float:
         return sum(s.record_s for s in self.steps)
 
+    def step_ramp_s(self, k: int) -> float:
+        """Shaker ramp at the start of step k: from rest over `ramp_s` for the first step, then
+        within the step's settle time. The acquisition loop and the simulated rig's fast path
+        both ramp so."""
+        return float(self.ramp_s if k == 0 else min(self.ramp_s, self.steps[k].settle_s))
+
     def n_samples(self, *, include_settle: bool = True) -> int:
         """Samples the protocol records (each part rounded to whole samples)."""
         per = [(s.total_s if include_settle else s.record_s) for s in self.steps]

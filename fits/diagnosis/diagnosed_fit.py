@@ -3,8 +3,6 @@ saved as a fit file (`FitResult.to_json`) and driven by the vehicle simulator: w
 `workbench diagnose --add ... --out FIT.json` and the Diagnose tab's "Save" write."""
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from fits.diagnosis.residuals import current_levels
@@ -40,10 +38,6 @@ def fit_result_of(diag, session_id: str = "") -> FitResult:
         table = {float(c): SpencerLevel(**dict(zip(LEVEL_PARAM_NAMES, row)))
                  for c, row in zip(sp.levels, sp.rows)}
     levels = [LevelFit(c, lv.to_dict()) for c, lv in sorted(table.items())]
-    res = FitResult("per_level", levels, effects=dict(model.effects), metrics=metrics,
-                    validation=validation, session_id=session_id, data_range=fitted_on,
-                    warnings=[history])
-    if math.isfinite(getattr(model, "eta", math.inf)):
-        res.warnings.append(f"field lag η = {model.eta:g} 1/s of the per-level model is not "
-                            "stored in per-level fit files")
-    return res
+    return FitResult("per_level", levels, effects=dict(model.effects), metrics=metrics,
+                     validation=validation, session_id=session_id, data_range=fitted_on,
+                     warnings=[history], eta_1_s=float(model.eta))

@@ -80,25 +80,21 @@ class FitResult:
     seconds: float = 0.0
     #: {channel: [min, max]} of the scored samples (fitfile.data_range): the model's domain
     data_range: dict[str, list[float]] = field(default_factory=dict)
+    #: a per-level table's field lag, 1/s (inf: none); a global fit's is global_params.eta
+    eta_1_s: float = math.inf
 
-    @property
-    def fitted_force(self) -> np.ndarray | None:
-        """The fit's own simulation (fitted initial states) per row of the fitted samples."""
-        return getattr(self, "_pred", None)
+    #: the fit's own simulation (fitted initial states) per row of the fitted samples, and
+    #: which rows it trained on and held out (None for a fit read from a file)
+    fitted_force: np.ndarray | None = field(default=None, repr=False)
+    train_mask: np.ndarray | None = field(default=None, repr=False)
+    validation_mask: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def scored_mask(self) -> np.ndarray | None:
         """Rows scored in the fit (training) or as validation (held out): not settle, finite."""
-        tr, va = getattr(self, "_train", None), getattr(self, "_valid", None)
-        return None if tr is None else (tr | va)
-
-    @property
-    def train_mask(self) -> np.ndarray | None:
-        return getattr(self, "_train", None)
-
-    @property
-    def validation_mask(self) -> np.ndarray | None:
-        return getattr(self, "_valid", None)
+        if self.train_mask is None:
+            return None
+        return self.train_mask | self.validation_mask
 
     # ---- the model -----------------------------------------------------------------------------
     def spencer_model(self):
@@ -110,9 +106,10 @@ class FitResult:
     def damper_model(self):
         """The Spencer object, or the composite `fits.model.damper.DamperModel` when effects were fitted."""
         model = self.spencer_model()
-        if self.effects:
+        if self.effects or (self.global_params is None and math.isfinite(self.eta_1_s)):
             from fits.model.damper import DamperModel
-            return DamperModel(model, effects=self.effects)
+            return DamperModel(model, effects=self.effects,
+                               eta=None if self.global_params is not None else self.eta_1_s)
         return model
 
     def predict(self, samples: pd.DataFrame, initial_state: str = "fit") -> np.ndarray:
@@ -128,13 +125,30 @@ class FitResult:
 
     # ---- files -------------------------------------------------------------------------------
     def to_json(self, path) -> None:
-        from fits.estimation.fitfile import write_fit
-        write_fit(self, path)
+        fitfile.write_fit(self, path)
 
     @classmethod
     def from_json(cls, path) -> FitResult:
-        from fits.estimation.fitfile import read_fit
-        return read_fit(path)
+        """The fit a fit file holds (without the fitted data)."""
+        data = fitfile.read_dict(path)
+        model = fitfile.spencer_of(data, path)
+        num = fitfile.number_or_nan
+        levels = [LevelFit(current_A=float(lv["current_A"]),
+                           params={k: num(v) for k, v in lv.get("params", {}).items()},
+                           stderr={k: num(v) for k, v in (lv.get("stderr") or {}).items()},
+                           warnings=list(lv.get("warnings") or []),
+                           rmse_N=num(lv.get("rmse_N")), nrmse=num(lv.get("nrmse")),
+                           r2=num(lv.get("r2")), validation=lv.get("validation") or {})
+                  for lv in data.get("levels") or []]
+        return cls(mode=data["mode"], levels=levels, effects=data.get("effects") or {},
+                   metrics=data.get("metrics") or {}, validation=data.get("validation") or {},
+                   global_params=model if data["mode"] == "global" else None,
+                   global_stderr=data.get("global_stderr") or {},
+                   warnings=list(data.get("warnings") or []),
+                   session_id=data.get("session_id") or "",
+                   data_range=fitfile.range_of(data, path),
+                   eta_1_s=(float(data["eta_1_s"]) if data["mode"] == "per_level"
+                            and data.get("eta_1_s") is not None else math.inf))
 
     def summary(self) -> dict:
         """The CLI's --json object."""
@@ -312,8 +326,8 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
                              quick)
     # the fitted simulation and its masks, aligned with the rows of `samples`
     n_rows = len(samples)
-    for name in ("_pred", "_train", "_valid"):
-        full = np.full(n_rows, np.nan) if name == "_pred" else np.zeros(n_rows, bool)
+    for name in ("fitted_force", "train_mask", "validation_mask"):
+        full = np.full(n_rows, np.nan) if name == "fitted_force" else np.zeros(n_rows, bool)
         full[rec.rows] = getattr(result, name)
         setattr(result, name, full)
     result.warnings = warns + result.warnings
@@ -485,7 +499,7 @@ def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:
     result = FitResult(mode, out_levels, effects=fx)
     result.metrics = metrics.score(rec.f, pred, n_par, train)
     result.validation = metrics.score(rec.f, pred, n_par, valid) if valid.any() else {}
-    result._pred, result._train, result._valid = pred, train, valid
+    result.fitted_force, result.train_mask, result.validation_mask = pred, train, valid
     return result
 
 
@@ -543,7 +557,7 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle,
     result.global_stderr = eng.stderr
     # per-level view of the global law: metrics on each level's samples
     lv_out = []
-    pred, train, valid = result._pred, result._train, result._valid
+    pred, train, valid = result.fitted_force, result.train_mask, result.validation_mask
     n_vary = sum(1 for q in eng.params.values() if q.vary)
     for lv in levels:
         i = lv.index

@@ -297,10 +297,11 @@ def data_range(**channels) -> dict[str, list[float]]:
 def fit_to_dict(result) -> dict[str, Any]:
     g = result.global_params
     glob = None
-    eta = None
+    eta = result.eta_1_s            # a per-level table's field lag (the diagnosis fits one)
     if g is not None:
         glob = {k: v for k, v in g.to_dict().items()}
-        eta = g.eta if math.isfinite(g.eta) else None
+        eta = g.eta
+    eta = eta if math.isfinite(eta) else None
     return _clean({
         "format": FORMAT, "software_version": __version__,
         "session_id": result.session_id, "mode": result.mode, "units": _units(result.mode),
@@ -338,11 +339,11 @@ def read_dict(path) -> dict[str, Any]:
     return check_fit_dict(data, path)
 
 
-def _num(v) -> float:
+def number_or_nan(v) -> float:
     return float("nan") if v is None else float(v)
 
 
-def _spencer_of(data: dict, path) -> spencer.SpencerParams | spencer.CurrentTable:
+def spencer_of(data: dict, path) -> spencer.SpencerParams | spencer.CurrentTable:
     try:
         if data["mode"] == "global":
             g = dict(data["global"])
@@ -359,31 +360,21 @@ def _spencer_of(data: dict, path) -> spencer.SpencerParams | spencer.CurrentTabl
 def load_damper(path) -> tuple[spencer.SpencerParams | spencer.CurrentTable, dict]:
     """(Spencer object, effects dict) from a fit file, for the vehicle simulator and the GUI."""
     data = read_dict(path)
-    return _spencer_of(data, path), {k: dict(v) for k, v in (data.get("effects") or {}).items()}
+    return spencer_of(data, path), {k: dict(v) for k, v in (data.get("effects") or {}).items()}
 
 
-def read_fit(path):
-    """A FitResult (without the fitted data) from a fit file."""
-    from fits.estimation.fit import FitResult, LevelFit
+def load_model(path):
+    """The fit file's whole model, `fits.model.damper.DamperModel`: Spencer, the effects, and a
+    per-level table's field lag η (a global fit carries its own)."""
+    from fits.model.damper import DamperModel
     data = read_dict(path)
-    model = _spencer_of(data, path)
-    levels = [LevelFit(current_A=float(lv["current_A"]),
-                       params={k: _num(v) for k, v in lv.get("params", {}).items()},
-                       stderr={k: _num(v) for k, v in (lv.get("stderr") or {}).items()},
-                       warnings=list(lv.get("warnings") or []),
-                       rmse_N=_num(lv.get("rmse_N")), nrmse=_num(lv.get("nrmse")),
-                       r2=_num(lv.get("r2")), validation=lv.get("validation") or {})
-              for lv in data.get("levels") or []]
-    return FitResult(mode=data["mode"], levels=levels, effects=data.get("effects") or {},
-                     metrics=data.get("metrics") or {}, validation=data.get("validation") or {},
-                     global_params=model if data["mode"] == "global" else None,
-                     global_stderr=data.get("global_stderr") or {},
-                     warnings=list(data.get("warnings") or []),
-                     session_id=data.get("session_id") or "",
-                     data_range=_range_of(data, path))
+    model = spencer_of(data, path)
+    eta = data.get("eta_1_s") if data["mode"] == "per_level" else None
+    effects = {k: dict(v) for k, v in (data.get("effects") or {}).items()}
+    return DamperModel(model, effects, eta=None if eta is None else float(eta))
 
 
-def _range_of(data: dict, path) -> dict[str, list[float]]:
+def range_of(data: dict, path) -> dict[str, list[float]]:
     """The fit file's `data_range` (absent in files of earlier versions: empty)."""
     rng = data.get("data_range") or {}
     if not isinstance(rng, dict):

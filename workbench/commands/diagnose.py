@@ -47,7 +47,6 @@ def run(args) -> int:
     import numpy as np
 
     from fits.diagnosis.ranking import Diagnosis, check_diagnosable
-    from fits.model.damper import DamperModel
     from workbench.commands.fit import open_session_or_fail
 
     _check_effects(args.add, "--add")
@@ -59,10 +58,9 @@ def run(args) -> int:
         check_output(args.out, "--out", "file")
     base_model = None
     if args.fit:
-        from fits.estimation.fitfile import FitFileError, load_damper
+        from fits.estimation.fitfile import FitFileError, load_model
         try:
-            sp, effects = load_damper(args.fit)
-            base_model = DamperModel(sp, effects)
+            base_model = load_model(args.fit)
         except FitFileError as exc:
             raise UserError(str(exc)) from None
         except (ValueError, KeyError, TypeError) as exc:

@@ -273,7 +273,8 @@ class DiagnoseTab(QWidget):
         if fit is None or not self.from_fit.isChecked():
             return None
         from fits.model.damper import DamperModel
-        return DamperModel(fit.spencer_model(), fit.effects)
+        model = fit.damper_model()
+        return model if isinstance(model, DamperModel) else DamperModel(model)
 
     def start(self) -> None:
         session = self.state.session

@@ -111,7 +111,7 @@ def parameter_rows(result, level_index: int) -> list[tuple[str, float, float, st
             if p.name in params:
                 se = math.nan
                 for lv in result.levels:
-                    se = lv.stderr.get(f"{name}.{p.name}", lv.stderr.get(f"{name}__{p.name}", se))
+                    se = lv.stderr.get(f"{name}.{p.name}", se)
                 rows.append((f"{name}.{p.name}", float(params[p.name]), float(se), p.unit))
     return rows
 

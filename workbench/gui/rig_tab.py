@@ -40,6 +40,7 @@ from PySide6.QtWidgets import (
 )
 
 from drivers.base import Backend, Block, ChannelCalibration, DaqFault
+from drivers.nidaq import driver_problem
 from workbench.acquire import Acquisition, BackgroundAcquisition, effective_limits
 from workbench.errors import UserError
 from workbench.gui import workers
@@ -368,7 +369,7 @@ class RigTab(QWidget):
                                   key == "sim" and getattr(self, "_effects_visible", False))
         self.backend_message.setText("")
         if key == "nidaqmx":
-            msg = nidaq_driver_problem()
+            msg = driver_problem()
             if msg:
                 self.backend_message.setText(msg)
         self._fill_channels()
@@ -695,16 +696,3 @@ def read_at_rest(backend: Backend, seconds: float) -> dict[str, float]:
             backend.close()
 
 
-def nidaq_driver_problem() -> str:
-    """'' when the NI-DAQmx driver answers, else the one sentence the backend would raise."""
-    try:
-        import nidaqmx.system
-
-        _ = nidaqmx.system.System.local().driver_version
-        return ""
-    except ImportError:
-        return "the nidaqmx Python package is not installed, so the NI cDAQ backend cannot run"
-    except Exception as exc:
-        from drivers.nidaq import _fault_from
-
-        return str(_fault_from(exc, "looking for the NI-DAQmx driver"))
