@@ -279,22 +279,29 @@ def _write_fit(path, mode):
 @pytest.mark.parametrize("mode", ["global", "per_level"])
 def test_fitted_damper_file_drives_the_vehicle(tmp_path, mode, capsys):
     pytest.importorskip("fits.estimation.fitfile")
+    from dataclasses import replace
+
     from workbench.cli import main
     from workbench.vehicle.control import damper_from_fit
 
     path = _write_fit(tmp_path / "fit.json", mode)
     d = damper_from_fit(path)
     assert (d.i_min, d.i_max) == (0.0, 1.0)
-    assert d.eta_1_s == pytest.approx(1 / (0.01 + 0.01))       # η 100 1/s and τ 10 ms in series
-    # each effect the vehicle leaves out is named with its reason
-    assert any("coulomb_friction" in n and "no term for it" in n for n in d.notes)
-    assert any("channel_skew" in n and "recording chain" in n for n in d.notes)
+    assert d.eta_1_s == 100.0                  # the fit's η; current_lag runs as its own stage
+    # the vehicle runs the damper's effects; the one it leaves out is named with its reason
+    assert d.effect_names == ("coulomb_friction", "current_lag")
+    assert [n for n in d.notes if "left out" in n] == [
+        n for n in d.notes if "channel_skew" in n and "recording chain" in n]
     road = HalfSineBump(0.05, 1.0, 10.0)
-    r_fit = simulate(paper(), road, d, Control("constant", 0.5), duration_s=1.0)
+    r_fit = simulate(paper(), road, replace(d, effects=None), Control("constant", 0.5),
+                     duration_s=1.0)
     r_pre = simulate(paper(), road, damper_from_preset("sim-rig"), Control("constant", 0.5),
                      duration_s=1.0)
-    # Same damper (the linear law is exact at the table's levels): same ride.
+    # Same Spencer damper (the linear law is exact at the table's levels): same ride.
     assert np.allclose(r_fit.accel_m_s2, r_pre.accel_m_s2, rtol=1e-6, atol=1e-6)
+    # and its friction (20 N) changes it
+    r_eff = simulate(paper(), road, d, Control("constant", 0.5), duration_s=1.0)
+    assert not np.allclose(r_eff.accel_m_s2, r_pre.accel_m_s2, rtol=1e-6, atol=1e-6)
     assert main(["simulate", "--damper", str(path), "--duration", "1", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["runs"][1]["bodies"]["head"]["peak_m_s2"] > 0
     bad = tmp_path / "bad.json"

@@ -215,19 +215,14 @@ def simulate_block(model, effects: dict, blk: Block, state0, rtol: float) -> np.
 
 
 def _simulate_composite(model, effects: dict, blk: Block, state0, rtol: float) -> np.ndarray:
-    """DamperModel starts at rest; to start from a given (y0, z0) hand it a carry-over state
-    a negligible instant (1e-6 sample interval) before the block, so the bridging step moves
-    nothing (a full-interval bridge would saturate a stiff z before the first sample)."""
-    from fits.model.damper import DamperModel, ModelState, _KernelState
+    """DamperModel from the block's initial state (y0, z0), bridged in 1e-6 of a sample
+    interval (`ModelState.starting_at`)."""
+    from fits.model.damper import DamperModel, ModelState
     dm = DamperModel(model, effects=effects, rtol=rtol)
-    dt = 1e-6 * float(blk.t[1] - blk.t[0])
-    v0 = float(blk.v[0])
-    prev = _KernelState(t=float(blk.t[0]) - dt, x=float(blk.x[0]) - v0 * dt, v=v0,
-                        command=float(blk.i[0]), field=float(blk.i[0]),
-                        y=float(state0[0]) - v0 * dt, z=float(state0[1]), h=0.0, heat=0.0,
-                        power=0.0)
-    out, _ = dm.simulate(blk.t, blk.x, blk.v, blk.i, state=ModelState(prev, {}, None, False),
-                         components=False)
+    start = ModelState.starting_at(float(blk.t[0]), float(blk.x[0]), float(blk.v[0]),
+                                   float(blk.i[0]), float(state0[0]), float(state0[1]),
+                                   1e-6 * float(blk.t[1] - blk.t[0]))
+    out, _ = dm.simulate(blk.t, blk.x, blk.v, blk.i, state=start, components=False)
     return out.force_N
 
 

@@ -84,7 +84,7 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
         directional = directional or v_asym[col] != 0.0
     many = levels.shape[0] > 1
     u_before = u_p if has_prev else u[0]
-    c_start = _k._coefficients_at(u_before, levels, scaled, extrap, p)
+    c_start = _k.coefficients_at(u_before, levels, scaled, extrap, p)
     for i in range(n):
         if i == 0:
             v_mid = v[0] if not has_prev else 0.5 * (v_p + v[0])
@@ -110,7 +110,7 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
                 for r in range(rows.shape[0]):
                     for col in range(_k.N_PARAMS):
                         scaled[r, col] = rows[r, col] * factor[col]
-                c_start = _k._coefficients_at(u_before, levels, scaled, extrap, p)
+                c_start = _k.coefficients_at(u_before, levels, scaled, extrap, p)
         if i > 0 or has_prev:
             t0, x0, v0 = (t[i - 1], x[i - 1], v[i - 1]) if i > 0 else (t_p, x_p, v_p)
             varying = many and u[i] != u_before
@@ -123,19 +123,19 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
                     t0, t[i], x0, x[i], v0, v[i], u_before, u[i], levels, scaled, extrap, y, z,
                     h, rtol, z_scale, p, c_start, varying, g2, xd, side, f_p)
             else:
-                y, z, h = _k._advance(t0, t[i], x0, x[i], v0, v[i], u_before, u[i], levels,
-                                      scaled, extrap, y, z, h, rtol, z_scale, p, c_start,
-                                      varying)
+                y, z, h = _k.advance_c(t0, t[i], x0, x[i], v0, v[i], u_before, u[i], levels,
+                                       scaled, extrap, y, z, h, rtol, z_scale, p, c_start,
+                                       varying)
         if u[i] != u_before or i == 0:
-            c_start = _k._coefficients_at(u[i], levels, scaled, extrap, p)
+            c_start = _k.coefficients_at(u[i], levels, scaled, extrap, p)
         if g2 <= 0.0 and cm <= 0.0:
-            f_i = _k._force(x[i], v[i], y, z, c_start)
+            f_i = _k.force_c(x[i], v[i], y, z, c_start)
         elif i > 0 or has_prev:
             f_i = f_p
         elif cm > 0.0:
             f_i = 0.0          # at rest against the end of the gap: the mount unloaded
         else:
-            f_i = 0.0 if side == 0 else _k._force(x[i] - side * g2, v[i], y, z, c_start)
+            f_i = 0.0 if side == 0 else _k.force_c(x[i] - side * g2, v[i], y, z, c_start)
         f_p = f_i
         force[i] = f_i
         ys[i] = y
@@ -173,6 +173,18 @@ class ModelState:
     effects: dict[str, object] = field(default_factory=dict)
     reference: _KernelState | None = None      # for components of input/parameter effects
     components: bool = True
+
+    @classmethod
+    def starting_at(cls, t_s: float, x_m: float, v_m_s: float, current_A: float, y_m: float,
+                    z: float, dt_s: float) -> ModelState:
+        """A carry-over that starts the next record from the Spencer state (y, z) at its
+        first sample: a record that ended a negligible instant `dt_s` before it, so the
+        bridging step moves nothing (a full-interval bridge would saturate a stiff z before
+        the first sample)."""
+        prev = _KernelState(t=t_s - dt_s, x=x_m - v_m_s * dt_s, v=v_m_s, command=current_A,
+                            field=current_A, y=y_m - v_m_s * dt_s, z=z, h=0.0, heat=0.0,
+                            power=0.0)
+        return cls(prev, {}, None, False)
 
 
 @dataclass

@@ -120,7 +120,9 @@ def _coefficients(p):
 
 
 @njit(cache=True, nogil=True)
-def _coefficients_at(u, levels, rows, extrap, p):
+def coefficients_at(u, levels, rows, extrap, p):
+    """The rate and force coefficients at field u (the `c` of `advance_c`, `force_c`); `p`
+    receives the interpolated parameter row."""
     interpolate_into(u, levels, rows, extrap, p)
     return _coefficients(p)
 
@@ -134,7 +136,8 @@ def _rates(x, v, y, z, c):
 
 
 @njit(cache=True, nogil=True)
-def _force(x, v, y, z, c):
+def force_c(x, v, y, z, c):
+    """Spencer's force from the state and the coefficients `c` (`coefficients_at`)."""
     ydot = c[_AY] * z + c[_CY] * v + c[_KY] * (x - y)
     return c[_FC1] * ydot + c[_FK1] * (x - c[_FX0])
 
@@ -201,11 +204,11 @@ def _step_between(h, y, z, xa, va, ua, xb, vb, ub, xc, vc, uc, dx, dv, varying, 
     levels ua, ub, uc; also returns the start's |z| bound. (The coefficient tuples are never
     reassigned, so LLVM keeps them in registers.)"""
     if varying:
-        ca = _coefficients_at(ua, levels, rows, extrap, p)
+        ca = coefficients_at(ua, levels, rows, extrap, p)
         ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1 = _rosenbrock_step(
             h, y, z, xa, va, xb, vb, xc, vc, dx, dv, ca,
-            _coefficients_at(ub, levels, rows, extrap, p),
-            _coefficients_at(uc, levels, rows, extrap, p))
+            coefficients_at(ub, levels, rows, extrap, p),
+            coefficients_at(uc, levels, rows, extrap, p))
         return ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1, ca[_BOUND]
     ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1 = _rosenbrock_step(
         h, y, z, xa, va, xb, vb, xc, vc, dx, dv, c, c, c)
@@ -256,15 +259,15 @@ def advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
     finite, positive parameters: a failed step is retried smaller, and at the smallest step the
     state is held.
     """
-    c = _coefficients_at(u0, levels, rows, extrap, p)
+    c = coefficients_at(u0, levels, rows, extrap, p)
     varying = levels.shape[0] > 1 and u1 != u0     # parameters move only with the field
-    return _advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
-                    z_scale, p, c, varying)
+    return advance_c(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
+                     z_scale, p, c, varying)
 
 
 @njit(cache=True, nogil=True)
-def _advance(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol, z_scale, p,
-             c, varying):
+def advance_c(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol, z_scale, p,
+              c, varying):
     """`advance` with the coefficients `c` at u0 given (used throughout when not `varying`)."""
     span = t1 - t0
     if h <= 0.0 or h > span:
@@ -338,7 +341,7 @@ def _write_extension(i0, i1, t, x, v, tau, h, y, z, k1y, k1z, k2y, k2z, c, force
         c2 = th * (th - 2.0 * _D) * _INV_1M2D
         yi = y + h * (c1 * k1y + c2 * k2y)
         zi = min(max(z + h * (c1 * k1z + c2 * k2z), -bound), bound)
-        force[i] = _force(x[i], v[i], yi, zi, c)
+        force[i] = force_c(x[i], v[i], yi, zi, c)
         ys[i] = yi
         zs[i] = zi
 
@@ -385,19 +388,19 @@ def _simulate_on_samples(t, x, v, u, levels, rows, extrap, y0, z0, rtol, force, 
     z_scale = z_scale_of(rows)
     y = y0
     z = z0
-    c = _coefficients_at(u[0], levels, rows, extrap, p)     # the coefficients at u[i − 1]
-    force[0] = _force(x[0], v[0], y, z, c)
+    c = coefficients_at(u[0], levels, rows, extrap, p)     # the coefficients at u[i − 1]
+    force[0] = force_c(x[0], v[0], y, z, c)
     ys[0] = y
     zs[0] = z
     h = 0.0
     many = levels.shape[0] > 1
     for i in range(1, n):
         varying = many and u[i] != u[i - 1]
-        y, z, h = _advance(t[i - 1], t[i], x[i - 1], x[i], v[i - 1], v[i], u[i - 1], u[i],
-                           levels, rows, extrap, y, z, h, rtol, z_scale, p, c, varying)
+        y, z, h = advance_c(t[i - 1], t[i], x[i - 1], x[i], v[i - 1], v[i], u[i - 1], u[i],
+                            levels, rows, extrap, y, z, h, rtol, z_scale, p, c, varying)
         if varying:
-            c = _coefficients_at(u[i], levels, rows, extrap, p)
-        force[i] = _force(x[i], v[i], y, z, c)
+            c = coefficients_at(u[i], levels, rows, extrap, p)
+        force[i] = force_c(x[i], v[i], y, z, c)
         ys[i] = y
         zs[i] = z
 
@@ -412,9 +415,9 @@ def _simulate_spanning(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_
     many = levels.shape[0] > 1
     y = y0
     z = z0
-    c = _coefficients_at(u[0], levels, rows, extrap, p)
+    c = coefficients_at(u[0], levels, rows, extrap, p)
     u_c = u[0]                          # the field level `c` belongs to
-    force[0] = _force(x[0], v[0], y, z, c)
+    force[0] = force_c(x[0], v[0], y, z, c)
     ys[0] = y
     zs[0] = z
     tau = t[0]
@@ -461,7 +464,7 @@ def _simulate_spanning(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_
                 if many:
                     if u[i_out] != u_c:
                         u_c = u[i_out]
-                        c = _coefficients_at(u_c, levels, rows, extrap, p)
+                        c = coefficients_at(u_c, levels, rows, extrap, p)
                     run_end = i_out + 1
                     while run_end < i_end and u[run_end] == u_c:
                         run_end += 1
@@ -554,16 +557,16 @@ def _hermite(theta, span, x0, x1, v0, v1):
 @njit(cache=True, nogil=True)
 def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z, h, rtol,
                       z_scale, p, c, varying, g2, xd, side, f0):
-    """`_advance` over one sample interval through a mount with play of half-width g2:
+    """`advance_c` over one sample interval through a mount with play of half-width g2:
     `xd` the piston's position, `side` the contact (±1, 0 while the gap is open), `f0` the
     force at t0. Returns (y, z, h, xd, side, force at t1)."""
     span = t1 - t0
-    c_end = _coefficients_at(u1, levels, rows, extrap, p) if varying else c
+    c_end = coefficients_at(u1, levels, rows, extrap, p) if varying else c
     ta, xa, va, ua = t0, x0, v0, u0
     if side != 0:
-        yn, zn, hn = _advance(t0, t1, x0 - side * g2, x1 - side * g2, v0, v1, u0, u1, levels,
-                              rows, extrap, y, z, h, rtol, z_scale, p, c, varying)
-        f1 = _force(x1 - side * g2, v1, yn, zn, c_end)
+        yn, zn, hn = advance_c(t0, t1, x0 - side * g2, x1 - side * g2, v0, v1, u0, u1, levels,
+                               rows, extrap, y, z, h, rtol, z_scale, p, c, varying)
+        f1 = force_c(x1 - side * g2, v1, yn, zn, c_end)
         if side * f1 >= 0.0:
             return yn, zn, hn, x1 - side * g2, side, f1
         # the contact opens where the force through it reaches zero
@@ -576,11 +579,11 @@ def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z
                 tm = t0 + theta * span
                 xm = _hermite(theta, span, x0, x1, v0, v1)
                 vm, um = v0 + theta * (v1 - v0), u0 + theta * (u1 - u0)
-                y_e, z_e, h_e = _advance(t0, tm, x0 - side * g2, xm - side * g2, v0, vm, u0, um,
-                                         levels, rows, extrap, y, z, h, rtol, z_scale, p, c,
-                                         varying)
-                fm = side * _force(xm - side * g2, vm, y_e, z_e,
-                                   _coefficients_at(um, levels, rows, extrap, p) if varying else c)
+                y_e, z_e, h_e = advance_c(t0, tm, x0 - side * g2, xm - side * g2, v0, vm, u0, um,
+                                          levels, rows, extrap, y, z, h, rtol, z_scale, p, c,
+                                          varying)
+                fm = side * force_c(xm - side * g2, vm, y_e, z_e,
+                                    coefficients_at(um, levels, rows, extrap, p) if varying else c)
                 if fm > 0.0:
                     lo, f_lo = theta, fm
                 else:
@@ -615,9 +618,9 @@ def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z
         u1 - ua)
     y, z = y_e, z_e
     if t1 - tb > 1e-9 * span:
-        y, z, h = _advance(tb, t1, xb - s * g2, x1 - s * g2, vb, v1, ub, u1, levels, rows,
-                           extrap, y, z, h, rtol, z_scale, p, c, varying)
-    return y, z, h, x1 - s * g2, s, _force(x1 - s * g2, v1, y, z, c_end)
+        y, z, h = advance_c(tb, t1, xb - s * g2, x1 - s * g2, vb, v1, ub, u1, levels, rows,
+                            extrap, y, z, h, rtol, z_scale, p, c, varying)
+    return y, z, h, x1 - s * g2, s, force_c(x1 - s * g2, v1, y, z, c_end)
 
 
 # A compliant contact: beyond the gap the mount is a spring of compliance `cm` (m/N), and the

@@ -17,6 +17,7 @@ Gains are in N·s/m. Defaults: c_sky 4000 (≈ critical damping of the sprung ma
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -117,7 +118,8 @@ PRESET_RANGES = {"sim-rig": (0.0, 1.0), "spencer1997": (0.0, 2.25), "paper-table
 
 @dataclass(frozen=True)
 class MRDamper:
-    """A Spencer damper for the vehicle: parameter table in the command, lag and range."""
+    """A Spencer damper for the vehicle: parameter table in the command, lag and range, and the
+    fitted effects it runs (`effects`: the kernel's vector, None for none; see `effect_vector`)."""
 
     levels: np.ndarray
     rows: np.ndarray
@@ -128,6 +130,8 @@ class MRDamper:
     unit: str = "A"
     name: str = "MR"
     notes: tuple[str, ...] = field(default=())
+    effects: np.ndarray | None = None
+    effect_names: tuple[str, ...] = ()
 
     def __post_init__(self):
         if not self.i_max >= self.i_min:
@@ -158,7 +162,8 @@ class MRDamper:
 
     def describe(self) -> str:
         lag = "no lag" if not np.isfinite(self.eta_1_s) else f"η {self.eta_1_s:g} 1/s"
-        return f"{self.name} ({self.i_min:g}–{self.i_max:g} {self.unit}, {lag})"
+        runs = f"; runs {', '.join(self.effect_names)}" if self.effect_names else ""
+        return f"{self.name} ({self.i_min:g}–{self.i_max:g} {self.unit}, {lag}{runs})"
 
 
 def damper_from_preset(name: str) -> MRDamper:
@@ -171,10 +176,9 @@ def damper_from_fit(path) -> MRDamper:
     """A fitted damper JSON (`fits.estimation.fitfile.load_damper`).
 
     The command range is the span of fitted current levels (0–1 A when none are listed). The
-    field lag is the fit's η; a fitted `current_lag` effect (time constant τ) is folded in as one
-    first-order lag with time constant 1/η + τ (the two lags in series, to first order). Other
-    fitted effects (friction, inertia, …) are not modelled in the vehicle: `notes` names each
-    and says why.
+    field lag is the fit's η; the fitted effects run in the vehicle's kernel with the fitting
+    library's laws (`effect_vector`), except those `why_left_out` explains. `notes` says which
+    run, which are neutral (zero magnitude) and which are left out, and why.
     """
     try:
         from fits.estimation.fitfile import load_damper, read_dict
@@ -191,15 +195,73 @@ def damper_from_fit(path) -> MRDamper:
     eta = damper.eta_1_s
     if not np.isfinite(eta) and data.get("eta_1_s"):
         eta = float(data["eta_1_s"])
-    tau = float((effects.get("current_lag") or {}).get("tau_s") or 0.0)
-    if tau > 0.0:
-        eta = 1.0 / ((1.0 / eta if np.isfinite(eta) else 0.0) + tau)
-    notes = tuple(f"{name} is left out of the vehicle: {why_left_out(name)}"
-                  for name in sorted(effects) if name != "current_lag")
-    return replace(damper, eta_1_s=float(eta), notes=notes)
+    vector, runs, neutral = effect_vector(effects)
+    notes = []
+    if runs:
+        notes.append(f"the vehicle runs the fitted {', '.join(runs)} with the fitting "
+                     "library's laws")
+    notes += [f"{name} is fitted at zero magnitude: the damper without it" for name in neutral]
+    notes += [f"{name} is left out of the vehicle: {why_left_out(name)}"
+              for name in sorted(effects) if name not in runs and name not in neutral]
+    return replace(damper, eta_1_s=float(eta), notes=tuple(notes), effects=vector,
+                   effect_names=runs)
 
 
-#: why the vehicle leaves a fitted effect out (the rest: its compiled damper has no such term)
+#: the effects the vehicle runs (kernel.simulate_mr_effects), by name
+RUN_EFFECTS = ("current_lag", "fluid_inertia", "coulomb_friction", "gas_spring",
+               "asymmetric_damping", "valve_asymmetry", "thermal_fade", "free_play",
+               "series_compliance")
+
+
+def effect_vector(effects: Mapping[str, Mapping[str, float]]
+                  ) -> tuple[np.ndarray | None, tuple[str, ...], tuple[str, ...]]:
+    """(kernel vector or None, effects it runs, effects neutral at zero magnitude) from
+    `load_damper`'s effects dict; parameters a fit leaves out take the catalogue's defaults.
+    None when no effect changes the damper: the vehicle then runs the plain kernel."""
+    from fits.model.effects import GasSpring, ValveAsymmetry, get_effect
+
+    k = kernel
+    vec = np.zeros(k.N_EFFECT_PARAMS)
+    runs, neutral = [], []
+    for name in sorted(effects):
+        if name not in RUN_EFFECTS:
+            continue
+        eff = get_effect(name)
+        p = eff.resolve(effects[name])
+        if eff.is_neutral(p):
+            neutral.append(name)
+            continue
+        runs.append(name)
+        if name == "current_lag":
+            vec[k.LAG_TAU_S], vec[k.LAG_SECOND_TAU_S] = p["tau_s"], p["second_tau_s"]
+        elif name == "fluid_inertia":
+            vec[k.INERTIA_KG] = p["mass_kg"]
+        elif name == "coulomb_friction":
+            vec[k.FRICTION_N], vec[k.BREAKAWAY_N] = p["force_N"], p["breakaway_N"]
+            vec[k.STRIBECK_M_S], vec[k.FRICTION_SMOOTHING_M_S] = (p["stribeck_m_s"],
+                                                                  p["smoothing_m_s"])
+        elif name == "gas_spring":
+            vec[k.GAS_STIFFNESS_N_M], vec[k.GAS_LENGTH_M] = p["stiffness_N_m"], p["gas_length_m"]
+            vec[k.GAS_INDEX] = GasSpring.POLYTROPIC_INDEX
+        elif name == "asymmetric_damping":
+            vec[k.OUTPUT_ASYMMETRY] = p["asymmetry"]
+        elif name == "valve_asymmetry":
+            vec[k.VALVE_VISCOUS], vec[k.VALVE_YIELD] = (p["viscous_asymmetry"],
+                                                        p["yield_asymmetry"])
+            vec[k.VALVE_SMOOTHING_M_S] = ValveAsymmetry.FLOW_SMOOTHING_M_S
+        elif name == "thermal_fade":
+            vec[k.FADE_PER_J] = p["fade_per_kJ"] / 1000.0
+            vec[k.YIELD_FADE_PER_J] = p["yield_fade_per_kJ"] / 1000.0
+            vec[k.COOLING_TIME_S] = p["cooling_time_s"]
+        elif name == "free_play":
+            vec[k.PLAY_HALF_GAP_M] = 0.5 * p["gap_m"]
+            vec[k.PLAY_COMPLIANCE_M_N] = p["contact_compliance_m_N"]
+        elif name == "series_compliance":
+            vec[k.SERIES_COMPLIANCE_M_N] = p["compliance_m_N"]
+    return (vec if runs else None), tuple(runs), tuple(neutral)
+
+
+#: why the vehicle leaves a fitted effect out
 _NOT_THE_DAMPER = {
     "channel_skew": "it is a timing error of the test rig's recording chain, not a property "
                     "of the damper",
@@ -207,6 +269,5 @@ _NOT_THE_DAMPER = {
 
 
 def why_left_out(effect: str) -> str:
-    return _NOT_THE_DAMPER.get(effect, "the vehicle's compiled damper (Spencer with its field "
-                               "lag) has no term for it yet, so the ride is that of the damper "
-                               "without it")
+    return _NOT_THE_DAMPER.get(effect, "the vehicle's kernel has no law for this effect of the "
+                               "catalogue, so the ride is that of the damper without it")

@@ -115,11 +115,14 @@ def simulate(vehicle: VehicleParams, road, damper: MRDamper | TableDamper | None
         return SimResult(t_out, states, acc, q[::substeps], qd[::substeps], force, cmd, fld,
                          vehicle, label or f"MR table {control.describe()}",
                          {"h_s": h, "damper": damper.describe(), "control": control.describe()})
-    states, acc, force, cmd, fld, y, z = kernel.simulate_mr(
-        phi, g0, g1, A, B, x0, q, qd, substeps, h, damper.levels, damper.rows,
-        damper.extrapolate, float(damper.eta_1_s), control.code,
-        control.vector(damper.i_min, damper.i_max), int(n_iter), float(rtol))
+    args = (phi, g0, g1, A, B, x0, q, qd, substeps, h, damper.levels, damper.rows,
+            damper.extrapolate, float(damper.eta_1_s), control.code,
+            control.vector(damper.i_min, damper.i_max), int(n_iter), float(rtol))
+    info = {"h_s": h, "damper": damper.describe(), "control": control.describe()}
+    effects = (np.zeros(kernel.N_EFFECT_PARAMS) if damper.effects is None
+               else np.ascontiguousarray(damper.effects, dtype=np.float64))
+    states, acc, force, cmd, fld, y, z, heat = kernel.simulate_mr(*args, effects)
+    if damper.effects is not None:
+        info.update(effects=damper.effect_names, heat_J=heat)
     return SimResult(t_out, states, acc, q[::substeps], qd[::substeps], force, cmd, fld, vehicle,
-                     label or f"MR {control.describe()}",
-                     {"h_s": h, "damper": damper.describe(), "control": control.describe(),
-                      "y_m": y, "z_m": z})
+                     label or f"MR {control.describe()}", {**info, "y_m": y, "z_m": z})

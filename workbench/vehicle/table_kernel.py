@@ -21,8 +21,8 @@ from workbench.vehicle.kernel import (
     GROUNDHOOK_ONOFF,
     SKYHOOK,
     SKYHOOK_ONOFF,
-    _step_linear,
-    _store,
+    step_linear,
+    store_outputs,
 )
 
 jit_cache.drop_if_changed(__file__, kernel)       # the kernels here inline kernel's stepping
@@ -156,7 +156,7 @@ def simulate_table_mr(phi, g0, g1, a_c, b_c, x0, q, qd, sub, dt, vel, cur, force
     k_out = 0
     for k in range(n_steps + 1):
         if k % sub == 0:
-            _store(states, acc, k_out, x, a_c, b_c, q[k], qd[k], f)
+            store_outputs(states, acc, k_out, x, a_c, b_c, q[k], qd[k], f)
             force_o[k_out] = f
             cmd_o[k_out] = cmd
             field_o[k_out] = u
@@ -171,7 +171,7 @@ def simulate_table_mr(phi, g0, g1, a_c, b_c, x0, q, qd, sub, dt, vel, cur, force
         u1[0] = q[k + 1]
         u1[1] = qd[k + 1]
         u1[2] = 0.0
-        _step_linear(phi, g0, g1, x, u0, u1, base)
+        step_linear(phi, g0, g1, x, u0, u1, base)
         av = base[_VS] - base[_VU]
         f = _solve(av, bv, u_next, f, vel, cur, force)
         for i in range(14):
