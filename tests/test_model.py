@@ -2,6 +2,8 @@
 add up, flat parameters round-trip."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -109,3 +111,19 @@ def test_every_catalogue_effect_has_exactly_its_kinds_hook():
     for eff in EFFECTS.values():
         assert hasattr(eff, hooks[eff.kind])
         assert not any(hasattr(eff, h) for k, h in hooks.items() if k != eff.kind)
+
+
+def test_copies_keep_an_eta_that_overrides_the_spencer_objects_own():
+    """`without` and `with_values` used to drop an explicit η for a SpencerParams, so a series
+    model's inner copy lagged the field again."""
+    from fits.model.damper import DamperModel
+    from fits.spencer.parameters import sim_rig_damper
+    sp = sim_rig_damper()
+    assert math.isfinite(sp.eta)
+    m = DamperModel(sp, {"series_compliance": {"compliance_m_N": 1e-7}}, eta=math.inf)
+    assert m.eta == math.inf
+    assert m.without("series_compliance").eta == math.inf
+    assert m.with_values({"c0a": 2.0 * sp.c0a}).eta == math.inf
+    assert m.with_values({"eta": 300.0}).eta == 300.0          # the Spencer's own, set, holds
+    plain = DamperModel(sp)
+    assert plain.without().eta == sp.eta and plain.with_values({"eta": 250.0}).eta == 250.0

@@ -222,6 +222,7 @@ class DamperModel:
         for name, values in (effects or {}).items():
             self.effects[name] = get_effect(name).resolve(values)
         table, own_eta = _table_of(spencer)
+        self._own_eta = own_eta
         self._table = table
         self.eta = own_eta if eta is None else float(eta)
         self.rtol = float(rtol)
@@ -258,8 +259,7 @@ class DamperModel:
         """A copy with some flat-named values changed; `<effect>__<param>` adds the effect."""
         spencer_kw: dict[str, float] = {}
         effects = {n: dict(p) for n, p in self.effects.items()}
-        eta = None if isinstance(self.spencer, SpencerParams) else (
-            self.eta if math.isfinite(self.eta) else None)
+        eta = self._eta_override()
         for key, val in values.items():
             if SEP in key:
                 name, pname = key.split(SEP, 1)
@@ -268,6 +268,8 @@ class DamperModel:
                 eta = float(val)
             else:
                 spencer_kw[key] = float(val)
+                if key == "eta":             # the Spencer object's own η, set: it holds
+                    eta = None
         return DamperModel(self._spencer_with(spencer_kw), effects, eta=eta, rtol=self.rtol)
 
     def _spencer_with(self, kw: dict[str, float]):
@@ -289,8 +291,14 @@ class DamperModel:
 
     def without(self, *names: str) -> DamperModel:
         return DamperModel(self.spencer, {n: p for n, p in self.effects.items() if n not in names},
-                           eta=None if isinstance(self.spencer, SpencerParams) else
-                           (self.eta if math.isfinite(self.eta) else None), rtol=self.rtol)
+                           eta=self._eta_override(), rtol=self.rtol)
+
+    def _eta_override(self) -> float | None:
+        """The η a copy must be given: this model's, where it overrides the Spencer object's
+        own (None: the copy takes the Spencer object's)."""
+        same = self.eta == self._own_eta or not (math.isfinite(self.eta)
+                                                 or math.isfinite(self._own_eta))
+        return None if same else self.eta
 
     # -- simulation --------------------------------------------------------------------------
 
