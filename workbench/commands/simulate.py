@@ -85,33 +85,13 @@ def _vehicle(args):
 
 
 def _damper(args):
-    from fits.spencer.parameters import PRESETS
-    from workbench.vehicle.control import damper_from_fit, damper_from_preset
-
-    spec = args.damper.strip()
-    if spec == "passive":
+    from workbench.vehicle.control import damper_from_spec
+    try:
+        damper = damper_from_spec(args.damper)
+    except ValueError as exc:
+        raise UserError(f"--damper: {exc}") from None
+    if damper is None:
         return None
-    if spec in PRESETS:
-        damper = damper_from_preset(spec)
-    elif spec.lower().endswith(".csv"):
-        from workbench.vehicle.table_damper import load_table_damper
-        try:
-            damper = load_table_damper(spec)
-        except ValueError as exc:
-            raise UserError(f"--damper: {exc}") from None
-    elif spec.lower().endswith(".json") or Path(spec).exists():
-        if not Path(spec).is_file():
-            raise UserError(f"--damper: fit file {spec} not found")
-        from fits.estimation.fitfile import FitFileError
-        try:
-            damper = damper_from_fit(spec)
-        except FitFileError as exc:
-            raise UserError(f"--damper: {exc}") from None
-        except (ValueError, KeyError, OSError) as exc:
-            raise UserError(f"--damper {spec}: {exc}") from None
-    else:
-        raise UserError(f"--damper {spec!r} is not 'passive', a .json fit file, a .csv damper "
-                        f"table or a preset ({', '.join(PRESETS)})")
     if args.current_range:
         from sessions.schema import MAX_CURRENT_A
         try:

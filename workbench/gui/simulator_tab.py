@@ -62,19 +62,19 @@ class SimRun:
 
 def make_damper(source: str, fit_file=None, current_range=None):
     """(MRDamper or None, description) from the tab's choice: passive, a fit file, a preset."""
-    from workbench.vehicle.control import damper_from_fit, damper_from_preset
+    from workbench.vehicle.control import damper_from_spec
     if source == PASSIVE:
         return None, "passive only"
     if source == FIT_FILE:
         if not fit_file:
             raise ValueError("no parameter set: save or load a fit, or pick a file")
-        damper = damper_from_fit(fit_file)
+        damper = damper_from_spec(str(fit_file))
         label = Path(fit_file).name
         # the fitted levels' medians (e.g. −7.6e-05 … 0.99998 A) read better rounded
         damper = replace(damper, name=label, i_min=round(damper.i_min, 3) + 0.0,
                          i_max=round(damper.i_max, 3) + 0.0)
     else:
-        damper = damper_from_preset(source)
+        damper = damper_from_spec(source)
         label = source
     if current_range is not None:
         damper = damper.with_range(*current_range)

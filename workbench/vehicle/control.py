@@ -207,6 +207,32 @@ def damper_from_fit(path) -> MRDamper:
                    effect_names=runs)
 
 
+def damper_from_spec(spec: str):
+    """The damper `workbench simulate --damper SPEC` and the Simulator tab run: None for
+    "passive", a preset by name, a damper table (.csv) or a fit file (.json). ValueError
+    with one sentence for anything else, or for a file it cannot use."""
+    from pathlib import Path
+
+    from fits.spencer.parameters import PRESETS
+    spec = spec.strip()
+    if spec == "passive":
+        return None
+    if spec in PRESETS:
+        return damper_from_preset(spec)
+    if spec.lower().endswith(".csv"):
+        from workbench.vehicle.table_damper import load_table_damper
+        return load_table_damper(spec)
+    if spec.lower().endswith(".json") or Path(spec).exists():
+        if not Path(spec).is_file():
+            raise ValueError(f"fit file {spec} not found")
+        try:
+            return damper_from_fit(spec)
+        except (KeyError, OSError) as exc:
+            raise ValueError(f"{spec}: {exc}") from None
+    raise ValueError(f"{spec!r} is not 'passive', a .json fit file, a .csv damper table or a "
+                     f"preset ({', '.join(PRESETS)})")
+
+
 #: the effects the vehicle runs (kernel.simulate_mr_effects), by name
 RUN_EFFECTS = ("current_lag", "fluid_inertia", "coulomb_friction", "gas_spring",
                "asymmetric_damping", "valve_asymmetry", "thermal_fade", "free_play",
