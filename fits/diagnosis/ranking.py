@@ -17,10 +17,11 @@ the same optimiser and the same effort but no effect. The verdict rule:
     verdict      =  the significant candidate with the lowest validation RMSE (of those within
                     1 % of it, the lowest ΔBIC), else None.
 
-Speed: each candidate's refit is Levenberg–Marquardt in which the Jacobian columns of the Spencer
-parameters are those of the base fit (computed once, shared by all candidates) and only the
-effect's own columns are recomputed each iteration; residuals are always exact. Finite-difference
-columns run in threads (the compiled kernel releases the GIL). `add()` then refits with full
+Speed: each candidate's refit is the engine's least-squares call (`fits.estimation.engine`)
+with a shared Jacobian (`fits.estimation.jacobian`): the columns of the Spencer parameters are
+those of the base fit (computed once, shared by all candidates) and only the effect's own
+columns are recomputed each iteration; residuals are always exact. Finite-difference columns
+run in threads (the compiled kernel releases the GIL). `add()` then refits with full
 Jacobians, so the error reported in the history is that of a proper fit.
 """
 from __future__ import annotations
@@ -31,11 +32,15 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import lmfit
 import numpy as np
 import pandas as pd
 
 from fits.estimation.data import segment_positions
+from fits.estimation.engine import least_squares, single_thread_blas
 from fits.estimation.fit import fit
+from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
+from fits.estimation.problem import BAD_RESIDUAL, SIMULATION_FAILURES
 from fits.model.damper import SEP, DamperModel
 from fits.model.effects import EFFECTS, get_effect
 from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams
@@ -54,15 +59,16 @@ VALIDATION_TIE = 0.01
 HOLDOUT_FRACTION = 0.25
 BLOCK_SKIP_S = 0.3                  # start of each continuous block not scored (start-up state)
 THREADS = 2
-MAX_LOG_STEP = 1.0                  # largest LM step of a log parameter (a factor e)
-MAX_LIN_STEP = 3.0                  # ... of a linear one, in units of its scale
+FTOL = 1e-5                         # a refit stops when an iterate gains less of the cost
+TRUST_BOX = 3.0                     # half-width of a refit call's box, in steps (see _solve)
+MAX_RECENTRES = 8
 MIN_TRAIN_SAMPLES = 200             # scored training samples: ~10× the model's parameters
 MIN_VALID_SAMPLES = 20              # held-out samples the candidates are judged on
 #: scored samples the fitting engine's multi-start sees when it supplies a start (the last
 #: whole cycles of every segment): a start only has to land in the right valley, and the
 #: diagnosis's own refit on every training sample finishes it
 START_SAMPLE_BUDGET = 30_000
-#: LM iterations of add()'s cold start (Broyden updates between full Jacobians): from the
+#: iterations of add()'s cold start (Broyden updates between full Jacobians): from the
 #: loops' rough model it has far to go, but each iteration is cheap
 COLD_ITER = 60
 
@@ -248,14 +254,20 @@ def continuous_blocks(t: np.ndarray, segment: np.ndarray | None = None) -> list[
 
 
 def simulate_force(model: DamperModel, data: DiagnosisData) -> np.ndarray:
-    """Model force over every continuous block (each starting at rest)."""
+    """Model force over every continuous block (each starting at rest); a block whose
+    simulation fails (parameters where the integrator divides by zero or overflows) scores
+    as zero force, as a diverged one does."""
     out = np.empty_like(data.force_N)
     for lo, hi in data.blocks:
         sl = slice(lo, hi)
-        res, _ = model.simulate(data.time_s[sl], data.displacement_m[sl], data.velocity_m_s[sl],
-                                data.command_A[sl], acceleration_m_s2=data.acceleration_m_s2[sl],
-                                components=False)
-        out[sl] = res.force_N
+        try:
+            res, _ = model.simulate(data.time_s[sl], data.displacement_m[sl],
+                                    data.velocity_m_s[sl], data.command_A[sl],
+                                    acceleration_m_s2=data.acceleration_m_s2[sl],
+                                    components=False)
+            out[sl] = res.force_N
+        except SIMULATION_FAILURES:
+            out[sl] = np.nan
     bad = ~np.isfinite(out)
     if bad.any():
         out[bad] = 0.0
@@ -361,18 +373,20 @@ class _Objective:
     def __init__(self, data: DiagnosisData, template: DamperModel, params: list[FreeParam]):
         self.data, self.template, self.params = data, template, params
         self.evaluations = 0
+        self.force_range = max(float(np.ptp(data.force_N[data.train])), 1e-9)
 
     def model(self, q: np.ndarray) -> DamperModel:
         return self.template.with_values({p.name: p.from_q(float(v))
                                           for p, v in zip(self.params, q)})
 
-    def force(self, q: np.ndarray) -> np.ndarray:
+    def residual_and_force(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self.evaluations += 1
-        return simulate_force(self.model(q), self.data)
-
-    def residual(self, force: np.ndarray) -> np.ndarray:
+        force = simulate_force(self.model(q), self.data)
         tr = self.data.train
-        return force[tr] - self.data.force_N[tr]
+        # a diverged simulation scores at most BAD_RESIDUAL force ranges per sample, as in
+        # the fit (its squares would overflow the optimiser's cost)
+        bound = BAD_RESIDUAL * self.force_range
+        return np.clip(force[tr] - self.data.force_N[tr], -bound, bound), force
 
 
 def _fd_step(p: FreeParam) -> float:
@@ -380,109 +394,61 @@ def _fd_step(p: FreeParam) -> float:
     return 1e-2 if SEP in p.name else 1e-3
 
 
-def _jacobian(obj: _Objective, q: np.ndarray, r0: np.ndarray, columns: Sequence[int],
-              pool: ThreadPoolExecutor, out: np.ndarray) -> None:
-    lo_hi = [p.q_bounds for p in obj.params]
+def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray | None,
+           full_every: int, pool: ThreadPoolExecutor, should_stop, on_iter):
+    """The engine's least-squares call on the training residual in the coordinates q, with
+    the shared Jacobian (`fits.estimation.jacobian`): frozen columns, Broyden updates between
+    full differences every `full_every` iterates, at most `max_iter` iterates.
 
-    def column(j: int):
-        h = _fd_step(obj.params[j])
-        qj = q.copy()
-        lo, hi = lo_hi[j]
-        if qj[j] + h > hi:
-            h = -h
-        qj[j] += h
-        return j, (obj.residual(obj.force(qj)) - r0) / h
+    Each call is confined to a box around its start, ±TRUST_BOX steps of the former
+    Levenberg–Marquardt's step caps (a factor e^TRUST_BOX of a log parameter, 3·TRUST_BOX
+    scale units of a linear one), and called again around its end when it ended on the box's
+    edge: long refits still travel, but no first step lands decades away, where the stiff
+    integration crawls. A fit that stops on a Broyden-updated Jacobian is checked from its
+    end with a fresh one (a rough Jacobian can point nowhere). Returns (q, force, rss, J) of
+    the best point evaluated."""
+    lo = np.array([p.q_bounds[0] for p in obj.params])
+    hi = np.array([p.q_bounds[1] for p in obj.params])
+    half = TRUST_BOX * np.array([1.0 if p.log else 3.0 for p in obj.params])
+    q = np.clip(np.asarray(q0, float), lo, hi)
+    evals = Evaluations(lambda qq: obj.residual_and_force(qq))
+    jac = SharedJacobian(evals, [_fd_step(p) for p in obj.params], hi, frozen=frozen,
+                         full_every=full_every, max_iter=max(max_iter, 1), pool=pool,
+                         on_iter=on_iter)
+    evals(q)                            # the start always counts, even when stopped at once
+    if max_iter <= 0:
+        jac(q)
+    else:
+        names = [p.name for p in obj.params]
 
-    for j, col in pool.map(column, columns):
-        out[:, j] = col
+        def vector(pars) -> np.ndarray:
+            return np.array([pars[n].value for n in names])
 
+        def residual(pars) -> np.ndarray:
+            if should_stop is not None and should_stop():
+                raise BudgetSpent
+            return evals.at(vector(pars))
 
-def levenberg_marquardt(obj: _Objective, q0: np.ndarray, *, max_iter: int = 30,
-                        ftol: float = 1e-5, frozen: np.ndarray | None = None,
-                        full_every: int = 3, pool: ThreadPoolExecutor | None = None,
-                        should_stop: Callable[[], bool] | None = None,
-                        on_iter: Callable[[int], None] | None = None):
-    """Bounded LM (projected steps, Marquardt scaling) on the training residual.
-
-    The Jacobian is recomputed by finite differences every `full_every` accepted steps and
-    updated by Broyden's rank-one formula in between (each full Jacobian costs one simulation
-    per parameter). `frozen` (N × k) supplies fixed columns instead (NaN columns are
-    recomputed every step): the candidates' shared Spencer columns. Stops when a step gains
-    less than `ftol` of the cost. `on_iter(k)` hears each finished iteration (for a progress
-    bar: one iteration with full Jacobians costs one simulation per parameter). Returns
-    (q, force, rss, J)."""
-    own_pool = pool is None
-    pool = pool or ThreadPoolExecutor(THREADS)
-    try:
-        k = len(q0)
-        lo = np.array([p.q_bounds[0] for p in obj.params])
-        hi = np.array([p.q_bounds[1] for p in obj.params])
-        q = np.clip(np.asarray(q0, float), lo, hi)
-        caps = np.array([MAX_LOG_STEP if p.log else MAX_LIN_STEP for p in obj.params])
-        f = obj.force(q)
-        r = obj.residual(f)
-        cost = float(r @ r)
-        J = np.empty((len(r), k))
-        if frozen is not None:
-            J[:] = frozen
-            live = [j for j in range(k) if np.isnan(frozen[0, j])]
-        else:
-            live = list(range(k))
-        lam = 1e-3
-        _jacobian(obj, q, r, live, pool, J)
-        fresh = True                 # J is a finite-difference Jacobian at q (no Broyden)
-        for it in range(max_iter):
-            if should_stop and should_stop():
+        for _call in range(MAX_RECENTRES):
+            box_lo, box_hi = np.maximum(lo, q - half), np.minimum(hi, q + half)
+            pars = lmfit.Parameters()
+            for n, v, a, b in zip(names, q, box_lo, box_hi):
+                pars.add(n, value=float(v), min=float(a), max=float(b))
+            try:
+                least_squares(residual, pars, max_nfev=10 * max_iter + 10, tol=FTOL,
+                              jac=lambda p: jac(vector(p)), covariance=False)
+            except BudgetSpent:
                 break
-            JTJ = J.T @ J
-            g = J.T @ r
-            d = np.maximum(np.diag(JTJ), 1e-9 * max(np.max(np.diag(JTJ)), 1e-30))
-            accepted = False
-            for _attempt in range(8):
-                try:
-                    step = np.linalg.solve(JTJ + lam * np.diag(d), -g)
-                except np.linalg.LinAlgError:
-                    lam *= 10.0
-                    continue
-                # no coordinate moves more than its cap in one step (clipped one by one: an
-                # insensitive parameter's wild step must not shrink everyone else's)
-                step = np.clip(step, -caps, caps)
-                qn = np.clip(q + step, lo, hi)
-                fn = obj.force(qn)
-                rn = obj.residual(fn)
-                cn = float(rn @ rn)
-                if np.isfinite(cn) and cn < cost:
-                    accepted = True
-                    break
-                lam *= 8.0
-            if not accepted:
-                if fresh or not live:
-                    break
-                # a Broyden-updated Jacobian can point nowhere: a fresh one before giving up
-                _jacobian(obj, q, r, live, pool, J)
-                fresh, lam = True, 1e-3
-                continue
-            gain = (cost - cn) / cost
-            dq = qn - q
-            if frozen is None and (it + 1) % max(full_every, 1) != 0:
-                # Broyden: J += (Δr − J·Δq)·Δqᵀ / |Δq|², then fresh live columns
-                J += np.outer(rn - r - J @ dq, dq) / max(float(dq @ dq), 1e-300)
-                refresh = []
-            else:
-                refresh = live
-            q, f, r, cost = qn, fn, rn, cn
-            lam = max(lam / 5.0, 1e-9)
-            if on_iter is not None:
-                on_iter(it + 1)
-            if gain < ftol and (fresh or not live):
+            q = evals.best[1]
+            edge = (np.isclose(q, box_lo, rtol=0, atol=1e-9) & (box_lo > lo)) | \
+                   (np.isclose(q, box_hi, rtol=0, atol=1e-9) & (box_hi < hi))
+            if edge.any():
+                continue                # still going somewhere: a new box around its end
+            if jac.fresh or not jac.live:
                 break
-            if refresh or gain < ftol:       # converged on a Broyden J: check with a fresh one
-                _jacobian(obj, q, r, live, pool, J)
-            fresh = bool(refresh) or gain < ftol or frozen is not None
-        return q, f, cost, J
-    finally:
-        if own_pool:
-            pool.shutdown()
+            jac.J = None                # the next iterate differences every live column
+    cost, q, force = evals.best
+    return q, force, cost, jac.J
 
 
 def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[str] = (),
@@ -511,9 +477,16 @@ def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[s
     if frozen_spencer is not None:
         frozen = np.full((data.n_train, len(params)), np.nan)
         frozen[:, :n_sp] = frozen_spencer[:, :n_sp]
-    q, f, rss, J = levenberg_marquardt(obj, q0, max_iter=max_iter, frozen=frozen,
-                                       full_every=full_every, pool=pool,
-                                       should_stop=should_stop, on_iter=on_iter)
+    if pool is None:
+        # a refit of its own: one BLAS thread (the limit is process-wide, so callers that run
+        # refits side by side set it once around them: `rank_effects`)
+        with ThreadPoolExecutor(THREADS) as pool, single_thread_blas():
+            q, f, rss, J = _solve(obj, q0, max_iter=max_iter, frozen=frozen,
+                                  full_every=full_every, pool=pool, should_stop=should_stop,
+                                  on_iter=on_iter)
+    else:
+        q, f, rss, J = _solve(obj, q0, max_iter=max_iter, frozen=frozen, full_every=full_every,
+                              pool=pool, should_stop=should_stop, on_iter=on_iter)
     return RefitResult(obj.model(q), f, rss, len(params), J, params, obj.evaluations,
                        time.perf_counter() - tic)
 
@@ -720,7 +693,7 @@ def ranked_for_display(ranking: Ranking) -> list[Candidate]:
 
 
 def _ticker(say, start: float, span: float, iterations: int, message: str):
-    """An LM `on_iter` hook that moves the bar over [start, start + span] as `iterations`
+    """A refit's `on_iter` hook that moves the bar over [start, start + span] as `iterations`
     iterations (counted over several refits) pass."""
     done = [0]
 
@@ -747,9 +720,9 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     gives the loops' rough model with the base's effects and that one: when two candidates
     are significant, both are refitted from it before the verdict.
 
-    Stage 1, every candidate: LM with the base's Spencer Jacobian columns frozen, first the
+    Stage 1, every candidate: a refit with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
-    and the reference: LM with full Jacobians. The reference (no effect) always gets the same
+    and the reference: refits with full Jacobians. The reference (no effect) always gets the same
     stages as the candidates. `threads`: finite-difference columns, and candidates side by
     side (1 in a batch worker that has one core)."""
     tic = time.perf_counter()
@@ -759,7 +732,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
     half = max(1, candidate_iter // 2)
     cold_checked: set[str] = set()
-    with ThreadPoolExecutor(threads) as pool, ThreadPoolExecutor(threads) as side_by_side:
+    with ThreadPoolExecutor(threads) as pool, ThreadPoolExecutor(threads) as side_by_side, \
+            single_thread_blas():
         # a fresh finite-difference Jacobian at the base (the base's own may be a Broyden
         # update, too rough to freeze)
         frozen = refit(data, base.model, max_iter=0, pool=pool).jacobian[:, :n_sp]
@@ -845,7 +819,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         def from_cold(name: str) -> RefitResult:
             return refit(data, cold_start(name), effects_to_fit=[name], max_iter=COLD_ITER,
                          full_every=3, should_stop=should_stop, on_iter=tick)
-        # side by side: between full Jacobians each LM step is one serial simulation
+        # side by side: between full Jacobians each step is one serial simulation
         with ThreadPoolExecutor(threads) as side_by_side:
             colds = list(side_by_side.map(from_cold, contenders))
         for name, cold in zip(contenders, colds):

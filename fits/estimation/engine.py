@@ -70,9 +70,21 @@ def _minimize(problem: Problem, params: lmfit.Parameters, *, max_nfev: int, rtol
                 on_eval(min(1.0, counter["n"] / budget))
         return problem.residual(p, rtol=rtol)
 
-    mini = lmfit.Minimizer(fcn, params, nan_policy="omit")
-    return mini.minimize(method="least_squares", max_nfev=max_nfev, diff_step=3e-4,
-                         ftol=tol, xtol=tol, gtol=tol, x_scale="jac")
+    return least_squares(fcn, params, max_nfev=max_nfev, tol=tol)
+
+
+def least_squares(fcn, params: lmfit.Parameters, *, max_nfev: int, tol: float, jac=None,
+                  covariance: bool = True) -> lmfit.minimizer.MinimizerResult:
+    """The one local optimiser of the fits and the diagnosis: lmfit's `least_squares` (trust
+    region reflective, bounded, scaled by the Jacobian's columns). `jac`: a callable of the
+    Parameters (e.g. `fits.estimation.jacobian.SharedJacobian` behind an adapter); default
+    forward differences with a relative step larger than the integrator's tolerance, so the
+    Jacobian is not solver noise. `covariance`: lmfit's standard errors at the end (a refit
+    that needs none skips them)."""
+    mini = lmfit.Minimizer(fcn, params, nan_policy="omit", calc_covar=covariance)
+    kw = {"jac": jac} if jac is not None else {"diff_step": 3e-4}
+    return mini.minimize(method="least_squares", max_nfev=max_nfev, ftol=tol, xtol=tol,
+                         gtol=tol, x_scale="jac", **kw)
 
 
 def _cost(problem: Problem, params, rtol: float) -> float:

@@ -42,7 +42,7 @@ LEVEL_KEYS = spencer.LEVEL_PARAM_NAMES
 PARALLEL_MIN_SAMPLES = 30_000
 WARMUP_PASSES = 60
 #: scored samples a fit uses at most; longer records are fitted on whole steady cycles of each
-#: segment (`fitting_data.within_budget`). The standard protocol has 90,000.
+#: segment (`data.within_budget`). The standard protocol has 90,000.
 FIT_SAMPLE_BUDGET = 240_000
 COARSE_SAMPLES = 3000      # target size of the decimated copy for the multi-start stage
 

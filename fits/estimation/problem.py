@@ -25,6 +25,8 @@ from fits.spencer import parameters as spencer
 LOG_NAMES = ("alpha", "c0", "c1", "k0", "beta", "gamma")
 CURRENT_LAW = ("alpha", "c0", "c1")
 BAD_RESIDUAL = 10.0      # in force peak-to-peaks: what a diverged simulation scores per sample
+#: what a simulation at unphysical parameters may raise: it then scores as diverged
+SIMULATION_FAILURES = (ValueError, ZeroDivisionError, FloatingPointError, OverflowError, KeyError)
 
 
 @dataclass
@@ -209,7 +211,7 @@ def simulate_block(model, effects: dict, blk: Block, state0, rtol: float) -> np.
         else:
             force = spencer.simulate(blk.t, blk.x, blk.v, blk.i, model, state0=state0,
                                      field0=float(blk.i[0]), rtol=rtol).force_N
-    except (ValueError, ZeroDivisionError, FloatingPointError, OverflowError, KeyError):
+    except SIMULATION_FAILURES:
         force = np.full(len(blk.t), np.nan)
     return np.asarray(force, dtype=float)
 

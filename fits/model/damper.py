@@ -63,9 +63,9 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     (1 − v_asym[c]·tanh(v/v_smooth)) over each sample interval (v at its middle: the direction
     of the flow through the valves). Constant within an interval, so the adaptive integrator
     sees no switch inside a step. With g2 > 0 the rod drives the piston through a mount with
-    play of that half-width (`spencer_kernel.advance_with_play`): `xd` the piston's position,
+    play of that half-width (`spencer.kernel.advance_with_play`): `xd` the piston's position,
     `side` its contact, `f_p` the previous sample's force; with a compliance cm > 0 the mount
-    is a spring beyond the gap (`spencer_kernel.advance_mount`, the field at the interval's
+    is a spring beyond the gap (`spencer.kernel.advance_mount`, the field at the interval's
     start).
     The rate coefficients are recomputed only where the field or the scaling changes (most
     samples of a constant-current segment reuse them: 2-3× faster than per sample)."""

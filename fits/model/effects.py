@@ -311,11 +311,11 @@ class FreePlay(Effect):
     signature = ("the force stays near zero for a short stretch after each reversal; the "
                  "residual sits at the loop's ends and is relatively strongest at small stroke "
                  "amplitude")
-    # Evaluated inside the compiled loop (spencer_kernel.advance_with_play): in contact the
+    # Evaluated inside the compiled loop (spencer.kernel.advance_with_play): in contact the
     # piston sits at an end of the gap and the force can only push; in the open gap the
     # piston is massless and moves so that the damper's own force is zero.
     # Beyond the gap the contact may give (a rubber bush): a compliance, 0 for a rigid one
-    # (spencer_kernel.advance_mount; generator B's worn mount: 0.2 mm and 5 MN/m, fitted as
+    # (spencer.kernel.advance_mount; generator B's worn mount: 0.2 mm and 5 MN/m, fitted as
     # 0.199 mm and 0.197 mm/kN).
     params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),
               EffectParam("contact_compliance_m_N", 0.0, 0.0, 2.0e-6, "m/N"))
@@ -326,13 +326,21 @@ class FreePlay(Effect):
 
     size_params = ("contact_compliance_m_N",)
 
+    #: below these the gap is none and the contact rigid: an optimiser that keeps its points
+    #: strictly inside the bounds puts 2e-14 m and 1e-17 m/N there, and a contact that stiff
+    #: makes the mount's stiff ODE crawl (0.4 s per simulation instead of 5 ms)
+    NO_GAP_M = 1e-9
+    RIGID_M_N = 1e-11
+
     def scaling(self, p) -> ParameterScaling:
         # without a gap it is no free play (a load path's compliance alone is
         # series_compliance): neutral, so that a fit of it to zero gap means "not there"
-        if p["gap_m"] <= 0.0:
+        if p["gap_m"] <= self.NO_GAP_M:
             return ParameterScaling()
+        compliance = p["contact_compliance_m_N"]
         return ParameterScaling(play_half_gap_m=0.5 * p["gap_m"],
-                                play_compliance_m_N=p["contact_compliance_m_N"])
+                                play_compliance_m_N=compliance if compliance > self.RIGID_M_N
+                                else 0.0)
 
 
 
