@@ -303,7 +303,10 @@ def test_fitted_damper_file_drives_the_vehicle(tmp_path, mode, capsys):
     r_eff = simulate(paper(), road, d, Control("constant", 0.5), duration_s=1.0)
     assert not np.allclose(r_eff.accel_m_s2, r_pre.accel_m_s2, rtol=1e-6, atol=1e-6)
     assert main(["simulate", "--damper", str(path), "--duration", "1", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["runs"][1]["bodies"]["head"]["peak_m_s2"] > 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["runs"][1]["bodies"]["head"]["peak_m_s2"] > 0
+    # the user is told what rides with the damper and what is left out
+    assert any("channel_skew" in n and "left out" in n for n in out["damper_notes"])
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     assert main(["simulate", "--damper", str(bad)]) == 2

@@ -206,11 +206,14 @@ def run(args) -> int:
         from workbench.vehicle.model import transmissibility_peak
 
         f_res, peak = transmissibility_peak(vehicle)
+        notes = list(getattr(damper, "notes", ()) or ())
         print_json({"road": road.describe(), "vehicle": vehicle.to_dict(),
-                    "seat_to_head": {"resonance_Hz": f_res, "peak": peak}, "runs": summaries},
-                   "simulate", indent=2)
+                    "seat_to_head": {"resonance_Hz": f_res, "peak": peak}, "runs": summaries,
+                    "damper_notes": notes}, "simulate", indent=2)
     else:
         _print_text(road, vehicle, summaries)
+        for note in getattr(damper, "notes", ()) or ():
+            print(f"note: {note}")
         if args.out:
             print(f"plots written to {args.out}/")
     return 0
