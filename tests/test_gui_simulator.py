@@ -68,6 +68,11 @@ def test_road_and_control_fields_build_the_run(tab, qtbot):
     tab.control.field("").setValue(0.7)
     assert "--road pothole:depth=0.08" in tab.as_cli.text()
     assert "--control constant:0.7" in tab.as_cli.text()
+    # the whole command: the damper and k1 as well, following the form
+    assert tab.as_cli.text().startswith("workbench simulate --damper sim-rig ")
+    tab.k1.setValue(310000.0)
+    assert "--set k1_N_m=310000" in tab.as_cli.text()
+    tab.k1.setValue(10000.0)
     run(tab, qtbot)
     assert "pothole" in tab.run.road and "0.08" in tab.run.road
     assert "constant" in tab.run.mr.label and "0.7" in tab.run.mr.label

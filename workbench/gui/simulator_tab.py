@@ -9,6 +9,7 @@ numbers beside it for reference) and the ISO 2631-1 metrics per body.
 from __future__ import annotations
 
 import math
+import shlex
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -188,6 +189,9 @@ class SimulatorTab(QWidget):
         k1row.addWidget(self.k1_preset)
         form.addRow("k1 head–neck", k1row)
         ll.addLayout(form)
+        self.damper.currentIndexChanged.connect(self._show_cli)
+        self.k1.valueChanged.connect(self._show_cli)
+        self._show_cli()
         self.run_button = QPushButton("&Run")
         self.run_button.setShortcut("Ctrl+R")
         on_click(self.run_button.clicked, self.start)
@@ -296,6 +300,7 @@ class SimulatorTab(QWidget):
             self.damper.setCurrentIndex(self.damper.findData(FIT_FILE))
         else:
             self.fit_label.setText("no parameter set yet (Fit tab: save one, or pick a file)")
+        self._show_cli()
 
     def _damper_chosen(self, index: int) -> None:
         if self.damper.itemData(index) == PICK:
@@ -307,6 +312,7 @@ class SimulatorTab(QWidget):
                 self.fit_label.setText(f"fit file: {path}")
             else:
                 self.damper.setCurrentIndex(self.damper.findData(FIT_FILE))
+        self._show_cli()
 
     def damper_choice(self) -> tuple[str, str | None]:
         data = self.damper.currentData()
@@ -329,7 +335,14 @@ class SimulatorTab(QWidget):
                                  on_progress=self._progress, on_cancel=self._failed)
 
     def _show_cli(self, *_) -> None:
-        self.as_cli.setText(f"--road {self.road.spec()} --control {self.control.spec()}")
+        """The command line that runs what Run runs (`workbench simulate`)."""
+        if not hasattr(self, "k1"):          # still building the form
+            return
+        source, path = self.damper_choice()
+        damper = {PASSIVE: "passive", FIT_FILE: path or "FIT.json"}.get(source, source)
+        self.as_cli.setText(f"workbench simulate --damper {shlex.quote(str(damper))} "
+                            f"--road {self.road.spec()} --control {self.control.spec()} "
+                            f"--set k1_N_m={self.k1.value():g}")
 
     def _progress(self, fraction: float, message: str) -> None:
         self.progress.setValue(int(1000 * fraction))
