@@ -242,16 +242,16 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
     for name, par in p.items():
         if not par.vary:
             continue
-        label, value = _label(name, si)
+        label, value = problem.label(name, si)
         se = par.stderr
         if se is None or not np.isfinite(se):
             stderr[label] = float("nan")
         elif name.startswith("log_"):
             stderr[label] = float(value * se)            # δ(e^q) ≈ e^q·δq
         else:
-            stderr[label] = float(se * _linear_scale(problem, name, si["k1"]))
+            stderr[label] = float(se * problem.stderr_scale(name, si["k1"]))
         if par.correl:
-            corr[label] = {_label(o, si)[0]: float(c) for o, c in par.correl.items()}
+            corr[label] = {problem.label(o, si)[0]: float(c) for o, c in par.correl.items()}
     if res.covar is None and stderr_wanted:
         warns.append("covariance not available: parameters may be degenerate or at a bound")
     elif getattr(res, "_pinv_rank_deficient", False):
@@ -270,7 +270,7 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
                 and (abs(par.value - par.min) < 1e-6 * max(1.0, abs(par.min)) or
                      abs(par.value - par.max) < 1e-6 * max(1.0, abs(par.max))):
             if not name.startswith(("dy", "z")):
-                warns.append(f"{_label(name, si)[0]} is at a bound")
+                warns.append(f"{problem.label(name, si)[0]} is at a bound")
     return EngineResult(params=p, si=si, stderr=stderr, correlations=corr, warnings=warns,
                         nfev=nfev, seconds=seconds, cost=float(np.mean(res.residual ** 2)))
 
@@ -316,31 +316,3 @@ def _covariance_from_jacobian(res) -> None:
         for j, other in enumerate(res.var_names):
             if j != k and sd[k] > 0 and sd[j] > 0:
                 par.correl[other] = float(cov[k, j] / (sd[k] * sd[j]))
-
-
-def _label(name: str, si: dict) -> tuple[str, float]:
-    if name.startswith("log_"):
-        key = name[4:]
-        if key.startswith("fx_"):
-            return key[3:].replace("__", "."), math.exp(0.0)
-        return key, si.get(key, float("nan"))
-    if name == "k1_n":
-        return "k1", si["k1"]
-    if name == "f0_n":
-        return "x0", si["x0"]
-    if name.startswith("fx_"):
-        return name[3:].replace("__", "."), float("nan")
-    if name.startswith(("dy", "z")) and name.endswith("_n"):
-        return f"state.{name[:-2]}", float("nan")
-    return name, si.get(name, float("nan"))
-
-
-def _linear_scale(problem: Problem, name: str, k1: float) -> float:
-    if name == "k1_n":
-        return problem.force_scale / problem.x_scale
-    if name == "f0_n":
-        # σ(x0) = σ(f0)/k1 to first order (k1's own spread is in its own stderr)
-        return problem.force_scale / max(abs(k1), 1e-300)
-    if name.startswith("dy"):
-        return problem.x_scale
-    return 1.0

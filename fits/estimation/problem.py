@@ -154,6 +154,36 @@ class Problem:
                     out[name][ep.name] = float(ep.default)
         return out
 
+    def label(self, name: str, si: dict) -> tuple[str, float]:
+        """(the name a user reads, its SI value) of a fitted Parameter's name: the decoding of
+        `make_params`' names (`log_c0` → c0, `k1_n` → k1, `f0_n` → x0, `fx_eff__p` → eff.p,
+        `dy0_n` → state.dy0)."""
+        if name.startswith("log_"):
+            key = name[4:]
+            if key.startswith("fx_"):
+                return key[3:].replace("__", "."), math.exp(0.0)
+            return key, si.get(key, float("nan"))
+        if name == "k1_n":
+            return "k1", si["k1"]
+        if name == "f0_n":
+            return "x0", si["x0"]
+        if name.startswith("fx_"):
+            return name[3:].replace("__", "."), float("nan")
+        if name.startswith(("dy", "z")) and name.endswith("_n"):
+            return f"state.{name[:-2]}", float("nan")
+        return name, si.get(name, float("nan"))
+
+    def stderr_scale(self, name: str, k1: float) -> float:
+        """What a linear Parameter's standard error is multiplied by to be in SI units."""
+        if name == "k1_n":
+            return self.force_scale / self.x_scale
+        if name == "f0_n":
+            # σ(x0) = σ(f0)/k1 to first order (k1's own spread is in its own stderr)
+            return self.force_scale / max(abs(k1), 1e-300)
+        if name.startswith("dy"):
+            return self.x_scale
+        return 1.0
+
     def spencer_object(self, si: dict[str, float]):
         """SpencerLevel (per level) or SpencerParams (global) from an SI dict."""
         common = dict(k0=si["k0"], k1=si["k1"], x0=si["x0"], beta=si["beta"], gamma=si["gamma"],
