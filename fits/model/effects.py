@@ -193,6 +193,7 @@ class GasSpring(Effect):
     # F = k·L/κ·[(1 − x/L)^(−κ) − 1]: polytropic gas of equivalent column length L; its slope at
     # x = 0 is k. The linear part trades with Spencer's k1; the curvature is what betrays it.
     POLYTROPIC_INDEX = 1.3
+    MIN_RATIO = 0.05        # the column never collapses below this fraction of its length
     params = (EffectParam("stiffness_N_m", 0.0, 0.0, 2.0e6, "N/m"),
               EffectParam("gas_length_m", 0.03, 0.012, 1.0, "m", log=True))
     magnitude = "stiffness_N_m"
@@ -202,7 +203,7 @@ class GasSpring(Effect):
         kappa = self.POLYTROPIC_INDEX
         length = p["gas_length_m"]
         # positive displacement compresses the gas; keep the column from collapsing
-        ratio = np.maximum(1.0 - sig.displacement_m / length, 0.05)
+        ratio = np.maximum(1.0 - sig.displacement_m / length, self.MIN_RATIO)
         return p["stiffness_N_m"] * length / kappa * (ratio ** (-kappa) - 1.0)
 
 

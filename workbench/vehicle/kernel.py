@@ -29,6 +29,8 @@ import math
 import numpy as np
 from numba import njit
 
+from fits.model.damper import MOUNT_RTOL_FACTOR
+from fits.model.effects import GasSpring
 from fits.spencer import jit_cache
 from fits.spencer import kernel as spencer_kernel
 from fits.spencer.kernel import (
@@ -71,8 +73,8 @@ N_EFFECT_PARAMS = 20
 #: FIT_SIGN·x_rel and the link force FIT_SIGN·(library force). Spencer, inertia and friction
 #: are odd and do not see it; the gas spring, valve and output asymmetry and the preload do.
 FIT_SIGN = -1.0
-_GAS_MIN_RATIO = 0.05     # the gas column never collapses below this (GasSpring.force)
-_MOUNT_RTOL_FACTOR = 10.0  # the compliant mount's looser tolerance, as fits.model.damper's
+_GAS_MIN_RATIO = GasSpring.MIN_RATIO          # the library's own figures: the same laws
+_MOUNT_RTOL_FACTOR = MOUNT_RTOL_FACTOR
 
 
 @njit(cache=True, nogil=True)
