@@ -363,7 +363,7 @@ class RefitResult:
     force_N: np.ndarray              # model force over the whole record
     rss_train: float
     n_params: int
-    jacobian: np.ndarray | None      # the last one (differences at the start when max_iter=0), training rows × params
+    jacobian: np.ndarray | None      # the last (max_iter=0: differences at the start)
     params: list[FreeParam]
     evaluations: int
     seconds: float
