@@ -26,6 +26,7 @@ Jacobians, so the error reported in the history is that of a proper fit.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -372,7 +373,6 @@ class RefitResult:
 class _Objective:
     def __init__(self, data: DiagnosisData, template: DamperModel, params: list[FreeParam]):
         self.data, self.template, self.params = data, template, params
-        self.evaluations = 0
         self.force_range = max(float(np.ptp(data.force_N[data.train])), 1e-9)
 
     def model(self, q: np.ndarray) -> DamperModel:
@@ -380,7 +380,6 @@ class _Objective:
                                           for p, v in zip(self.params, q)})
 
     def residual_and_force(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self.evaluations += 1
         force = simulate_force(self.model(q), self.data)
         tr = self.data.train
         # a diverged simulation scores at most BAD_RESIDUAL force ranges per sample, as in
@@ -406,12 +405,12 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     edge: long refits still travel, but no first step lands decades away, where the stiff
     integration crawls. A fit that stops on a Broyden-updated Jacobian is checked from its
     end with a fresh one (a rough Jacobian can point nowhere). Returns (q, force, rss, J) of
-    the best point evaluated."""
+    the best point evaluated, and how many simulations it took."""
     lo = np.array([p.q_bounds[0] for p in obj.params])
     hi = np.array([p.q_bounds[1] for p in obj.params])
     half = TRUST_BOX * np.array([1.0 if p.log else 3.0 for p in obj.params])
     q = np.clip(np.asarray(q0, float), lo, hi)
-    evals = Evaluations(lambda qq: obj.residual_and_force(qq))
+    evals = Evaluations(obj.residual_and_force)
     jac = SharedJacobian(evals, [_fd_step(p) for p in obj.params], hi, frozen=frozen,
                          full_every=full_every, max_iter=max(max_iter, 1), pool=pool,
                          on_iter=on_iter)
@@ -446,9 +445,9 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
                 continue                # still going somewhere: a new box around its end
             if jac.fresh or not jac.live:
                 break
-            jac.J = None                # the next iterate differences every live column
+            jac.difference_next()
     cost, q, force = evals.best
-    return q, force, cost, jac.J
+    return q, force, cost, jac.J, evals.count
 
 
 def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[str] = (),
@@ -477,17 +476,16 @@ def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[s
     if frozen_spencer is not None:
         frozen = np.full((data.n_train, len(params)), np.nan)
         frozen[:, :n_sp] = frozen_spencer[:, :n_sp]
-    if pool is None:
-        # a refit of its own: one BLAS thread (the limit is process-wide, so callers that run
-        # refits side by side set it once around them: `rank_effects`)
-        with ThreadPoolExecutor(THREADS) as pool, single_thread_blas():
-            q, f, rss, J = _solve(obj, q0, max_iter=max_iter, frozen=frozen,
-                                  full_every=full_every, pool=pool, should_stop=should_stop,
-                                  on_iter=on_iter)
-    else:
-        q, f, rss, J = _solve(obj, q0, max_iter=max_iter, frozen=frozen, full_every=full_every,
-                              pool=pool, should_stop=should_stop, on_iter=on_iter)
-    return RefitResult(obj.model(q), f, rss, len(params), J, params, obj.evaluations,
+    with contextlib.ExitStack() as own:
+        if pool is None:
+            # a refit of its own: one BLAS thread (the limit is process-wide, so callers that
+            # run refits side by side set it once around them: `rank_effects`)
+            pool = own.enter_context(ThreadPoolExecutor(THREADS))
+            own.enter_context(single_thread_blas())
+        q, f, rss, J, n_sim = _solve(obj, q0, max_iter=max_iter, frozen=frozen,
+                                     full_every=full_every, pool=pool, should_stop=should_stop,
+                                     on_iter=on_iter)
+    return RefitResult(obj.model(q), f, rss, len(params), J, params, n_sim,
                        time.perf_counter() - tic)
 
 

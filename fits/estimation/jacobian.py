@@ -74,6 +74,7 @@ class SharedJacobian:
         self.iterations = -1            # the first call is at the start, not an iterate
         self.J: np.ndarray | None = None
         self.fresh = False              # J is a finite-difference Jacobian at the last point
+        self._difference_next = True
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
@@ -89,8 +90,9 @@ class SharedJacobian:
             self.J = np.empty((len(r), len(self.steps)))
             if self.frozen is not None:
                 self.J[:] = self.frozen
-            self.difference(q, r)
-        elif self.frozen is None and self.iterations % self.full_every != 0:
+        broyden = (self.frozen is None and not self._difference_next
+                   and self.iterations % self.full_every != 0)
+        if broyden:
             qp, rp = self._previous
             dq = q - qp
             self.J += np.outer(r - rp - self.J @ dq, dq) / max(float(dq @ dq), 1e-300)
@@ -99,6 +101,10 @@ class SharedJacobian:
             self.difference(q, r)
         self._previous = (q, r)
         return self.J
+
+    def difference_next(self) -> None:
+        """Difference every live column at the next iterate, whatever `full_every` says."""
+        self._difference_next = True
 
     def difference(self, q: np.ndarray, r: np.ndarray) -> None:
         """Forward-difference the live columns at q (stepping down at an upper bound)."""
@@ -115,4 +121,4 @@ class SharedJacobian:
         for j, col in columns:
             self.J[:, j] = col
         self.fresh = True
-        self._previous = (q, r)
+        self._difference_next = False
