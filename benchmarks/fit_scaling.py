@@ -81,10 +81,10 @@ def prepare(samples: pd.DataFrame) -> list:
 
     rec = fd.record_from_samples(samples)
     fd.current_varies(rec)
-    settle = fd.settle_mask(rec, {})
+    unscored = fd.unscored_mask(rec, {})
     problems = []
     for lv in fd.group_levels(rec):
-        prob = F._level_problem(rec, lv.index, 0.2, "per_level", {}, False, settle)
+        prob = F._level_problem(rec, lv.index, 0.2, "per_level", {}, False, unscored)
         F._starts_for(prob, None)
         F._decimation(prob)
         problems.append(prob)

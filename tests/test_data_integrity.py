@@ -450,9 +450,12 @@ def test_fit_preparation_masks_match_a_plain_reference():
     ref = np.zeros(n, bool)
     for g in meta["segments"]:
         ref |= (t >= g["settle_start_s"]) & (t < g["settle_stop_s"])
-    np.testing.assert_array_equal(fd.settle_mask(rec, meta), ref)
+    guard = np.zeros(n, bool)                # segment changes: their STEP_GUARD_S before
+    for k in np.flatnonzero(np.diff(seg)) + 1:
+        guard |= (t >= t[k] - fd.STEP_GUARD_S) & (t < t[k])
+    np.testing.assert_array_equal(fd.unscored_mask(rec, meta), ref | guard)
     idx = np.arange(n)
-    train = fd.holdout_mask(rec, idx, fd.blocks_of(rec, idx), 0.25)
+    held = fd.held_out_mask(rec, idx, fd.blocks_of(rec, idx), 0.25)
     for s in np.unique(seg):
         pos = np.flatnonzero(seg == s)
-        assert not train[pos].all()          # every segment holds some cycles out
+        assert held[pos].any()               # every segment holds some cycles out

@@ -44,23 +44,6 @@ def session_table(effects=None, seconds=2.0, freqs=(1.0, 3.0), currents=(0.0, 1.
     return s
 
 
-def test_holdout_last_part_of_long_segments_and_whole_short_segments():
-    t = np.arange(20000) / 1000.0
-    seg = (t // 5).astype(int)                       # 4 segments of 5 s
-    scored = np.ones_like(t, bool)
-    v = D.holdout_mask(t, seg, scored, 0.25)
-    for s in range(4):
-        m = seg == s
-        assert v[m].mean() == pytest.approx(0.25, abs=0.01) and v[m][-1] and not v[m][0]
-    seg = (t // 2).astype(int)                       # 2 s segments: still their last quarter
-    v = D.holdout_mask(t, seg, scored, 0.25)
-    assert all(v[seg == s].mean() == pytest.approx(0.25, abs=0.01) for s in range(10))
-    seg = (t // 1).astype(int)                       # 20 segments of 1 s: every 4th held out
-    v = D.holdout_mask(t, seg, scored, 0.25)
-    held = sorted({int(s) for s in seg[v]})
-    assert held == [3, 7, 11, 15, 19]
-
-
 def test_separate_files_keep_their_own_holdout_and_split_files_one_block():
     s = session_table(seconds=1.0, freqs=(1.0, 2.0, 3.0), currents=(0.0, 0.5))   # 6 × 1 s
     seg = s["segment"].to_numpy()
@@ -74,9 +57,6 @@ def test_separate_files_keep_their_own_holdout_and_split_files_one_block():
     d = D.DiagnosisData.from_samples(s, metadata=one_file)
     assert len(d.blocks) == 1                        # the state carries across the steps
     assert sorted({int(k) for k in seg[d.valid]}) == [3]   # short steps: a whole one held out
-    assert list(D.recording_of_rows(seg, {"segments": [
-        {"segment": k, "file": "a" if k < 3 else "b"} for k in range(6)]})[::1000]) == \
-        [0, 0, 0, 1, 1, 1]
 
 
 def test_field_lag_is_named_when_eta_is_far_slower_than_the_coil_should_be():
@@ -124,16 +104,6 @@ def test_step_transients_inside_a_recording_are_scored_and_the_start_up_is_not()
     assert not plain.scored[after_step].any()
 
 
-def test_the_samples_just_before_a_step_inside_a_block_are_not_scored():
-    t = np.arange(3000) / 1000.0
-    seg = (t >= 1.0).astype(int) + (t >= 2.0)
-    blocks = [(0, 2000), (2000, 3000)]               # the second step starts a new block
-    guard = D.before_steps(t, seg, blocks)
-    assert guard.sum() == 25                         # 25 ms at 1 kHz
-    assert guard[(t >= 0.9755) & (t < 1.0)].all()
-    assert not guard[t >= 1.0].any() and not guard[(t > 1.5) & (t < 2.0)].any()
-
-
 def test_verdict_rule_needs_both_bic_and_validation():
     assert D.is_significant(-50.0, 0.2)
     assert not D.is_significant(-50.0, 0.01)         # better BIC, no better on held-out data
@@ -175,7 +145,7 @@ def test_residual_views_point_at_the_signature():
                         ("asymmetric_damping", {"asymmetry": 0.05})):
         measured = D.simulate_force(DamperModel(sim_rig_damper(), {name: extra}), data)
         views = residual_views(data.time_s, data.displacement_m, data.velocity_m_s,
-                               data.acceleration_m_s2, data.command_A, measured, model_force,
+                               data.acceleration_m_s2, data.current_A, measured, model_force,
                                mask=data.scored)
         best = max(views.correlations, key=lambda k: views.correlations[k])
         assert best == name, (name, views.correlations)
@@ -190,7 +160,7 @@ def test_cycle_trend_sees_a_drift():
     data = D.DiagnosisData.from_samples(s)
     base = D.simulate_force(DamperModel(sim_rig_damper()), data)
     views = residual_views(data.time_s, data.displacement_m, data.velocity_m_s,
-                           data.acceleration_m_s2, data.command_A, data.force_N, base)
+                           data.acceleration_m_s2, data.current_A, data.force_N, base)
     amp = views.cycles.force_amplitude_N / views.cycles.model_amplitude_N
     assert amp[-1] < amp[1] - 0.01
 

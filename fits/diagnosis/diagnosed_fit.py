@@ -18,7 +18,7 @@ def fit_result_of(diag, session_id: str = "") -> FitResult:
     sp = model.spencer
     last = diag.history[-1]
     data = diag.data
-    cur = data.command_A[data.scored]
+    cur = data.current_A[data.scored]
     _, reps = current_levels(cur)
     metrics = {"rmse_N": last.rmse_N, "bic": last.bic, "n_params": last.n_params,
                "nrmse": last.rmse_N / max(float(np.ptp(data.force_N[data.scored])), 1e-12)}
@@ -26,7 +26,7 @@ def fit_result_of(diag, session_id: str = "") -> FitResult:
     history = "from the diagnosis: " + " → ".join(h.label for h in diag.history)
     m = data.scored
     fitted_on = data_range(displacement_m=data.displacement_m[m], velocity_m_s=data.velocity_m_s[m],
-                           current_A=data.command_A[m], force_N=data.force_N[m])
+                           current_A=data.current_A[m], force_N=data.force_N[m])
     if isinstance(sp, SpencerParams):
         levels = [LevelFit(float(c), sp.at(float(c)).to_dict()) for c in reps]
         return FitResult("global", levels, effects=dict(model.effects), metrics=metrics,

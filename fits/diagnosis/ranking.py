@@ -37,7 +37,7 @@ import lmfit
 import numpy as np
 import pandas as pd
 
-from fits.estimation.data import segment_positions
+from fits.estimation import data as fd
 from fits.estimation.engine import least_squares, single_thread_blas
 from fits.estimation.fit import fit
 from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
@@ -45,12 +45,12 @@ from fits.estimation.problem import BAD_RESIDUAL, SIMULATION_FAILURES
 from fits.model.damper import SEP, DamperModel
 from fits.model.effects import EFFECTS, get_effect
 from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams
-from sessions.signals import derivative, smoothed_in_blocks
+from sessions.signals import derivative
 
 BIC_THRESHOLD = -10.0
 MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE
-#: an effect that stalls from zero (free play, current lag) which the data want (ΔBIC) and
-#: whose held-out gain is above this but short of the rule gets a fresh multi-start fit: a
+#: a candidate which the data want (ΔBIC) and whose held-out gain is above this but short
+#: of the rule gets a fresh multi-start fit: a
 #: stalled local fit still gains a little held out, an effect that is not there gains nothing
 #: (clean sessions: 0.1 %), and the fresh fit costs more than the rest of the ranking
 FRESH_START_GAIN = 0.01
@@ -78,12 +78,15 @@ COLD_ITER = 60
 
 @dataclass
 class DiagnosisData:
-    """A session's recorded channels, prepared once: continuous blocks, scored/training masks."""
+    """A session's recorded channels, prepared once by the estimation's rules
+    (`fits.estimation.data`: blocks, unscored samples, held-out cycles, the model input), and
+    the diagnosis's initial-state rule: every block starts at rest and its first BLOCK_SKIP_S
+    are not scored."""
 
     time_s: np.ndarray
     displacement_m: np.ndarray
     velocity_m_s: np.ndarray
-    command_A: np.ndarray
+    current_A: np.ndarray            # the model input (fits.estimation.data.input_current_column)
     acceleration_m_s2: np.ndarray
     force_N: np.ndarray
     segment: np.ndarray
@@ -99,80 +102,24 @@ class DiagnosisData:
     @classmethod
     def from_samples(cls, samples: pd.DataFrame, *, metadata: dict | None = None,
                      holdout_fraction: float = HOLDOUT_FRACTION,
-                     separate_segments: bool | None = None,
                      score_steps: bool = True) -> DiagnosisData:
-        """`separate_segments`: simulate every segment on its own (each starts at rest), as for
-        imported files that were separate tests; by default when metadata says "import".
-        `score_steps`: score the transients an import flags after a current step inside one
+        """`score_steps`: score the transients an import flags after a current step inside one
         recording (the current's rise and the first partial cycle): the model carries its
         state across the step, and a field or current lag shows nowhere else. Off for a
         per-level base, which has no field lag."""
-        from sessions import schema as S
-        S.validate_samples(samples)
-        t = samples[S.TIME].to_numpy(float)
-        x = samples[S.DISPLACEMENT].to_numpy(float)
-        v = samples[S.VELOCITY].to_numpy(float)
-        cmd = (samples[S.COMMAND] if S.COMMAND in samples.columns else samples[S.CURRENT])
-        cmd = cmd.to_numpy(float)
-        f = samples[S.FORCE].to_numpy(float)
-        seg = samples[S.SEGMENT].to_numpy(int)
-        if separate_segments is None:
-            separate_segments = bool(metadata) and metadata.get("source") == "import"
-        blocks = continuous_blocks(t, recording_of_rows(seg, metadata) if separate_segments
-                                   else None)
-        # LVDT noise would make a contact decision (free play) flicker near every reversal
-        x = smoothed_in_blocks(t, x, blocks)
-        a = np.empty_like(v)
+        rec = fd.record_from_samples(samples, metadata)
+        all_idx = np.arange(rec.n)
+        blocks = fd.blocks_of(rec, all_idx)
+        a = np.empty_like(rec.v)
         for lo, hi in blocks:
-            a[lo:hi] = derivative(t[lo:hi], v[lo:hi], order=1, window_s=0.03) if hi - lo > 8 \
-                else 0.0
-        scored = np.zeros(len(t), bool)
+            a[lo:hi] = derivative(rec.t[lo:hi], rec.v[lo:hi], order=1, window_s=0.03) \
+                if hi - lo > 8 else 0.0
+        scored = ~fd.unscored_mask(rec, metadata, score_step_transients=score_steps)
         for lo, hi in blocks:
-            scored[lo:hi] = t[lo:hi] >= t[lo] + BLOCK_SKIP_S
-        if metadata:
-            # settle intervals (current and amplitude transients of acquired steps) are
-            # simulated but not scored, as in the fit (sessions.store.fit_mask)
-            from sessions.store import fit_mask
-            scored &= fit_mask(samples, metadata,
-                               _step_transient_in_a_block(t, blocks) if score_steps else None)
-        follow_on = any(seg[lo] != seg[hi - 1] for lo, hi in blocks)
-        scored &= ~before_steps(t, seg, blocks)
-        valid = holdout_mask(t, seg, scored, holdout_fraction, steps_inside_blocks=follow_on)
-        train = scored & ~valid
-        return cls(t, x, v, cmd, a, f, seg, blocks, scored, train, valid)
-
-
-STEP_TRANSIENTS = ("current_step", "run_in")
-
-
-def _step_transient_in_a_block(t: np.ndarray, blocks):
-    """A predicate: is this flagged transient a step transient (STEP_TRANSIENTS) that starts
-    inside a continuous block — after a current step within one recording, not at its start
-    from rest?"""
-    starts = np.array([t[lo] for lo, _ in blocks])
-    tol = 2.0 * float(np.median(np.diff(t)))
-
-    def scored(tr) -> bool:
-        a = tr.get("start_s")
-        return (tr.get("kind") in STEP_TRANSIENTS and a is not None
-                and not np.any(np.abs(starts - a) <= tol))
-    return scored
-
-
-#: samples just before a segment change inside a block are not scored: the stroke (or the
-#: current) changes there, and the derived channels — velocity, acceleration, the smoothed
-#: stroke — come from zero-phase filters that smear the change back into the old segment
-#: (generator B: 85 N of residual 5 ms before a 1 → 4 Hz change; our own filters span ±15 ms)
-STEP_GUARD_S = 0.025
-
-
-def before_steps(t: np.ndarray, seg: np.ndarray, blocks) -> np.ndarray:
-    """Samples within STEP_GUARD_S before each segment change inside a continuous block."""
-    out = np.zeros(len(t), bool)
-    for lo, hi in blocks:
-        for k in lo + 1 + np.flatnonzero(np.diff(seg[lo:hi]) != 0):
-            out[lo + np.searchsorted(t[lo:k], t[k] - STEP_GUARD_S):k] = True
-    return out
+            scored[lo:hi] &= rec.t[lo:hi] >= rec.t[lo] + BLOCK_SKIP_S
+        valid = fd.held_out_mask(rec, all_idx, blocks, holdout_fraction, scored)
+        return cls(rec.t, rec.x, rec.v, rec.i, a, rec.f, rec.seg,
+                   blocks, scored, scored & ~valid, valid)
 
 
 def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
@@ -194,66 +141,6 @@ def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
     return data
 
 
-SHORT_SEGMENT_S = 1.5
-
-
-def recording_of_rows(seg: np.ndarray, metadata: dict | None) -> np.ndarray:
-    """Per row, the number of the recording (imported file) it comes from: segments split
-    from one file follow on from each other, so the damper's state carries across them.
-    Without that metadata every segment is its own recording."""
-    source = {s["segment"]: s.get("source_path") or s.get("file")
-              for s in (metadata or {}).get("segments") or [] if isinstance(s.get("segment"), int)}
-    ids = np.unique(seg)
-    numbers, number, previous = [], -1, None
-    for k in ids:                  # a new recording wherever the next segment's file differs
-        key = source.get(int(k)) or ("segment", int(k))
-        number += key != previous
-        numbers.append(number)
-        previous = key
-    return np.asarray(numbers)[np.searchsorted(ids, seg)]
-
-
-def holdout_mask(t, seg, scored, fraction: float, *, steps_inside_blocks: bool = True
-                 ) -> np.ndarray:
-    """Held-out samples: the last `fraction` of every segment; when segments are short (current
-    steps every second or so, median under SHORT_SEGMENT_S) and follow on from each other
-    inside one recording (`steps_inside_blocks`), whole segments instead, every
-    round(1/fraction)-th one, so that held-out data contains the step transients too. Separate
-    files have no steps between them: each keeps its own last cycles for the hold-out."""
-    valid = np.zeros(len(t), bool)
-    where = {s: pos for s, pos in segment_positions(seg).items() if scored[pos].any()}
-    ids = list(where)                      # increasing segment id, as np.unique
-    lengths = [float(np.ptp(t[where[s]])) for s in ids]
-    if fraction <= 0 or not ids:
-        return valid
-    if steps_inside_blocks and len(ids) >= 4 and np.median(lengths) < SHORT_SEGMENT_S:
-        every = max(2, int(round(1.0 / fraction)))
-        for k, s in enumerate(ids):
-            if k % every == every - 1:
-                pos = where[s]
-                valid[pos[scored[pos]]] = True
-        return valid
-    for s in ids:
-        pos = where[s]
-        idx = pos[scored[pos]]
-        cut = int(round(idx.size * (1.0 - fraction)))
-        valid[idx[cut:]] = True
-    return valid
-
-
-def continuous_blocks(t: np.ndarray, segment: np.ndarray | None = None) -> list[tuple[int, int]]:
-    """Index ranges without a time gap (> 1.5 sample intervals), and, if `segment` is given,
-    without a segment change: the damper state carries within each."""
-    dt = np.diff(t)
-    step = float(np.median(dt))
-    gap = dt > 1.5 * step
-    if segment is not None:
-        gap |= np.diff(segment) != 0
-    cuts = np.flatnonzero(gap) + 1
-    edges = np.r_[0, cuts, len(t)]
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b - a >= 2]
-
-
 def simulate_force(model: DamperModel, data: DiagnosisData) -> np.ndarray:
     """Model force over every continuous block (each starting at rest); a block whose
     simulation fails (parameters where the integrator divides by zero or overflows) scores
@@ -263,7 +150,7 @@ def simulate_force(model: DamperModel, data: DiagnosisData) -> np.ndarray:
         sl = slice(lo, hi)
         try:
             res, _ = model.simulate(data.time_s[sl], data.displacement_m[sl],
-                                    data.velocity_m_s[sl], data.command_A[sl],
+                                    data.velocity_m_s[sl], data.current_A[sl],
                                     acceleration_m_s2=data.acceleration_m_s2[sl],
                                     components=False)
             out[sl] = res.force_N
@@ -712,11 +599,12 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     """Fit base + each effect (not already in the base) and rank them on held-out data.
 
     `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
-    effects); it is tried for an effect that stalls from zero whose polished fit the data want
-    (ΔBIC below the threshold) and which gains a little held out (more than FRESH_START_GAIN)
-    but misses the validation rule: the sign of a stalled local fit. `cold_start(effect_name)`
-    gives the loops' rough model with the base's effects and that one: when two candidates
-    are significant, both are refitted from it before the verdict.
+    effects); it is tried for a candidate whose polished fit the data want (ΔBIC below the
+    threshold) and which gains a little held out (more than FRESH_START_GAIN) but misses the
+    validation rule: the sign of a stalled local fit (free play and current lag from zero; a
+    fluid inertia from a base that bent its loop towards it: 2.8 % warm, 97.7 % fresh).
+    `cold_start(effect_name)` gives the loops' rough model with the base's effects and that
+    one: when two candidates are significant, both are refitted from it before the verdict.
 
     Stage 1, every candidate: a refit with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
@@ -788,7 +676,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         results.update(zip(polish, side_by_side.map(polished, polish)))
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
     if fresh_start is not None:
-        for name in [n for n in results if EFFECTS[n].stalls_from_zero]:
+        for name in results:
             sc = Score.of(name, data, results[name].force_N, results[name].rss_train,
                           results[name].n_params)
             dbic = sc.bic - ref_score.bic
@@ -870,7 +758,7 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
     """A rough Spencer model from the loops alone (per level: offset, stiffness, post-yield
     slope, yield force), good enough for the base refit to converge from."""
     from fits.diagnosis.residuals import current_levels
-    ids, reps = current_levels(data.command_A[data.scored])
+    ids, reps = current_levels(data.current_A[data.scored])
     m_idx = np.flatnonzero(data.scored)
     rows = {}
     for k, cur in enumerate(reps):
@@ -955,7 +843,7 @@ def with_centred_loop_shape(model: DamperModel) -> DamperModel:
 
 
 def _current_steps_scored(data: DiagnosisData, window_s: float = 0.1) -> bool:
-    steps = np.flatnonzero(np.abs(np.diff(data.command_A)) > 0.05) + 1
+    steps = np.flatnonzero(np.abs(np.diff(data.current_A)) > 0.05) + 1
     for k in steps:
         after = (data.time_s >= data.time_s[k]) & (data.time_s < data.time_s[k] + window_s)
         same_block = any(lo < k < hi for lo, hi in data.blocks)
@@ -966,7 +854,7 @@ def _current_steps_scored(data: DiagnosisData, window_s: float = 0.1) -> bool:
 
 def _current_steps_inside_blocks(data: DiagnosisData) -> bool:
     for lo, hi in data.blocks:
-        if np.any(np.abs(np.diff(data.command_A[lo:hi])) > 0.05):
+        if np.any(np.abs(np.diff(data.current_A[lo:hi])) > 0.05):
             return True
     return False
 
@@ -1120,7 +1008,7 @@ class Diagnosis:
         from fits.diagnosis.residuals import residual_views
         d = self.data
         return residual_views(d.time_s, d.displacement_m, d.velocity_m_s, d.acceleration_m_s2,
-                              d.command_A, d.force_N, self.current.force_N, mask=d.scored)
+                              d.current_A, d.force_N, self.current.force_N, mask=d.scored)
 
     def heat(self) -> np.ndarray:
         """Heat the current model has stored in the damper at each sample (J)."""
@@ -1128,7 +1016,7 @@ class Diagnosis:
         heat = np.zeros_like(d.force_N)
         for lo, hi in d.blocks:
             out, _ = self.model.simulate(d.time_s[lo:hi], d.displacement_m[lo:hi],
-                                         d.velocity_m_s[lo:hi], d.command_A[lo:hi],
+                                         d.velocity_m_s[lo:hi], d.current_A[lo:hi],
                                          acceleration_m_s2=d.acceleration_m_s2[lo:hi],
                                          components=False)
             heat[lo:hi] = out.heat_J

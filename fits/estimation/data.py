@@ -1,9 +1,20 @@
-"""Turning a session's sample table into what a fit needs: arrays, levels, blocks, held-out cycles.
+"""A session's sample table prepared for estimation: the one set of rules the fits and the
+diagnosis share.
 
-A *block* is a run of samples over which the damper's internal state carries: consecutive segments
-of a protocol run form one block; a break in the record (a jump in displacement the velocity does
-not explain, or a gap in time, as between imported files) starts a new block whose initial state
-is fitted. A *level* is the set of segments at one constant current.
+- *Model input*: the commanded current when it was recorded, else the recorded coil current
+  (`input_current_column`).
+- *Blocks*: runs of samples over which the damper's internal state carries. Consecutive segments
+  of a run form one block; a break in the record starts a new one: a gap in time (more than
+  GAP_SAMPLES intervals), a jump in displacement the velocity does not explain, or the start of
+  another recording (separately imported files, `recording_of_rows`).
+- *Unscored samples* (simulated, never scored): settle intervals and flagged transients
+  (`sessions.store.unscored_intervals`), and the STEP_GUARD_S before a segment change inside a
+  block, where zero-phase filters smear the change back (`unscored_mask`).
+- *Held out*: in every segment its last fraction of whole stroke cycles; when segments are short
+  steps that follow on inside one recording, every k-th whole segment instead, so the held-out
+  data holds step transients too (`held_out_mask`).
+
+A *level* is the set of segments at one constant current.
 """
 from __future__ import annotations
 
@@ -22,17 +33,19 @@ class Record:
     x: np.ndarray
     v: np.ndarray
     f: np.ndarray
-    i: np.ndarray            # coil current (or command) per sample, A
+    i: np.ndarray            # the model's current input per sample, A (input_current_column)
     seg: np.ndarray
     rows: np.ndarray | None = None     # row positions in the sample table this came from
+    recording: np.ndarray | None = None   # per sample, its recording (None: one recording)
 
     @property
     def n(self) -> int:
         return len(self.t)
 
     def take(self, idx: np.ndarray) -> Record:
+        pick = lambda a: None if a is None else a[idx]       # noqa: E731
         return Record(self.t[idx], self.x[idx], self.v[idx], self.f[idx], self.i[idx],
-                      self.seg[idx], None if self.rows is None else self.rows[idx])
+                      self.seg[idx], pick(self.rows), pick(self.recording))
 
 
 @dataclass
@@ -44,12 +57,61 @@ class LevelData:
     train: np.ndarray | None = None                     # bool over `index`
 
 
-def record_from_samples(samples: pd.DataFrame) -> Record:
-    """Arrays from a schema table; non-finite rows are dropped (never reach the model)."""
+#: a time step longer than this many typical intervals breaks the record (a few dropped
+#: samples do not: the state carries over them; rounded time stamps jitter well below it)
+GAP_SAMPLES = 5.0
+#: samples just before a segment change inside a block are not scored: the stroke (or the
+#: current) changes there, and the derived channels (velocity, acceleration, the smoothed
+#: stroke) come from zero-phase filters that smear the change back into the old segment
+#: (generator B: 85 N of residual 5 ms before a 1 → 4 Hz change; our own filters span ±15 ms)
+STEP_GUARD_S = 0.025
+#: segments shorter than this (median) that follow on inside one recording are current steps:
+#: whole ones are held out
+SHORT_SEGMENT_S = 1.5
+#: flagged transients that are scored when they start inside a block (after a current step
+#: within one recording, not at its start from rest): a field or current lag shows only there
+STEP_TRANSIENTS = ("current_step", "run_in")
+
+
+def record_from_samples(samples: pd.DataFrame, metadata: dict | None = None) -> Record:
+    """Arrays from a schema table; non-finite rows are dropped (never reach the model). An
+    imported session's segments carry the recording (file) they come from."""
+    rec = _record_of(samples)
+    if metadata and metadata.get("source") == "import":
+        rec.recording = recording_of_rows(rec.seg, metadata)
+    return conditioned(rec)
+
+
+def recording_of_rows(seg: np.ndarray, metadata: dict | None) -> np.ndarray:
+    """Per row, the number of the recording (imported file) it comes from: segments split
+    from one file follow on from each other, so the damper's state carries across them.
+    Without that metadata every segment is its own recording."""
+    source = {s["segment"]: s.get("source_path") or s.get("file")
+              for s in (metadata or {}).get("segments") or [] if isinstance(s.get("segment"), int)}
+    ids = np.unique(seg)
+    numbers, number, previous = [], -1, None
+    for k in ids:                  # a new recording wherever the next segment's file differs
+        key = source.get(int(k)) or ("segment", int(k))
+        number += key != previous
+        numbers.append(number)
+        previous = key
+    return np.asarray(numbers)[np.searchsorted(ids, seg)]
+
+
+def input_current_column(samples: pd.DataFrame) -> str:
+    """The column that drives the model: the command when recorded, else the coil current. The
+    command is free of the monitor's noise, which a noisy input would pass into the force (and
+    a lag effect would win by filtering it: a false "current lag" on a clean rig session); the
+    lags from command to field are the model's to fit (η, a current lag)."""
+    return schema.COMMAND if schema.COMMAND in samples.columns else schema.CURRENT
+
+
+def _record_of(samples: pd.DataFrame) -> Record:
     missing = [c for c in schema.REQUIRED_COLUMNS if c not in samples.columns]
     if missing:
         raise ValueError(f"sample table lacks column(s) {', '.join(missing)}")
-    cols = [schema.TIME, schema.DISPLACEMENT, schema.VELOCITY, schema.FORCE, schema.CURRENT]
+    cols = [schema.TIME, schema.DISPLACEMENT, schema.VELOCITY, schema.FORCE,
+            input_current_column(samples)]
     columns = [samples[c].to_numpy(dtype=float) for c in cols]
     seg = samples[schema.SEGMENT].to_numpy()
     rows = np.arange(len(samples))
@@ -58,8 +120,8 @@ def record_from_samples(samples: pd.DataFrame) -> Record:
         # as they are (no table-sized copies, no sort of a long record).
         if len(rows) < 20:
             raise ValueError("fewer than 20 finite samples to fit")
-        return conditioned(Record(*(np.ascontiguousarray(c) for c in columns),
-                                  np.asarray(seg, dtype=np.int64), rows))
+        return Record(*(np.ascontiguousarray(c) for c in columns),
+                      np.asarray(seg, dtype=np.int64), rows)
     data = np.column_stack(columns)
     del columns
     ok = np.all(np.isfinite(data), axis=1)
@@ -70,8 +132,8 @@ def record_from_samples(samples: pd.DataFrame) -> Record:
     data, seg, rows = data[order], seg[order], rows[order]
     keep = np.concatenate([[True], np.diff(data[:, 0]) > 0])
     data, seg, rows = data[keep], seg[keep], rows[keep]
-    return conditioned(Record(*(np.ascontiguousarray(data[:, k]) for k in range(5)),
-                              np.asarray(seg, dtype=np.int64), rows))
+    return Record(*(np.ascontiguousarray(data[:, k]) for k in range(5)),
+                  np.asarray(seg, dtype=np.int64), rows)
 
 
 def _finite_and_increasing(columns: list[np.ndarray], chunk: int = 1 << 20) -> bool:
@@ -93,11 +155,33 @@ def conditioned(rec: Record) -> Record:
     return rec
 
 
-def settle_mask(rec: Record, metadata: dict | None) -> np.ndarray:
+def unscored_mask(rec: Record, metadata: dict | None, *,
+                  score_step_transients: bool = False) -> np.ndarray:
     """True for samples that are simulated but never scored: settle intervals and flagged
-    transients (`sessions.store.unscored_intervals`, the rule every consumer shares)."""
+    transients (`sessions.store.unscored_intervals`), and the STEP_GUARD_S before each segment
+    change inside a block. `score_step_transients`: score the flagged STEP_TRANSIENTS that
+    start inside a block (a model that carries its state and its field lag across a current
+    step; not a per-level fit, whose levels have no lag)."""
     from sessions.store import interval_mask, unscored_intervals
-    return interval_mask(rec.t, unscored_intervals(metadata))
+    blocks = blocks_of(rec, np.arange(rec.n))
+    scored = _inside_a_block(rec.t, blocks) if score_step_transients else None
+    out = interval_mask(rec.t, unscored_intervals(metadata, scored))
+    for lo, hi in blocks:
+        for k in lo + 1 + np.flatnonzero(np.diff(rec.seg[lo:hi]) != 0):
+            out[lo + np.searchsorted(rec.t[lo:k], rec.t[k] - STEP_GUARD_S):k] = True
+    return out
+
+
+def _inside_a_block(t: np.ndarray, blocks):
+    """A predicate: is this flagged transient a step transient that starts inside a block?"""
+    starts = np.array([t[lo] for lo, _ in blocks])
+    tol = 2.0 * float(np.median(np.diff(t)))
+
+    def scored(tr) -> bool:
+        a = tr.get("start_s")
+        return (tr.get("kind") in STEP_TRANSIENTS and a is not None
+                and not np.any(np.abs(starts - a) <= tol))
+    return scored
 
 
 def within_budget(rec: Record, unscored: np.ndarray, budget: int) -> tuple[np.ndarray, str]:
@@ -144,7 +228,8 @@ def segment_positions(seg: np.ndarray) -> dict[int, np.ndarray]:
 
 
 def break_points(rec: Record, idx: np.ndarray | None = None) -> list[int]:
-    """Positions (into idx) where a new block starts: time gaps or unexplained position jumps."""
+    """Positions (into idx) where a new block starts: time gaps, unexplained position jumps,
+    another recording."""
     if idx is None:
         idx = np.arange(rec.n)
     if len(idx) < 2:
@@ -156,7 +241,9 @@ def break_points(rec: Record, idx: np.ndarray | None = None) -> list[int]:
     expected = 0.5 * (np.abs(v[1:]) + np.abs(v[:-1])) * dt
     x_scale = max(float(np.ptp(x)), 1e-9)
     jump = dx > 3.0 * expected + 0.02 * x_scale
-    gap = dt > 5.0 * dt_typ
+    gap = dt > GAP_SAMPLES * dt_typ
+    if rec.recording is not None:
+        gap |= np.diff(rec.recording[idx]) != 0
     return [0] + [int(k) + 1 for k in np.flatnonzero(jump | gap)]
 
 
@@ -195,27 +282,41 @@ def period_of(t: np.ndarray, v: np.ndarray) -> float | None:
     return float(np.median(np.diff(t[up])))
 
 
-def holdout_mask(rec: Record, idx: np.ndarray, blocks: list[tuple[int, int]],
-                 fraction: float) -> np.ndarray:
-    """Train mask over idx: in every segment the last `fraction` of whole cycles is held out.
-
-    With fewer than 3 cycles in a segment, the last `fraction` of its duration is held out.
-    """
-    train = np.ones(len(idx), dtype=bool)
-    if fraction <= 0:
-        return train
-    for pos in segment_positions(rec.seg[idx]).values():
+def held_out_mask(rec: Record, idx: np.ndarray, blocks: list[tuple[int, int]],
+                  fraction: float, scored: np.ndarray | None = None) -> np.ndarray:
+    """Held-out samples over idx (the scored ones only): in every segment the last `fraction`
+    of its whole cycles, or of its duration with fewer than 3 cycles. When the segments are
+    short (median under SHORT_SEGMENT_S, at least 4) and follow on inside a block, whole
+    segments instead, every round(1/fraction)-th one, so that held-out data contains the step
+    transients too. Separate recordings have no steps between them: each keeps its own last
+    cycles."""
+    held = np.zeros(len(idx), dtype=bool)
+    scored = np.ones(len(idx), dtype=bool) if scored is None else scored
+    seg = rec.seg[idx]
+    where = {s: pos[scored[pos]] for s, pos in segment_positions(seg).items()}
+    where = {s: pos for s, pos in where.items() if pos.size}
+    if fraction <= 0 or not where:
+        return held
+    t = rec.t[idx]
+    lengths = [float(t[pos[-1]] - t[pos[0]]) for pos in where.values()]
+    follow_on = any(seg[a] != seg[b - 1] for a, b in blocks)
+    if follow_on and len(where) >= 4 and np.median(lengths) < SHORT_SEGMENT_S:
+        every = max(2, int(round(1.0 / fraction)))
+        for k, pos in enumerate(where.values()):          # in increasing segment id
+            if k % every == every - 1:
+                held[pos] = True
+        return held
+    for pos in where.values():
         if len(pos) < 10:
             continue
         up = cycle_starts(rec.v[idx[pos]])
         n_cyc = len(up) - 1
         if n_cyc >= 3:
-            n_hold = max(1, int(round(fraction * n_cyc)))
-            cut = up[len(up) - 1 - n_hold]
+            cut = up[len(up) - 1 - max(1, int(round(fraction * n_cyc)))]
         else:
             cut = int(round((1 - fraction) * len(pos)))
-        train[pos[cut:]] = False
-    return train
+        held[pos[cut:]] = True
+    return held
 
 
 def group_levels(rec: Record, tol_A: float = 0.05) -> list[LevelData]:

@@ -179,7 +179,7 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
     from fits.estimation.problem import simulate_block
     if initial_state not in ("fit", "warmup"):
         raise ValueError(f"unknown initial_state {initial_state!r}; use 'fit' or 'warmup'")
-    cols = ["time_s", "displacement_m", "velocity_m_s", "current_A"]
+    cols = ["time_s", "displacement_m", "velocity_m_s", fd.input_current_column(samples)]
     data = samples[cols].to_numpy(dtype=float)
     has_force = "force_N" in samples and initial_state == "fit"
     force = samples["force_N"].to_numpy(dtype=float) if has_force else np.zeros(len(samples))
@@ -303,7 +303,7 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
     t0 = time.perf_counter()
     say = progress or (lambda f, m: None)
     say(0.0, "preparing")        # before the passes over the whole record (seconds on a long one)
-    rec = fd.record_from_samples(samples)
+    rec = fd.record_from_samples(samples, metadata)
     frac = holdout_fraction if holdout else 0.0
     effect_objs = _effect_objects(effects)
     warns: list[str] = []
@@ -312,17 +312,17 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
     if mode == "per_level" and fd.current_varies(rec):
         warns.append("the current varies within a segment: the global mode (with field lag η) "
                      "fits such sessions properly")
-    settle = fd.settle_mask(rec, metadata)
-    chosen, budget_note = fd.within_budget(rec, settle, sample_budget)
+    unscored = fd.unscored_mask(rec, metadata, score_step_transients=mode == "global")
+    chosen, budget_note = fd.within_budget(rec, unscored, sample_budget)
     if budget_note:
-        rec, settle = rec.take(chosen), settle[chosen]
+        rec, unscored = rec.take(chosen), unscored[chosen]
         warns.append(budget_note)
         say(0.02, budget_note)
     if mode == "per_level":
         result = _fit_per_level(rec, frac, effect_objs, start, say, should_stop, parallel, fit_n,
-                                settle)
+                                unscored)
     else:
-        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, fit_n, settle,
+        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, fit_n, unscored,
                              quick)
     # the fitted simulation and its masks, aligned with the rows of `samples`
     n_rows = len(samples)
@@ -332,7 +332,7 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         setattr(result, name, full)
     result.warnings = warns + result.warnings
     result.session_id = session_id
-    used = ~settle
+    used = ~unscored
     result.data_range = fitfile.data_range(displacement_m=rec.x[used], velocity_m_s=rec.v[used],
                                            current_A=rec.i[used], force_N=rec.f[used])
     result.seconds = time.perf_counter() - t0
@@ -352,11 +352,11 @@ def _effect_objects(names: Sequence[str]) -> dict:
 
 
 def _level_problem(rec: fd.Record, idx: np.ndarray, frac: float, mode: str,
-                   effects: dict, fit_n: bool, settle: np.ndarray | None = None) -> Problem:
+                   effects: dict, fit_n: bool, unscored: np.ndarray | None = None) -> Problem:
     blocks = fd.blocks_of(rec, idx)
-    fitted = fd.holdout_mask(rec, idx, blocks, frac)
-    scored = np.ones(len(idx), bool) if settle is None else ~settle[idx]
-    train, valid = fitted & scored, ~fitted & scored
+    scored = np.ones(len(idx), bool) if unscored is None else ~unscored[idx]
+    valid = fd.held_out_mask(rec, idx, blocks, frac, scored)
+    train = scored & ~valid
     blks = []
     for a, b in blocks:
         ii = idx[a:b]
@@ -413,9 +413,9 @@ def _level_job(problem: Problem, extra: dict | None, slot: int):
 
 
 def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel, fit_n,
-                   settle) -> FitResult:
+                   unscored) -> FitResult:
     levels = fd.group_levels(rec)
-    problems = [_level_problem(rec, lv.index, frac, "per_level", effects, fit_n, settle)
+    problems = [_level_problem(rec, lv.index, frac, "per_level", effects, fit_n, unscored)
                 for lv in levels]
     use_pool = parallel if parallel is not None else (
         len(problems) > 1 and rec.n >= PARALLEL_MIN_SAMPLES and (os.cpu_count() or 1) > 1)
@@ -503,10 +503,10 @@ def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:
     return result
 
 
-def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle,
+def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, unscored,
                 quick: bool = False) -> FitResult:
     idx = np.arange(rec.n)
-    prob = _level_problem(rec, idx, frac, "global", effects, fit_n, settle)
+    prob = _level_problem(rec, idx, frac, "global", effects, fit_n, unscored)
     prob.fit_eta = fd.current_varies(rec)
     levels = fd.group_levels(rec)
     starts: list[dict] = []
@@ -515,7 +515,7 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, settle,
         say(0.02, "coarse per-level fits for the global start")
         level_si = []
         for k, lv in enumerate(levels):
-            sub = _level_problem(rec, lv.index, frac, "per_level", {}, fit_n, settle)
+            sub = _level_problem(rec, lv.index, frac, "per_level", {}, fit_n, unscored)
             res = fit_problem(sub, _starts_for(sub, None)[:6], n_local=1,
                               decimate=max(2, _decimation(sub)), should_stop=should_stop,
                               polish_nfev=1,

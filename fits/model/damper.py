@@ -457,16 +457,6 @@ class DamperModel:
                           float(u[-1]), y, z, h, q, pw, xd, int(side), f_last)
         return force, ys, zs, u, qs, ks
 
-    def simulate_samples(self, samples, *, components: bool = True) -> ModelOutput:
-        """Simulate a whole session table (sessions.schema columns)."""
-        from sessions import schema as S
-        acc = samples[S.ACCELERATION].to_numpy() if S.ACCELERATION in samples.columns else None
-        cur = samples[S.COMMAND] if S.COMMAND in samples.columns else samples[S.CURRENT]
-        out, _ = self.simulate(samples[S.TIME].to_numpy(), samples[S.DISPLACEMENT].to_numpy(),
-                               samples[S.VELOCITY].to_numpy(), cur.to_numpy(),
-                               acceleration_m_s2=acc, components=components)
-        return out
-
 
 def effect_names() -> tuple[str, ...]:
     return tuple(EFFECTS)
