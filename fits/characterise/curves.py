@@ -160,13 +160,6 @@ def same_condition(a: Point, b: Point, tol: float) -> bool:
             and abs(a.frequency_Hz / b.frequency_Hz - 1.0) <= tol)
 
 
-def level_of(current_A: float, levels: list[float], tol: float) -> float:
-    for lv in levels:
-        if abs(current_A - lv) <= tol:
-            return lv
-    return current_A
-
-
 def levels(points: list[Point], tol: float) -> list[float]:
     """Distinct current levels (merged within tol), ascending."""
     out: list[float] = []

@@ -41,8 +41,9 @@ from fits.estimation import data as fd
 from fits.estimation.engine import least_squares, single_thread_blas
 from fits.estimation.fit import fit
 from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
+from fits.estimation.parameters import SEP, FreeParam, positive
 from fits.estimation.problem import BAD_RESIDUAL, SIMULATION_FAILURES
-from fits.model.damper import SEP, DamperModel
+from fits.model.damper import DamperModel
 from fits.model.effects import EFFECTS, get_effect
 from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams
 from sessions.signals import derivative
@@ -170,34 +171,10 @@ def bic(rss: float, n: int, k: int) -> float:
 # ------------------------------------------------------------------------ free parameters
 
 
-@dataclass(frozen=True)
-class FreeParam:
-    """A fitted number: flat model name, bounds, and the coordinate the optimiser moves."""
-
-    name: str
-    lower: float
-    upper: float
-    log: bool
-    scale: float = 1.0
-
-    def to_q(self, value: float) -> float:
-        value = min(max(value, self.lower), self.upper)
-        return math.log(value) if self.log else value / self.scale
-
-    def from_q(self, q: float) -> float:
-        return math.exp(q) if self.log else q * self.scale
-
-    @property
-    def q_bounds(self) -> tuple[float, float]:
-        if self.log:
-            return math.log(self.lower), math.log(self.upper)
-        return self.lower / self.scale, self.upper / self.scale
-
-
 def _pos(name, value, lo=1e-3, hi=1e20):
     # wide: the Bouc-Wen scale is free (A fixed), so α, β, γ can sit at 1e9–1e15 in a fit
     # the engine found (clipping them to a narrower box ruined generator B's phase-lead base)
-    return FreeParam(name, lo, hi, True)
+    return positive(name, value, lower=lo, upper=hi)
 
 
 def spencer_free_params(model: DamperModel) -> list[FreeParam]:

@@ -111,7 +111,7 @@ def fit_problem(problem: Problem, starts: list[dict], **kw) -> EngineResult:
 def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL,
                 progress: Callable[[float, str], None] | None = None,
                 should_stop: Callable[[], bool] | None = None,
-                decimate: int = 1, fixed: dict | None = None,
+                decimate: int = 1,
                 polish_nfev: int | None = None, refine: bool = True,
                 stderr: bool = True, retry_poor: bool = True) -> EngineResult:
     t_start = time.perf_counter()
@@ -120,12 +120,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     n_par = None
     noise_floor = force_noise(problem) / problem.force_scale
 
-    def prepare(start):
-        p = coarse.make_params(start)
-        for k, v in (fixed or {}).items():
-            if k in p:
-                p[k].set(value=v, vary=False)
-        return p
+    prepare = coarse.make_params
 
     # 1. rank the starts by one simulation each.
     ranked = []
@@ -242,16 +237,11 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
     for name, par in p.items():
         if not par.vary:
             continue
-        label, value = problem.label(name, si)
-        se = par.stderr
-        if se is None or not np.isfinite(se):
-            stderr[label] = float("nan")
-        elif name.startswith("log_"):
-            stderr[label] = float(value * se)            # δ(e^q) ≈ e^q·δq
-        else:
-            stderr[label] = float(se * problem.stderr_scale(name, si["k1"]))
+        label, se = problem.label(name), par.stderr
+        stderr[label] = (float(se * problem.stderr_per_q(name, par.value, si["k1"]))
+                         if se is not None and np.isfinite(se) else math.nan)
         if par.correl:
-            corr[label] = {problem.label(o, si)[0]: float(c) for o, c in par.correl.items()}
+            corr[label] = {problem.label(o): float(c) for o, c in par.correl.items()}
     if res.covar is None and stderr_wanted:
         warns.append("covariance not available: parameters may be degenerate or at a bound")
     elif getattr(res, "_pinv_rank_deficient", False):
@@ -269,8 +259,8 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
         if par.vary and par.min is not None and par.max is not None and np.isfinite(par.min) \
                 and (abs(par.value - par.min) < 1e-6 * max(1.0, abs(par.min)) or
                      abs(par.value - par.max) < 1e-6 * max(1.0, abs(par.max))):
-            if not name.startswith(("dy", "z")):
-                warns.append(f"{problem.label(name, si)[0]} is at a bound")
+            if not problem.coordinate(name).is_state:
+                warns.append(f"{problem.label(name)} is at a bound")
     return EngineResult(params=p, si=si, stderr=stderr, correlations=corr, warnings=warns,
                         nfev=nfev, seconds=seconds, cost=float(np.mean(res.residual ** 2)))
 

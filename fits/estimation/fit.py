@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 
 import numpy as np
@@ -507,7 +507,7 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, unscored,
                 quick: bool = False) -> FitResult:
     idx = np.arange(rec.n)
     prob = _level_problem(rec, idx, frac, "global", effects, fit_n, unscored)
-    prob.fit_eta = fd.current_varies(rec)
+    prob = replace(prob, fit_eta=fd.current_varies(rec))   # before any decoding
     levels = fd.group_levels(rec)
     starts: list[dict] = []
     if not prob.fit_eta and len(levels) > 1:

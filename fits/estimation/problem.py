@@ -1,24 +1,26 @@
 """The fit's parameterisation: lmfit Parameters ⇄ Spencer objects, and the residual.
 
-Scaling, so that one finite-difference step suits every parameter:
+The fitted numbers are `fits.estimation.parameters.FreeParam`s, so that one finite-difference
+step suits every parameter:
 - α, c0, c1, k0, β, γ (and η) are fitted as natural logarithms (positive, many decades);
 - k1 and the force offset f0 = −k1·x0 are fitted linearly in units of the force peak-to-peak
   and the stroke amplitude (x0 = −f0/k1 is reported);
 - A (= 1) and n (= 2) are fixed: the Bouc-Wen scale redundancy makes A degenerate with α, β, γ;
-- each block's initial state is fitted: y(0) − x(0) in amplitudes, z(0) in units of the saturated
-  z_s, so no segment starts from an arbitrary state.
+- each block's initial state is fitted (`state__dy{b}`, `state__z{b}`): y(0) − x(0) in
+  amplitudes, z(0) in units of the saturated z_s, so no segment starts from an arbitrary state.
 
 Global mode makes α, c0, c1 linear in the (lagged) current between their values at the lowest and
 highest fitted current (both fitted as logs, so the law stays positive over the tested range).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import lmfit
 import numpy as np
 
+from fits.estimation.parameters import SEP, FreeParam, positive, to_lmfit, values_of
 from fits.estimation.starts import A_FIXED, N_FIXED
 from fits.spencer import parameters as spencer
 
@@ -75,64 +77,79 @@ class Problem:
     def n_train(self) -> int:
         return int(sum(b.train.sum() for b in self.blocks))
 
-    # ---- parameters -------------------------------------------------------------------------
+    # ---- parameters (fits.estimation.parameters) ------------------------------------------
+    def free_params(self, start: dict[str, float] | None = None) -> list[FreeParam]:
+        """What this problem fits (log bounds around an SI `start`, which only `make_params`
+        needs: decoding uses the log/scale alone)."""
+        return [fp for fp, _ in self._starting(start or {}, 50.0)]
+
     def make_params(self, start: dict[str, float], *, eta0: float = 50.0) -> lmfit.Parameters:
-        """lmfit Parameters from an SI start (per-level dict, or global dict with _lo/_hi keys)."""
-        p = lmfit.Parameters()
+        """lmfit Parameters (in the coordinates q) at an SI start (per-level dict, or global
+        dict with _lo/_hi keys)."""
+        pairs = self._starting(start, eta0)
+        return to_lmfit([fp for fp, _ in pairs], {fp.name: v for fp, v in pairs})
+
+    def _starting(self, start: dict[str, float], eta0: float) -> list[tuple[FreeParam, float]]:
+        """(FreeParam, SI start value) of every fitted number; a log parameter's bounds sit
+        e^±14 around its start."""
+        def log(name, value, **kw):
+            return positive(name, value, **kw), value
+
+        out: list[tuple[FreeParam, float]] = []
         if self.mode == "per_level":
-            for name in LOG_NAMES:
-                _add_log(p, name, start[name])
+            out += [log(name, start.get(name, 1.0)) for name in LOG_NAMES]
         else:
             for name in CURRENT_LAW:
-                lo = start.get(f"{name}_lo", start.get(name))
-                hi = start.get(f"{name}_hi", lo)
-                _add_log(p, f"{name}_lo", lo)
+                lo = start.get(f"{name}_lo", start.get(name, 1.0))
+                out.append(log(f"{name}_lo", lo))
                 if self.i_hi > self.i_lo:
-                    _add_log(p, f"{name}_hi", hi)
-            for name in ("k0", "beta", "gamma"):
-                _add_log(p, name, start[name])
+                    out.append(log(f"{name}_hi", start.get(f"{name}_hi", lo)))
+            out += [log(name, start.get(name, 1.0)) for name in ("k0", "beta", "gamma")]
             if self.fit_eta:
-                _add_log(p, "eta", start.get("eta", eta0), lo=math.log(0.5), hi=math.log(5e4))
-        k1_n = start["k1"] * self.x_scale / self.force_scale
-        f0_n = -start["k1"] * start["x0"] / self.force_scale
-        p.add("k1_n", value=float(np.clip(k1_n, -5.0, 50.0)), min=-5.0, max=50.0)
-        p.add("f0_n", value=float(np.clip(f0_n, -5, 5)), min=-5.0, max=5.0)
+                out.append(log("eta", start.get("eta", eta0), lower=0.5, upper=5e4, unit="1/s"))
+        k1_unit = self.force_scale / self.x_scale
+        k1, x0 = start.get("k1", 0.0), start.get("x0", 0.0)
+        out.append((FreeParam("k1", -5.0 * k1_unit, 50.0 * k1_unit, False, k1_unit, "N/m"), k1))
+        out.append((FreeParam("f0", -5.0 * self.force_scale, 5.0 * self.force_scale, False,
+                              self.force_scale, "N"), -k1 * x0))
         if self.fit_n:
-            p.add("n", value=float(start.get("n", N_FIXED)), min=1.0, max=4.0)
+            out.append((FreeParam("n", 1.0, 4.0, False), start.get("n", N_FIXED)))
         for b in range(len(self.blocks)):
-            p.add(f"dy{b}_n", value=float(np.clip(start.get(f"dy{b}_n", 0.0), -20, 20)),
-                  min=-20.0, max=20.0)
-            p.add(f"z{b}_n", value=float(np.clip(start.get(f"z{b}_n", 0.0), -1.2, 1.2)),
-                  min=-1.2, max=1.2)
+            out.append((FreeParam(f"state{SEP}dy{b}", -20.0 * self.x_scale,
+                                  20.0 * self.x_scale, False, self.x_scale, "m"), 0.0))
+            out.append((FreeParam(f"state{SEP}z{b}", -1.2, 1.2, False, 1.0, "z_s"), 0.0))
         for name, eff in self.effects.items():
             for ep in eff.params:
-                key = f"fx_{name}__{ep.name}"
-                val = start.get(key, ep.default)
                 if ep.name not in getattr(eff, "fitted", (ep.name,)):
                     continue
+                key = f"{name}{SEP}{ep.name}"
+                val = start.get(key, ep.default)
                 if ep.name == getattr(eff, "magnitude", None) and val == ep.lower:
                     val = ep.lower + 0.02 * (ep.upper - ep.lower)   # a zero gradient at 0
                 if ep.log and ep.lower > 0:
-                    _add_log(p, key, val, lo=math.log(ep.lower), hi=math.log(ep.upper))
+                    out.append(log(key, val, lower=ep.lower, upper=ep.upper, unit=ep.unit))
                 else:
-                    p.add(key, value=float(np.clip(val, ep.lower, ep.upper)), min=ep.lower,
-                          max=ep.upper)
-        return p
+                    out.append((FreeParam(key, ep.lower, ep.upper, False, 1.0, ep.unit), val))
+        return out
+
+    def coordinate(self, name: str) -> FreeParam:
+        """The FreeParam of a fitted name (its log/scale: bounds are not needed to decode)."""
+        return self._coordinates[name]
+
+    @cached_property
+    def _coordinates(self) -> dict[str, FreeParam]:
+        return {p.name: p for p in self.free_params()}
 
     def si(self, p: lmfit.Parameters | dict) -> dict[str, float]:
-        """SI parameter dict from fitted values (log names exponentiated, scales undone)."""
-        val = {k: (v.value if hasattr(v, "value") else float(v)) for k, v in p.items()}
-        out: dict[str, float] = {}
-        for k, v in val.items():
-            if k.startswith("log_"):
-                out[k[4:]] = math.exp(min(v, 700.0))
-            elif not (k.endswith("_n") or k.startswith("fx_")):
-                out[k] = v
-        k1 = val["k1_n"] * self.force_scale / self.x_scale
+        """SI parameter dict from fitted values (the model's numbers: no states, no effects)."""
+        coords = self._coordinates
+        val = values_of([coords[k] for k in p if k in coords], p)
+        out = {k: v for k, v in val.items() if not (k == "f0" or SEP in k)}
+        k1 = val["k1"]
         if abs(k1) < 1e-9:          # keep x0 finite: F depends only on k1·x0 here
             k1 = 1e-9 if k1 >= 0 else -1e-9
         out["k1"] = k1
-        out["x0"] = -val["f0_n"] * self.force_scale / k1
+        out["x0"] = -val["f0"] / k1
         out["A"] = A_FIXED
         out["n"] = val.get("n", N_FIXED)
         if self.mode == "global" and not self.i_hi > self.i_lo:
@@ -141,48 +158,28 @@ class Problem:
         return out
 
     def effect_values(self, p) -> dict[str, dict[str, float]]:
+        coords = self._coordinates
         out: dict[str, dict[str, float]] = {}
         for name, eff in self.effects.items():
             out[name] = {}
             for ep in eff.params:
-                key = f"fx_{name}__{ep.name}"
-                if f"log_{key}" in p:
-                    out[name][ep.name] = math.exp(_value(p, f"log_{key}"))
-                elif key in p:
-                    out[name][ep.name] = _value(p, key)
-                else:
-                    out[name][ep.name] = float(ep.default)
+                key = f"{name}{SEP}{ep.name}"
+                out[name][ep.name] = (coords[key].from_q(_value(p, key)) if key in p
+                                      else float(ep.default))
         return out
 
-    def label(self, name: str, si: dict) -> tuple[str, float]:
-        """(the name a user reads, its SI value) of a fitted Parameter's name: the decoding of
-        `make_params`' names (`log_c0` → c0, `k1_n` → k1, `f0_n` → x0, `fx_eff__p` → eff.p,
-        `dy0_n` → state.dy0)."""
-        if name.startswith("log_"):
-            key = name[4:]
-            if key.startswith("fx_"):
-                return key[3:].replace("__", "."), math.exp(0.0)
-            return key, si.get(key, float("nan"))
-        if name == "k1_n":
-            return "k1", si["k1"]
-        if name == "f0_n":
-            return "x0", si["x0"]
-        if name.startswith("fx_"):
-            return name[3:].replace("__", "."), float("nan")
-        if name.startswith(("dy", "z")) and name.endswith("_n"):
-            return f"state.{name[:-2]}", float("nan")
-        return name, si.get(name, float("nan"))
+    def label(self, name: str) -> str:
+        """The name a user reads of a fitted name; the force offset f0 = −k1·x0 is reported
+        as x0."""
+        return "x0" if name == "f0" else self.coordinate(name).label
 
-    def stderr_scale(self, name: str, k1: float) -> float:
-        """What a linear Parameter's standard error is multiplied by to be in SI units."""
-        if name == "k1_n":
-            return self.force_scale / self.x_scale
-        if name == "f0_n":
-            # σ(x0) = σ(f0)/k1 to first order (k1's own spread is in its own stderr)
-            return self.force_scale / max(abs(k1), 1e-300)
-        if name.startswith("dy"):
-            return self.x_scale
-        return 1.0
+    def stderr_per_q(self, name: str, q: float, k1: float) -> float:
+        """SI units of the reported number per unit of q at q; σ(x0) = σ(f0)/|k1| to first
+        order (k1's own spread is in its own stderr)."""
+        fp = self.coordinate(name)
+        if name == "f0":
+            return fp.scale / max(abs(k1), 1e-300)
+        return fp.stderr_si(fp.from_q(q), 1.0)
 
     def spencer_object(self, si: dict[str, float]):
         """SpencerLevel (per level) or SpencerParams (global) from an SI dict."""
@@ -204,8 +201,9 @@ class Problem:
         blk = self.blocks[b]
         lvl = self._z_level(si, float(blk.i[0]))
         z_s = (lvl["A"] / max(lvl["beta"] + lvl["gamma"], 1e-300)) ** (1.0 / lvl["n"])
-        return (float(blk.x[0]) + _value(p, f"dy{b}_n") * self.x_scale,
-                _value(p, f"z{b}_n") * z_s)
+        dy, z = (self.coordinate(f"state{SEP}{k}{b}") for k in ("dy", "z"))
+        return (float(blk.x[0]) + dy.from_q(_value(p, dy.name)),
+                z.from_q(_value(p, z.name)) * z_s)
 
     def _z_level(self, si, u):
         return si if self.mode == "per_level" else {"A": si["A"], "beta": si["beta"],
@@ -256,14 +254,6 @@ def _simulate_composite(model, effects: dict, blk: Block, state0, rtol: float) -
                                    1e-6 * float(blk.t[1] - blk.t[0]))
     out, _ = dm.simulate(blk.t, blk.x, blk.v, blk.i, state=start, components=False)
     return out.force_N
-
-
-def _add_log(p: lmfit.Parameters, name: str, value: float, lo: float | None = None,
-             hi: float | None = None) -> None:
-    v = math.log(max(float(value), 1e-300)) if np.isfinite(value) and value > 0 else 0.0
-    lo = v - 14.0 if lo is None else lo
-    hi = v + 14.0 if hi is None else hi
-    p.add(f"log_{name}", value=float(np.clip(v, lo, hi)), min=lo, max=hi)
 
 
 def _value(p, key: str) -> float:

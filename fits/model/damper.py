@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 from numba import njit
 
+from fits.model import SEP
 from fits.model.effects import EFFECTS, KINDS, Effect, Signals, get_effect
 from fits.spencer import jit_cache
 from fits.spencer import kernel as _k
@@ -40,7 +41,6 @@ from sessions.signals import derivative
 
 jit_cache.drop_if_changed(__file__, _k)      # _spencer_loop inlines the kernel's `advance`
 
-SEP = "__"
 _K1, _X0 = LEVEL_PARAM_NAMES.index("k1"), LEVEL_PARAM_NAMES.index("x0")
 #: the compliant mount's three states take a looser tolerance: at 10 × rtol it runs at 1.6×
 #: Spencer's cost per sample and is within 0.08 N RMS of rtol = 1e-8 (at 1 × rtol: 3.4×)
@@ -249,11 +249,6 @@ class DamperModel:
         for name, p in self.effects.items():
             out.update({f"{name}{SEP}{k}": v for k, v in p.items()})
         return out
-
-    def effect_params(self) -> dict[str, tuple[Effect, str]]:
-        """Flat name → (effect, parameter name), for the effects in this model."""
-        return {f"{n}{SEP}{p.name}": (EFFECTS[n], p.name) for n in self.effects
-                for p in EFFECTS[n].params}
 
     def with_values(self, values: Mapping[str, float]) -> DamperModel:
         """A copy with some flat-named values changed; `<effect>__<param>` adds the effect."""

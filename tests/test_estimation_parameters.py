@@ -1,0 +1,62 @@
+"""The one vocabulary of fitted numbers (fits/estimation/parameters.py) and the fit's use of it."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fits.estimation.parameters import FreeParam, positive, to_lmfit, values_of
+from fits.estimation.problem import Block, Problem
+from fits.model.effects import EFFECTS
+
+
+def test_log_and_linear_coordinates_round_trip_and_clip():
+    c0 = positive("c0", 2000.0)
+    assert c0.to_q(2000.0) == math.log(2000.0)
+    assert c0.q_bounds == (math.log(2000.0) - 14.0, math.log(2000.0) + 14.0)
+    assert c0.from_q(c0.to_q(0.01)) == pytest.approx(0.01)
+    assert c0.from_q(c0.to_q(1e-3)) == pytest.approx(2000.0 * math.exp(-14.0))   # clipped
+    assert c0.to_q(-1.0) == 0.0 and c0.to_q(math.nan) == 0.0        # not positive: q = 0
+    assert c0.stderr_si(2000.0, 0.01) == pytest.approx(20.0)          # δ(e^q) ≈ e^q·δq
+    k1 = FreeParam("k1", -500.0, 5000.0, False, 100.0, "N/m")
+    assert k1.to_q(1e6) == 50.0 and k1.to_q(-1e6) == -5.0             # clipped to the bounds
+    assert k1.stderr_si(0.0, 0.5) == 50.0
+    gap = FreeParam("free_play__gap_m", 0.0, 2e-3, False, unit="m")
+    assert gap.label == "free_play.gap_m" and not gap.is_state
+    assert FreeParam("state__dy0", -1, 1, False).is_state
+    free = [c0, k1, gap]
+    pars = to_lmfit(free, {"c0": 1500.0, "k1": 250.0, "free_play__gap_m": 1e-4})
+    assert pars["c0"].min == c0.q_bounds[0] and pars["k1"].value == 2.5
+    assert values_of(free, pars) == pytest.approx({"c0": 1500.0, "k1": 250.0,
+                                                   "free_play__gap_m": 1e-4})
+
+
+def two_block_problem(effects=None) -> Problem:
+    t = np.arange(200) / 100.0
+    blk = Block(t, 0.01 * np.sin(t), 0.01 * np.cos(t), np.full(t.size, 0.5), np.zeros(t.size),
+                np.ones(t.size, bool), np.arange(t.size))
+    return Problem([blk, blk], "per_level", force_scale=400.0, x_scale=0.01,
+                   effects=effects or {})
+
+
+def test_the_fit_decodes_what_it_encodes():
+    prob = two_block_problem({"fluid_inertia": EFFECTS["fluid_inertia"]})
+    start = {"alpha": 5e4, "c0": 2e3, "c1": 3e4, "k0": 4e3, "beta": 3e6, "gamma": 3e6,
+             "k1": 600.0, "x0": 0.012, "fluid_inertia__mass_kg": 7.5}
+    pars = prob.make_params(start)
+    assert list(pars) == ["alpha", "c0", "c1", "k0", "beta", "gamma", "k1", "f0",
+                          "state__dy0", "state__z0", "state__dy1", "state__z1",
+                          "fluid_inertia__mass_kg"]
+    si = prob.si(pars)
+    assert {k: si[k] for k in start if "__" not in k} == pytest.approx(
+        {k: v for k, v in start.items() if "__" not in k}, rel=1e-12)
+    assert si["A"] == 1.0 and si["n"] == 2.0
+    assert prob.effect_values(pars) == {"fluid_inertia": pytest.approx({"mass_kg": 7.5})}
+    assert prob.block_state(pars, 1, si) == pytest.approx((0.0, 0.0))
+    # what a user reads: the offset as x0 (σ(x0) = σ(f0)/|k1|), states and effects dotted
+    assert prob.label("f0") == "x0" and prob.label("state__z1") == "state.z1"
+    assert prob.label("fluid_inertia__mass_kg") == "fluid_inertia.mass_kg"
+    assert prob.stderr_per_q("f0", pars["f0"].value, si["k1"]) == pytest.approx(400.0 / 600.0)
+    assert prob.stderr_per_q("c0", pars["c0"].value, si["k1"]) == pytest.approx(2e3)
+    assert prob.stderr_per_q("k1", pars["k1"].value, si["k1"]) == pytest.approx(400.0 / 0.01)
