@@ -289,3 +289,38 @@ def test_a_per_level_models_field_lag_survives_its_fit_file(tmp_path):
     assert read_dict(path)["eta_1_s"] == pytest.approx(150.0)
     assert load_model(path).eta == pytest.approx(150.0)
     assert FitResult.from_json(path).damper_model().eta == pytest.approx(150.0)
+
+
+def test_two_significant_candidates_are_both_refitted_from_the_cold_start():
+    """The cold check: when two effects are significant, both are refitted from the cold start
+    before the verdict, and a cold refit that fits better replaces the warm one (a worse one
+    does not)."""
+    from benchmarks.diagnosis import MAGNITUDES, standard
+    from drivers.simrig import simulate_session
+    both = {k: dict(MAGNITUDES[k]) for k in ("channel_skew", "fluid_inertia")}
+    samples, meta = simulate_session(standard(True), effects=both, seed=0)
+    data = D.DiagnosisData.from_samples(samples, metadata={k: v for k, v in meta.items()
+                                                           if k != "simulation"})
+    # a rough base, a few iterations: the warm refits stop short, the cold ones go on
+    base = D.refit(data, D.with_field_lag(D.initial_model(data), data), max_iter=4)
+    kw = dict(effects=["channel_skew", "fluid_inertia"], candidate_iter=4, polish_iter=2)
+    warm = {c.effect: c for c in D.rank_effects(data, base, **kw).candidates}
+    assert all(c.significant and not c.cold_checked for c in warm.values())
+
+    calls = []
+
+    def cold(name):                      # the base's own numbers, the effect at its default
+        calls.append(name)
+        return D.with_field_lag(base.model.with_values({}), data)
+    checked = {c.effect: c for c in D.rank_effects(data, base, cold_start=cold, **kw).candidates}
+    assert sorted(calls) == ["channel_skew", "fluid_inertia"]
+    assert all(c.cold_checked for c in checked.values())
+    inertia = checked["fluid_inertia"].score.validation_rmse_N
+    assert inertia < 0.95 * warm["fluid_inertia"].score.validation_rmse_N
+
+    def hopeless(name):                  # a start far off: the warm refits stand
+        return base.model.with_values({"k1": 1e7})
+    kept = {c.effect: c for c in D.rank_effects(data, base, cold_start=hopeless, **kw).candidates}
+    for name, c in kept.items():
+        assert c.cold_checked
+        assert c.score.validation_rmse_N == pytest.approx(warm[name].score.validation_rmse_N)
