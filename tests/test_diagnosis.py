@@ -324,3 +324,17 @@ def test_two_significant_candidates_are_both_refitted_from_the_cold_start():
     for name, c in kept.items():
         assert c.cold_checked
         assert c.score.validation_rmse_N == pytest.approx(warm[name].score.validation_rmse_N)
+
+
+def test_a_current_lag_is_not_ranked_where_no_current_step_is_scored():
+    kw = dict(effects=["current_lag", "gas_spring"], candidate_iter=2, polish_iter=1)
+    for currents, ranked in (((1.0,), False), ((0.0, 1.0), True)):
+        data = D.DiagnosisData.from_samples(session_table(currents=currents, seconds=2.0))
+        base = D.refit(data, D.with_field_lag(D.initial_model(data), data), max_iter=2)
+        r = D.rank_effects(data, base, **kw)
+        assert ("current_lag" in {c.effect for c in r.candidates}) == ranked
+        assert ("current_lag" in r.not_ranked) != ranked
+        assert "gas_spring" in {c.effect for c in r.candidates}
+    assert "no current step" in D.Ranking(r.base, r.reference, [], None, 0.0,
+                                           not_ranked={"current_lag": D.NO_CURRENT_STEPS}
+                                           ).to_dict()["not_ranked"]["current_lag"]

@@ -31,7 +31,7 @@ import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import lmfit
 import numpy as np
@@ -401,6 +401,11 @@ class Candidate:
                 "explanation": self.explanation}
 
 
+NO_CURRENT_STEPS = ("not ranked: no current step falls in the scored data (the current is "
+                    "constant wherever the force is scored), so a lag behind the command "
+                    "cannot show; a protocol with current steps while stroking can tell")
+
+
 #: the field lag of a damper like Spencer's 1997 prototype (η = 190 1/s, REFERENCE §2): a
 #: coil and current driver in good order; a metadata "coil_time_constant_s" overrides it
 EXPECTED_FIELD_LAG_S = 1.0 / 190.0
@@ -460,6 +465,8 @@ class Ranking:
     verdict: str | None
     seconds: float
     field_lag: FieldLag | None = None
+    #: catalogue effects left out, and why (they could leave no trace in these data)
+    not_ranked: dict[str, str] = field(default_factory=dict)
 
     @property
     def finding(self) -> str | None:
@@ -474,7 +481,7 @@ class Ranking:
                 "candidates": [c.to_dict() for c in self.candidates], "verdict": self.verdict,
                 "finding": self.finding,
                 "field_lag": None if self.field_lag is None else self.field_lag.to_dict(),
-                "rule": verdict_rule(), "seconds": self.seconds}
+                "not_ranked": self.not_ranked, "rule": verdict_rule(), "seconds": self.seconds}
 
 
 def verdict_rule() -> str:
@@ -591,6 +598,10 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     tic = time.perf_counter()
     say = progress or (lambda f, m: None)
     names = [n for n in (effects or EFFECTS) if n not in base.model.effects]
+    not_ranked = {}
+    if not _current_steps_scored(data):
+        not_ranked = {n: NO_CURRENT_STEPS for n in names if EFFECTS[n].needs_current_steps}
+        names = [n for n in names if n not in not_ranked]
     n_sp = len(spencer_free_params(base.model))
     base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
     half = max(1, candidate_iter // 2)
@@ -703,7 +714,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  <= (1.0 + VALIDATION_TIE) * sig[0].score.validation_rmse_N]
         verdict = min(close, key=lambda c: c.delta_bic).effect
     return Ranking(base_score, ref_score, cands, verdict, time.perf_counter() - tic,
-                   field_lag_of(base.model, data, metadata))
+                   field_lag_of(base.model, data, metadata), not_ranked)
 
 
 def _candidates(data: DiagnosisData, results: dict[str, RefitResult], ref_score: Score

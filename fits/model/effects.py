@@ -104,6 +104,9 @@ class Effect:
     #: a local refit from the base model often stalls (free play, current lag): the diagnosis
     #: polishes it longer and tries fresh starts
     stalls_from_zero: ClassVar[bool] = False
+    #: the effect leaves no trace unless the current changes inside scored, continuous data
+    #: (a lag of the field behind the command): without such steps it is not ranked
+    needs_current_steps: ClassVar[bool] = False
 
     def param(self, name: str) -> EffectParam:
         for p in self.params:
@@ -222,6 +225,7 @@ class CurrentLag(Effect):
     # in series with Spencer's own η filter: three real poles between a critically damped
     # eddy-current lag and a single slow driver. Either stage at zero is off.
     stalls_from_zero = True
+    needs_current_steps = True
     params = (EffectParam("tau_s", 0.0, 0.0, 0.3, "s"),
               EffectParam("second_tau_s", 0.0, 0.0, 0.3, "s"))
     magnitude = "tau_s"

@@ -125,6 +125,8 @@ def _print_human(result: dict) -> None:
     print(f"verdict: {v}" if v else "verdict: no missing effect found")
     if result.get("field_lag"):
         print("field lag:", result["field_lag"]["sentence"])
+    for name, why in (result.get("not_ranked") or {}).items():
+        print(f"{name}: {why}")
     print(result["where"]["summary"])
     print("hint:", result["hint"]["text"])
     if len(result["history"]) > 1:

@@ -529,7 +529,12 @@ class DiagnoseTab(QWidget):
                                  f"validation RMSE {ref:.2f} N).")
         if ranking.field_lag is not None and not stale:
             self.verdict.setText(f"{self.verdict.text()} {_sentence_case(ranking.field_lag.sentence())}.")
-        self.verdict.setToolTip(ranking_rule())
+        if ranking.not_ranked and not stale:
+            names = ", ".join(ranking.not_ranked)
+            self.verdict.setText(f"{self.verdict.text()} Not ranked: {names} (no current step "
+                                 f"in the scored data).")
+        self.verdict.setToolTip("\n".join([ranking_rule()] + [
+            f"{n}: {w}" for n, w in ranking.not_ranked.items()]))
         self.table.selectRow(verdict_row if verdict_row is not None else 1)
         self._explain_selected()
 
