@@ -161,6 +161,14 @@ def test_global_mode_linear_current_law():
         assert got["yield"] == pytest.approx(true["yield"], rel=0.05)
         assert got["c0"] == pytest.approx(true["c0"], rel=0.05)
     assert [lv.current_A for lv in res.levels] == pytest.approx([0.0, 0.5, 1.0])
+    # the law's intercept and slope get standard errors (what the window's table shows):
+    # at i_lo = 0 A the intercept's is the low end's, the slope's combines both ends
+    se = res.global_stderr
+    for name, (a, b) in {"alpha": ("alpha_a", "alpha_b"), "c0": ("c0a", "c0b"),
+                         "c1": ("c1a", "c1b")}.items():
+        assert se[a] == pytest.approx(se[f"{name}_lo"])
+        assert 0 < se[b] <= se[f"{name}_lo"] + se[f"{name}_hi"]
+    assert se["c0a"] < 0.1 * g.c0a
 
 
 def test_effect_fitted_jointly_with_spencer():
