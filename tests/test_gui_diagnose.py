@@ -40,7 +40,9 @@ def tab(qtbot, tmp_path):
     settings = QSettings(str(tmp_path / "s.ini"), QSettings.IniFormat)
     settings.setValue("diagnose/dir", str(tmp_path))
     w = DiagnoseTab(AppState(settings))
-    w.candidate_effects = CANDIDATES          # a shorter catalogue keeps the test quick
+    # a shorter catalogue keeps the test quick; the current lag cannot show (no current step
+    # in the scored data) and is not ranked
+    w.candidate_effects = CANDIDATES + ["current_lag"]
     qtbot.addWidget(w)
     w.show()
     return w
@@ -76,6 +78,8 @@ def test_diagnose_add_and_use_model(tab, session, qtbot, monkeypatch):
     assert f"{ref:.2f} N" in tab.verdict.text()
     assert names[1] == "coulomb_friction" and tab.verdict_effect() == "coulomb_friction"
     assert "coulomb_friction" in tab.verdict.text()
+    assert "Not ranked: current_lag" in tab.verdict.text()
+    assert "no current step" in tab.verdict.toolTip()
     assert tab.selected_effect() == "coulomb_friction"
     assert "seals" in tab.explanation.toPlainText()          # the catalogue's explanation
     assert tab.table.item(1, 5).text() == "yes"
