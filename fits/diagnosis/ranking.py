@@ -585,8 +585,9 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
     effects); it is tried for a candidate whose polished fit the data want (ΔBIC below the
     threshold) and which gains a little held out (more than FRESH_START_GAIN) but misses the
-    validation rule: the sign of a stalled local fit (free play and current lag from zero; a
-    fluid inertia from a base that bent its loop towards it: 2.8 % warm, 97.7 % fresh).
+    validation rule: the sign of a stalled local fit. Free play and current lag stall from zero
+    and are always eligible; any other effect when no candidate is significant (a fluid
+    inertia from a base that bent its loop towards it: 2.8 % warm, 97.7 % fresh).
     `cold_start(effect_name)` gives the loops' rough model with the base's effects and that
     one: when two candidates are significant, both are refitted from it before the verdict.
 
@@ -664,7 +665,11 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         results.update(zip(polish, side_by_side.map(polished, polish)))
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
     if fresh_start is not None:
-        for name in results:
+        # an effect that stalls from zero is always eligible; any other only when nothing is
+        # significant yet (a rival of an effect already found needs no rescue, and each
+        # fresh start costs a multi-start fit)
+        found = any(c.significant for c in _candidates(data, results, ref_score))
+        for name in [n for n in results if EFFECTS[n].stalls_from_zero or not found]:
             sc = Score.of(name, data, results[name].force_N, results[name].rss_train,
                           results[name].n_params)
             dbic = sc.bic - ref_score.bic
