@@ -50,10 +50,10 @@ from sessions.signals import derivative
 
 BIC_THRESHOLD = -10.0
 MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE
-#: a candidate which the data want (ΔBIC) and whose held-out gain is above this but short
-#: of the rule gets a fresh multi-start fit: a
-#: stalled local fit still gains a little held out, an effect that is not there gains nothing
-#: (clean sessions: 0.1 %), and the fresh fit costs more than the rest of the ranking
+#: a candidate which the data want (ΔBIC) and whose held-out gain is above this but short of
+#: the rule may get a fresh multi-start fit (see `rank_effects`): a stalled local fit still
+#: gains a little held out, an effect that is not there gains nothing (clean sessions: 0.1 %),
+#: and the fresh fit costs more than the rest of the ranking
 FRESH_START_GAIN = 0.01
 #: significant candidates whose held-out errors are within this fraction of the best are
 #: told apart by ΔBIC instead

@@ -43,7 +43,8 @@ class Record:
         return len(self.t)
 
     def take(self, idx: np.ndarray) -> Record:
-        pick = lambda a: None if a is None else a[idx]       # noqa: E731
+        def pick(a):
+            return None if a is None else a[idx]
         return Record(self.t[idx], self.x[idx], self.v[idx], self.f[idx], self.i[idx],
                       self.seg[idx], pick(self.rows), pick(self.recording))
 
