@@ -384,7 +384,8 @@ class AsymmetricDamping(Effect):
                    "is stronger in rebound than in compression (or the reverse).")
     signature = ("residual even in velocity: the same sign on both strokes, growing with the "
                  "force; shifts the loop up or down on one side only")
-    # F → F·(1 + r·sign F): rebound/compression ratio (1 + r)/(1 − r).
+    # F → F·(1 + r·sign F): compression/rebound force ratio (1 + r)/(1 − r) (x > 0 is
+    # compression and the damping force has the sign of ẋ, as in valve_asymmetry)
     params = (EffectParam("asymmetry", 0.0, -0.5, 0.5, "1"),)
     magnitude = "asymmetry"
     fitted = ("asymmetry",)
