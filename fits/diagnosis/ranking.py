@@ -586,7 +586,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     effects); it is tried for a candidate whose polished fit the data want (ΔBIC below the
     threshold) and which gains a little held out (more than FRESH_START_GAIN) but misses the
     validation rule: the sign of a stalled local fit. Free play and current lag stall from zero
-    and are always eligible; any other effect when no candidate is significant (a fluid
+    and are always eligible; of the others the best, when no candidate is significant (a fluid
     inertia from a base that bent its loop towards it: 2.8 % warm, 97.7 % fresh).
     `cold_start(effect_name)` gives the loops' rough model with the base's effects and that
     one: when two candidates are significant, both are refitted from it before the verdict.
@@ -665,25 +665,26 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         results.update(zip(polish, side_by_side.map(polished, polish)))
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
     if fresh_start is not None:
-        # an effect that stalls from zero is always eligible; any other only when nothing is
-        # significant yet (a rival of an effect already found needs no rescue, and each
-        # fresh start costs a multi-start fit)
-        found = any(c.significant for c in _candidates(data, results, ref_score))
-        for name in [n for n in results if EFFECTS[n].stalls_from_zero or not found]:
-            sc = Score.of(name, data, results[name].force_N, results[name].rss_train,
-                          results[name].n_params)
-            dbic = sc.bic - ref_score.bic
-            gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
-            if dbic < BIC_THRESHOLD and FRESH_START_GAIN < gain <= MIN_VALIDATION_GAIN:
-                say(0.9, f"refitting {name} from a fresh start")
-                other = fresh_start([*base.model.effects, name])
-                if other is not None:
-                    alt = refit(data, with_field_lag(other, data), effects_to_fit=[name],
-                                max_iter=3 * polish_iter, full_every=1,
-                                should_stop=should_stop)
-                    if alt.rss_train < results[name].rss_train:
-                        alt.seconds += results[name].seconds
-                        results[name] = alt
+        # a stalled local fit: wanted by the data (ΔBIC) but short of the held-out rule. An
+        # effect that stalls from zero is always refitted fresh; of the others only the best,
+        # and only when nothing is significant (a rival of an effect already found needs no
+        # rescue, and each fresh start costs a multi-start fit)
+        cands = _candidates(data, results, ref_score)
+        stalled = [c for c in cands if c.delta_bic < BIC_THRESHOLD
+                   and FRESH_START_GAIN < c.validation_gain <= MIN_VALIDATION_GAIN]
+        rescue = [c.effect for c in stalled if EFFECTS[c.effect].stalls_from_zero]
+        others = [c for c in stalled if not EFFECTS[c.effect].stalls_from_zero]
+        if others and not any(c.significant for c in cands):
+            rescue.append(max(others, key=lambda c: c.validation_gain).effect)
+        for name in rescue:
+            say(0.9, f"refitting {name} from a fresh start")
+            other = fresh_start([*base.model.effects, name])
+            if other is not None:
+                alt = refit(data, with_field_lag(other, data), effects_to_fit=[name],
+                            max_iter=3 * polish_iter, full_every=1, should_stop=should_stop)
+                if alt.rss_train < results[name].rss_train:
+                    alt.seconds += results[name].seconds
+                    results[name] = alt
     cands = _candidates(data, results, ref_score)
     sig = [c for c in cands if c.significant]
     if cold_start is not None and len(sig) >= 2:
