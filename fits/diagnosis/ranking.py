@@ -115,7 +115,8 @@ class DiagnosisData:
         for lo, hi in blocks:
             a[lo:hi] = derivative(rec.t[lo:hi], rec.v[lo:hi], order=1, window_s=0.03) \
                 if hi - lo > 8 else 0.0
-        scored = ~fd.unscored_mask(rec, metadata, score_step_transients=score_steps)
+        scored = ~fd.unscored_mask(rec, metadata, score_step_transients=score_steps,
+                                   blocks=blocks)
         for lo, hi in blocks:
             scored[lo:hi] &= rec.t[lo:hi] >= rec.t[lo] + BLOCK_SKIP_S
         valid = fd.held_out_mask(rec, all_idx, blocks, holdout_fraction, scored)

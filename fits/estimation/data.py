@@ -156,15 +156,17 @@ def conditioned(rec: Record) -> Record:
     return rec
 
 
-def unscored_mask(rec: Record, metadata: dict | None, *,
-                  score_step_transients: bool = False) -> np.ndarray:
+def unscored_mask(rec: Record, metadata: dict | None, *, score_step_transients: bool = False,
+                  blocks: list[tuple[int, int]] | None = None) -> np.ndarray:
     """True for samples that are simulated but never scored: settle intervals and flagged
     transients (`sessions.store.unscored_intervals`), and the STEP_GUARD_S before each segment
     change inside a block. `score_step_transients`: score the flagged STEP_TRANSIENTS that
     start inside a block (a model that carries its state and its field lag across a current
-    step; not a per-level fit, whose levels have no lag)."""
+    step; not a per-level fit, whose levels have no lag). `blocks`: the record's own
+    (`blocks_of` over all its samples), when the caller has them already."""
     from sessions.store import interval_mask, unscored_intervals
-    blocks = blocks_of(rec, np.arange(rec.n))
+    if blocks is None:
+        blocks = blocks_of(rec, np.arange(rec.n))
     scored = _inside_a_block(rec.t, blocks) if score_step_transients else None
     out = interval_mask(rec.t, unscored_intervals(metadata, scored))
     for lo, hi in blocks:

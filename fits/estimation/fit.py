@@ -340,28 +340,6 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
     return result
 
 
-def _law_stderr(stderr: dict, corr: dict, i_lo: float, i_hi: float) -> dict[str, float]:
-    """Standard errors of the current law's intercept and slope (α = alpha_a + alpha_b·i, …)
-    from those of its fitted ends (alpha_lo at i_lo, alpha_hi at i_hi) and their
-    correlation: a = (1 + r)·lo − r·hi and b = (hi − lo)/span, with r = i_lo/span."""
-    out = {}
-    span = i_hi - i_lo
-    for name, (a, b) in {"alpha": ("alpha_a", "alpha_b"), "c0": ("c0a", "c0b"),
-                         "c1": ("c1a", "c1b")}.items():
-        s_lo = stderr.get(f"{name}_lo", math.nan)
-        if f"{name}_hi" not in stderr or span <= 0:
-            out[a] = s_lo
-            continue
-        s_hi = stderr[f"{name}_hi"]
-        rho = (corr.get(f"{name}_lo") or {}).get(f"{name}_hi", 0.0)
-        r = i_lo / span
-        cov = rho * s_lo * s_hi
-        out[a] = math.sqrt(max((1 + r) ** 2 * s_lo ** 2 + r ** 2 * s_hi ** 2
-                               - 2 * r * (1 + r) * cov, 0.0))
-        out[b] = math.sqrt(max(s_lo ** 2 + s_hi ** 2 - 2 * cov, 0.0)) / span
-    return out
-
-
 def _effect_objects(names: Sequence[str]) -> dict:
     if not names:
         return {}
@@ -576,8 +554,7 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, unscored,
                        "global", effects)
     glob = prob.spencer_object(eng.si)
     result.global_params = glob
-    result.global_stderr = {**eng.stderr, **_law_stderr(eng.stderr, eng.correlations,
-                                                        prob.i_lo, prob.i_hi)}
+    result.global_stderr = {**eng.stderr, **prob.law_stderr(eng.stderr, eng.correlations)}
     # per-level view of the global law: metrics on each level's samples
     lv_out = []
     pred, train, valid = result.fitted_force, result.train_mask, result.validation_mask

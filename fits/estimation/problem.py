@@ -14,6 +14,7 @@ highest fitted current (both fitted as logs, so the law stays positive over the 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -26,6 +27,8 @@ from fits.spencer import parameters as spencer
 
 LOG_NAMES = ("alpha", "c0", "c1", "k0", "beta", "gamma")
 CURRENT_LAW = ("alpha", "c0", "c1")
+#: each law's intercept and slope in SpencerParams (value = a + b·i)
+LAW_COEFFICIENTS = {"alpha": ("alpha_a", "alpha_b"), "c0": ("c0a", "c0b"), "c1": ("c1a", "c1b")}
 BAD_RESIDUAL = 10.0      # in force peak-to-peaks: what a diverged simulation scores per sample
 #: what a simulation at unphysical parameters may raise: it then scores as diverged
 SIMULATION_FAILURES = (ValueError, ZeroDivisionError, FloatingPointError, OverflowError, KeyError)
@@ -189,13 +192,32 @@ class Problem:
             return spencer.SpencerLevel(alpha=si["alpha"], c0=si["c0"], c1=si["c1"], **common)
         span = self.i_hi - self.i_lo
         law = {}
-        for name, (a, b) in {"alpha": ("alpha_a", "alpha_b"), "c0": ("c0a", "c0b"),
-                             "c1": ("c1a", "c1b")}.items():
+        for name, (a, b) in LAW_COEFFICIENTS.items():
             lo, hi = si[f"{name}_lo"], si[f"{name}_hi"]
             slope = (hi - lo) / span if span > 0 else 0.0
             law[a], law[b] = lo - slope * self.i_lo, slope
         return spencer.SpencerParams(**law, **common, eta=si.get("eta", float("inf")),
                                      command_unit="A", source="workbench global fit")
+
+    def law_stderr(self, stderr: dict, corr: dict) -> dict[str, float]:
+        """Standard errors of the current law's intercept and slope (`spencer_object`'s
+        a = (1 + r)·lo − r·hi and b = (hi − lo)/span, r = i_lo/span) from those of its fitted
+        ends and their correlation."""
+        out = {}
+        span = self.i_hi - self.i_lo
+        for name, (a, b) in LAW_COEFFICIENTS.items():
+            s_lo = stderr.get(f"{name}_lo", math.nan)
+            if f"{name}_hi" not in stderr or span <= 0:
+                out[a] = s_lo
+                continue
+            s_hi = stderr[f"{name}_hi"]
+            rho = (corr.get(f"{name}_lo") or {}).get(f"{name}_hi", 0.0)
+            r = self.i_lo / span
+            cov = rho * s_lo * s_hi
+            out[a] = math.sqrt(max((1 + r) ** 2 * s_lo ** 2 + r ** 2 * s_hi ** 2
+                                   - 2 * r * (1 + r) * cov, 0.0))
+            out[b] = math.sqrt(max(s_lo ** 2 + s_hi ** 2 - 2 * cov, 0.0)) / span
+        return out
 
     def block_state(self, p, b: int, si: dict[str, float]) -> tuple[float, float]:
         blk = self.blocks[b]

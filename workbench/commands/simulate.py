@@ -200,19 +200,19 @@ def run(args) -> int:
     if damper is not None:
         results.append(simulate(vehicle, road, damper, control, **kw))
     summaries = [_summary(r) for r in results]
+    notes = list(getattr(damper, "notes", ()) or ())
     if args.out:
         _plots(args.out, results, road)
     if args.json:
         from workbench.vehicle.model import transmissibility_peak
 
         f_res, peak = transmissibility_peak(vehicle)
-        notes = list(getattr(damper, "notes", ()) or ())
         print_json({"road": road.describe(), "vehicle": vehicle.to_dict(),
                     "seat_to_head": {"resonance_Hz": f_res, "peak": peak}, "runs": summaries,
                     "damper_notes": notes}, "simulate", indent=2)
     else:
         _print_text(road, vehicle, summaries)
-        for note in getattr(damper, "notes", ()) or ():
+        for note in notes:
             print(f"note: {note}")
         if args.out:
             print(f"plots written to {args.out}/")
