@@ -326,7 +326,7 @@ def test_diagnose_refuses_a_three_row_session_in_one_line(tmp_path, capsys, no_w
     write_session(tmp_path / "s", samples(n=3, segments=1), {})
     before = digest(tmp_path / "s")
     refused(capsys, ["diagnose", tmp_path / "s"], "only 3 samples")
-    write_session(tmp_path / "short", samples(n=400, segments=1), {})     # 0.4 s: 0.1 s scored
+    write_session(tmp_path / "short", samples(n=250, segments=1), {})     # < 200 for training
     refused(capsys, ["diagnose", tmp_path / "short"], "too short to diagnose")
     assert digest(tmp_path / "s") == before
 

@@ -338,3 +338,52 @@ def test_a_current_lag_is_not_ranked_where_no_current_step_is_scored():
     assert "no current step" in D.Ranking(r.base, r.reference, [], None, 0.0,
                                            not_ranked={"current_lag": D.NO_CURRENT_STEPS}
                                            ).to_dict()["not_ranked"]["current_lag"]
+
+
+def test_a_recording_cut_mid_stroke_starts_from_a_fitted_state():
+    """One initial-state rule with the fit: each block's y(0) and z(0) are fitted. A record
+    that starts mid-motion (an export cut out of a longer run) is not at rest: started at rest
+    the true model is off by many times the noise for seconds (the y mode's time constant,
+    (c0 + c1)/k0, is about 6.5 s), and a missing effect would be blamed for it."""
+    full = session_table(seconds=5.0, freqs=(2.0,), currents=(1.0,), noise=1.0)
+    model = DamperModel(sim_rig_damper())
+    t = full.time_s.to_numpy()
+    truth, _ = model.simulate(t, full.displacement_m.to_numpy(), full.velocity_m_s.to_numpy(),
+                              full.current_A.to_numpy(), components=False)
+    k = int(np.searchsorted(t, 1.13))
+    data = D.DiagnosisData.from_samples(full.iloc[k:].reset_index(drop=True))
+    assert data.scored[:20].all()                  # scored from the first sample
+
+    def train_rms(force):
+        return float(np.sqrt(np.mean((force - data.force_N)[data.train] ** 2)))
+
+    at_rest = train_rms(D.simulate_force(model, data))
+    res = D.refit(data, model, max_iter=10)
+    assert at_rest > 5.0                           # noise 1 N
+    assert train_rms(res.force_N) < 1.1
+    true_dy = truth.y_m[k] - full.displacement_m.iloc[k]
+    assert res.states[0, 0] == pytest.approx(true_dy, abs=0.05 * abs(true_dy))
+
+
+def test_a_blocks_state_columns_are_differenced_on_that_block_alone():
+    """The refit's Jacobian takes a block's initial-state columns from a simulation of that
+    block only: the same numbers as differencing the whole record, zero on the other blocks."""
+    s = session_table(seconds=2.0, freqs=(2.0,), currents=(0.0, 1.0), noise=1.0)
+    s.loc[s.segment == 1, "time_s"] += 1.0          # a 1 s gap: two blocks
+    data = D.DiagnosisData.from_samples(s)
+    assert len(data.blocks) == 2
+    model = DamperModel(sim_rig_damper())
+    states = np.array([[0.0, 0.0], [0.002, 0.3]])
+    J = D.refit(data, model, states=states, max_iter=0).jacobian
+    n_sp = len(D.spencer_free_params(model))
+    base = D.simulate_force(model, data, states)[data.train]
+    rows0, rows1 = data.train_rows(0), data.train_rows(1)
+    for k, h in ((0, 1e-2 * data.x_scale_m), (1, 1e-2)):         # dy1, z1
+        moved = states.copy()
+        moved[1, k] += h
+        brute = (D.simulate_force(model, data, moved)[data.train] - base) / (h / (
+            data.x_scale_m if k == 0 else 1.0))
+        col = J[:, n_sp + 2 + k]
+        assert np.all(col[rows0] == 0.0)
+        np.testing.assert_allclose(col[rows1], brute[rows1], rtol=1e-6, atol=1e-6)
+        assert np.abs(col[rows1]).max() > 0

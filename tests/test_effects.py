@@ -319,3 +319,27 @@ def test_free_play_without_a_gap_is_neutral_whatever_its_contact():
     rec = stroke(2.0)
     assert np.array_equal(run({"free_play": {"contact_compliance_m_N": 2e-7}}, rec).force_N,
                           run({}, rec).force_N)
+
+
+@pytest.mark.parametrize("name", ["series_compliance", "free_play", "channel_skew"])
+def test_a_block_starts_from_a_given_state_with_every_kind_of_effect(name):
+    """The fit and the diagnosis start each block from a fitted state (y(0) − rest, z(0)):
+    every effect kind takes it (a series effect's two passes included), the rest state is
+    the default to the last bit, and an offset y decays with the slow mode."""
+    from fits.estimation.problem import Block, simulate_block
+    t, x, v, c, a = stroke(2.0, current=1.0)
+    eff = EFFECTS[name]
+    p = {q.name: q.default for q in eff.params}
+    p[eff.magnitude] = {"series_compliance": 2e-7, "free_play": 5e-4, "channel_skew": 2e-3}[name]
+    model = DamperModel(sim_rig_damper(), {name: p})
+    rest, _ = model.simulate(t, x, v, c, acceleration_m_s2=a, components=False)
+    same, _ = model.simulate(t, x, v, c, acceleration_m_s2=a, components=False,
+                             initial_state=(0.0, 0.0))
+    moved, _ = model.simulate(t, x, v, c, acceleration_m_s2=a, components=False,
+                              initial_state=(0.003, 0.0))
+    assert np.array_equal(rest.force_N, same.force_N)
+    gap = np.abs(moved.force_N - rest.force_N)
+    assert 5.0 < gap[-100:].max() < gap[:100].max()
+    blk = Block(t, x, v, c, rest.force_N, np.ones(len(t), bool), np.arange(len(t)))
+    fit_path = simulate_block(sim_rig_damper(), {name: p}, blk, (x[0] + 0.003, 0.0), 1e-5)
+    assert np.all(np.isfinite(fit_path))

@@ -38,10 +38,10 @@ import numpy as np
 import pandas as pd
 
 from fits.estimation import data as fd
-from fits.estimation.engine import least_squares, single_thread_blas
+from fits.estimation.engine import fit_initial_state, least_squares, single_thread_blas
 from fits.estimation.fit import fit
 from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
-from fits.estimation.parameters import SEP, FreeParam, positive
+from fits.estimation.parameters import SEP, FreeParam, block_state_params, positive
 from fits.estimation.problem import BAD_RESIDUAL, SIMULATION_FAILURES
 from fits.model.damper import DamperModel
 from fits.model.effects import EFFECTS, get_effect
@@ -59,7 +59,6 @@ FRESH_START_GAIN = 0.01
 #: told apart by ΔBIC instead
 VALIDATION_TIE = 0.01
 HOLDOUT_FRACTION = 0.25
-BLOCK_SKIP_S = 0.3                  # start of each continuous block not scored (start-up state)
 THREADS = 2
 FTOL = 1e-5                         # a refit stops when an iterate gains less of the cost
 TRUST_BOX = 3.0                     # half-width of a refit call's box, in steps (see _solve)
@@ -80,9 +79,9 @@ COLD_ITER = 60
 @dataclass
 class DiagnosisData:
     """A session's recorded channels, prepared once by the estimation's rules
-    (`fits.estimation.data`: blocks, unscored samples, held-out cycles, the model input), and
-    the diagnosis's initial-state rule: every block starts at rest and its first BLOCK_SKIP_S
-    are not scored."""
+    (`fits.estimation.data`: blocks, unscored samples, held-out cycles, the model input). Each
+    block starts from a fitted state (`fits.estimation.parameters.block_state_params`), as in
+    the fit."""
 
     time_s: np.ndarray
     displacement_m: np.ndarray
@@ -92,13 +91,24 @@ class DiagnosisData:
     force_N: np.ndarray
     segment: np.ndarray
     blocks: list[tuple[int, int]]
-    scored: np.ndarray               # bool: used at all (block start-up excluded)
+    scored: np.ndarray               # bool: used at all
     train: np.ndarray                # bool: scored and fitted
     valid: np.ndarray                # bool: scored and held out
 
     @property
     def n_train(self) -> int:
         return int(self.train.sum())
+
+    @property
+    def x_scale_m(self) -> float:
+        """The stroke's half-amplitude: the scale of the blocks' initial y offsets."""
+        return max(0.5 * float(np.ptp(self.displacement_m)), 1e-6)
+
+    def train_rows(self, block: int) -> slice:
+        """Where a block's training samples sit in the training residual (blocks in order)."""
+        counts = [int(self.train[lo:hi].sum()) for lo, hi in self.blocks]
+        start = sum(counts[:block])
+        return slice(start, start + counts[block])
 
     @classmethod
     def from_samples(cls, samples: pd.DataFrame, *, metadata: dict | None = None,
@@ -117,8 +127,6 @@ class DiagnosisData:
                 if hi - lo > 8 else 0.0
         scored = ~fd.unscored_mask(rec, metadata, score_step_transients=score_steps,
                                    blocks=blocks)
-        for lo, hi in blocks:
-            scored[lo:hi] &= rec.t[lo:hi] >= rec.t[lo] + BLOCK_SKIP_S
         valid = fd.held_out_mask(rec, all_idx, blocks, holdout_fraction, scored)
         return cls(rec.t, rec.x, rec.v, rec.i, a, rec.f, rec.seg,
                    blocks, scored, scored & ~valid, valid)
@@ -137,30 +145,51 @@ def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
     n_valid = int(data.valid.sum())
     if data.n_train < MIN_TRAIN_SAMPLES or n_valid < MIN_VALID_SAMPLES:
         raise ValueError(f"too short to diagnose: of {n} samples {data.n_train} are for "
-                         f"training and {n_valid} held out (the first {BLOCK_SKIP_S:g} s of each "
-                         f"continuous block and settle intervals are not scored); at least "
+                         f"training and {n_valid} held out (settle intervals and flagged "
+                         f"transients are not scored); at least "
                          f"{MIN_TRAIN_SAMPLES} and {MIN_VALID_SAMPLES} are needed")
     return data
 
 
-def simulate_force(model: DamperModel, data: DiagnosisData) -> np.ndarray:
-    """Model force over every continuous block (each starting at rest); a block whose
-    simulation fails (parameters where the integrator divides by zero or overflows) scores
-    as zero force, as a diverged one does."""
+def simulate_force(model: DamperModel, data: DiagnosisData,
+                   states: np.ndarray | None = None) -> np.ndarray:
+    """Model force over every continuous block, each from its initial state (`states[b]` =
+    (y(0) − y_rest in m, z(0) / z_s), as `block_state_params`; None: at rest)."""
     out = np.empty_like(data.force_N)
-    for lo, hi in data.blocks:
-        sl = slice(lo, hi)
-        try:
-            res, _ = model.simulate(data.time_s[sl], data.displacement_m[sl],
-                                    data.velocity_m_s[sl], data.current_A[sl],
-                                    acceleration_m_s2=data.acceleration_m_s2[sl],
-                                    components=False)
-            out[sl] = res.force_N
-        except SIMULATION_FAILURES:
-            out[sl] = np.nan
-    bad = ~np.isfinite(out)
-    if bad.any():
-        out[bad] = 0.0
+    for b, (lo, hi) in enumerate(data.blocks):
+        out[lo:hi] = block_force(model, data, b, None if states is None else states[b])
+    return out
+
+
+def block_force(model: DamperModel, data: DiagnosisData, block: int,
+                state: Sequence[float] | None = None) -> np.ndarray:
+    """Model force over one block; a simulation that fails (parameters where the integrator
+    divides by zero or overflows) scores as zero force, as a diverged one does."""
+    out = block_output(model, data, block, state)
+    if out is None:
+        lo, hi = data.blocks[block]
+        return np.zeros(hi - lo)
+    return np.where(np.isfinite(out.force_N), out.force_N, 0.0)
+
+
+def block_output(model: DamperModel, data: DiagnosisData, block: int,
+                 state: Sequence[float] | None = None):
+    """The model's output over one block from `state` (None: at rest), or None when the
+    simulation fails."""
+    lo, hi = data.blocks[block]
+    sl = slice(lo, hi)
+    initial = (0.0, 0.0)
+    if state is not None:
+        s = model.spencer
+        level = s.at(float(data.current_A[lo])) if hasattr(s, "at") else s
+        initial = (float(state[0]), float(state[1]) * level.z_saturation)
+    try:
+        out, _ = model.simulate(data.time_s[sl], data.displacement_m[sl],
+                                data.velocity_m_s[sl], data.current_A[sl],
+                                acceleration_m_s2=data.acceleration_m_s2[sl],
+                                initial_state=initial, components=False)
+    except SIMULATION_FAILURES:
+        return None
     return out
 
 
@@ -205,6 +234,28 @@ def spencer_free_params(model: DamperModel) -> list[FreeParam]:
     return out
 
 
+def state_free_params(data: DiagnosisData) -> list[FreeParam]:
+    """Every block's initial state (y(0) − y_rest, z(0)/z_s), in block order."""
+    return [p for b in range(len(data.blocks)) for p in block_state_params(b, data.x_scale_m)]
+
+
+def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
+    """Each block's initial state with `model` held fixed, from rest: where a refit without
+    given states starts them (`fits.estimation.engine.fit_initial_state`)."""
+    params = block_state_params(0, data.x_scale_m)
+    out = np.zeros((len(data.blocks), 2))
+    for b, (lo, hi) in enumerate(data.blocks):
+        tr = data.train[lo:hi]
+        if tr.any():
+            measured = data.force_N[lo:hi][tr]
+            q = fit_initial_state(lambda q, b=b, tr=tr, measured=measured: block_force(
+                model, data, b, (params[0].from_q(q[0]), q[1]))[tr] - measured,
+                [[0.0, 0.0]], params)
+            if q is not None:
+                out[b] = params[0].from_q(q[0]), q[1]
+    return out
+
+
 def effect_free_params(name: str, magnitude_only: bool = False) -> list[FreeParam]:
     eff = get_effect(name)
     out = []
@@ -233,28 +284,60 @@ class RefitResult:
     params: list[FreeParam]
     evaluations: int
     seconds: float
+    states: np.ndarray               # the blocks' initial states (`simulate_force`)
 
 
 class _Objective:
-    def __init__(self, data: DiagnosisData, template: DamperModel, params: list[FreeParam]):
-        self.data, self.template, self.params = data, template, params
+    """The training residual of `template` with `params` moved to q; the blocks' initial
+    states are among them (contiguous, from `state_start`) or fixed at `states`."""
+
+    def __init__(self, data: DiagnosisData, template: DamperModel, params: list[FreeParam],
+                 states: np.ndarray):
+        self.data, self.template, self.params, self.states0 = data, template, params, states
+        self.state_start = next((j for j, p in enumerate(params) if p.is_state), None)
         self.force_range = max(float(np.ptp(data.force_N[data.train])), 1e-9)
 
     def model(self, q: np.ndarray) -> DamperModel:
         return self.template.with_values({p.name: p.from_q(float(v))
-                                          for p, v in zip(self.params, q)})
+                                          for p, v in zip(self.params, q) if not p.is_state})
 
-    def residual_and_force(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        force = simulate_force(self.model(q), self.data)
-        tr = self.data.train
+    def states(self, q: np.ndarray) -> np.ndarray:
+        if self.state_start is None:
+            return self.states0
+        j = self.state_start
+        n = self.states0.size
+        return np.array([p.from_q(float(v)) for p, v in zip(self.params[j:j + n], q[j:j + n])]
+                        ).reshape(self.states0.shape)
+
+    def _clipped(self, error: np.ndarray) -> np.ndarray:
         # a diverged simulation scores at most BAD_RESIDUAL force ranges per sample, as in
         # the fit (its squares would overflow the optimiser's cost)
         bound = BAD_RESIDUAL * self.force_range
-        return np.clip(force[tr] - self.data.force_N[tr], -bound, bound), force
+        return np.clip(error, -bound, bound)
+
+    def residual_and_force(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        force = simulate_force(self.model(q), self.data, self.states(q))
+        tr = self.data.train
+        return self._clipped(force[tr] - self.data.force_N[tr]), force
+
+    def block_residual(self, q: np.ndarray, block: int) -> np.ndarray:
+        lo, hi = self.data.blocks[block]
+        tr = self.data.train[lo:hi]
+        force = block_force(self.model(q), self.data, block, self.states(q)[block])
+        return self._clipped(force[tr] - self.data.force_N[lo:hi][tr])
+
+    def local_columns(self) -> dict:
+        """A block's state moves only that block's residual (`SharedJacobian`'s `local`)."""
+        if self.state_start is None:
+            return {}
+        return {self.state_start + 2 * b + k: (self.data.train_rows(b),
+                                               lambda q, b=b: self.block_residual(q, b))
+                for b in range(len(self.data.blocks)) for k in range(2)}
 
 
 def _fd_step(p: FreeParam) -> float:
-    # effect magnitudes: a step of 1 % of their scale (free play must clear the LVDT's LSB)
+    # effect magnitudes and initial states: a step of 1 % of their scale (free play must
+    # clear the LVDT's LSB)
     return 1e-2 if SEP in p.name else 1e-3
 
 
@@ -278,7 +361,7 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     evals = Evaluations(obj.residual_and_force)
     jac = SharedJacobian(evals, [_fd_step(p) for p in obj.params], hi, frozen=frozen,
                          full_every=full_every, max_iter=max(max_iter, 1), pool=pool,
-                         on_iter=on_iter)
+                         on_iter=on_iter, local=obj.local_columns())
     evals(q)                            # the start always counts, even when stopped at once
     if max_iter <= 0:
         jac(q)
@@ -315,11 +398,13 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     return q, force, cost, jac.J, evals.count
 
 
-def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[str] = (),
-          fit_spencer: bool = True, max_iter: int = 30, frozen_spencer: np.ndarray | None = None,
+def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None = None,
+          effects_to_fit: Iterable[str] = (), fit_spencer: bool = True, max_iter: int = 30,
+          frozen_spencer: np.ndarray | None = None,
           magnitude_only: Iterable[str] = (), full_every: int = 3, pool=None,
           should_stop=None, on_iter: Callable[[int], None] | None = None) -> RefitResult:
-    """Refit `model`'s Spencer numbers and the named effects' numbers on the training samples.
+    """Refit `model`'s Spencer numbers, the blocks' initial states (from `states`, else from
+    `fitted_states`) and the named effects' numbers on the training samples.
 
     Effects named but absent from `model` are added at their defaults (zero magnitude).
     Effects in `magnitude_only` free only their magnitude (their shape parameters have no
@@ -330,12 +415,17 @@ def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[s
         if name not in template.effects:
             template = template.with_values({f"{name}{SEP}{p.name}": p.default
                                              for p in get_effect(name).params})
-    params = spencer_free_params(template) if fit_spencer else []
+    if states is None:
+        states = fitted_states(data, template) if fit_spencer else \
+            np.zeros((len(data.blocks), 2))
+    states = np.asarray(states, dtype=float)
+    params = spencer_free_params(template) + state_free_params(data) if fit_spencer else []
     n_sp = len(params)
     for name in template.effects:
         params += effect_free_params(name, name in set(magnitude_only))
-    obj = _Objective(data, template, params)
+    obj = _Objective(data, template, params, states)
     vals = template.flat_values()
+    vals.update({p.name: v for p, v in zip(state_free_params(data), states.ravel())})
     q0 = np.array([p.to_q(vals[p.name]) for p in params])
     frozen = None
     if frozen_spencer is not None:
@@ -351,7 +441,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, effects_to_fit: Iterable[s
                                      full_every=full_every, pool=pool, should_stop=should_stop,
                                      on_iter=on_iter)
     return RefitResult(obj.model(q), f, rss, len(params), J, params, n_sim,
-                       time.perf_counter() - tic)
+                       time.perf_counter() - tic, obj.states(q))
 
 
 # ------------------------------------------------------------------------------- ranking
@@ -390,7 +480,7 @@ class Candidate:
     values: dict[str, float]         # the effect's fitted parameters
     explanation: str
     seconds: float
-    model: DamperModel | None = None
+    fit: RefitResult | None = None   # the refit (model and initial states), a start for add()
     cold_checked: bool = False       # refitted from the loops' rough model as well
 
     def to_dict(self) -> dict:
@@ -604,7 +694,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     if not _current_steps_scored(data):
         not_ranked = {n: NO_CURRENT_STEPS for n in names if EFFECTS[n].needs_current_steps}
         names = [n for n in names if n not in not_ranked]
-    n_sp = len(spencer_free_params(base.model))
+    n_sp = len(spencer_free_params(base.model)) + len(state_free_params(data))
     base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
     half = max(1, candidate_iter // 2)
     cold_checked: set[str] = set()
@@ -612,10 +702,11 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
             single_thread_blas():
         # a fresh finite-difference Jacobian at the base (the base's own may be a Broyden
         # update, too rough to freeze)
-        frozen = refit(data, base.model, max_iter=0, pool=pool).jacobian[:, :n_sp]
+        frozen = refit(data, base.model, states=base.states, max_iter=0,
+                       pool=pool).jacobian[:, :n_sp]
         say(0.02, "refitting the base (reference)")
-        ref = refit(data, base.model, max_iter=candidate_iter, frozen_spencer=frozen, pool=pool,
-                    should_stop=should_stop)
+        ref = refit(data, base.model, states=base.states, max_iter=candidate_iter,
+                    frozen_spencer=frozen, pool=pool, should_stop=should_stop)
 
         def stage_one(name: str, tick) -> RefitResult:
             """The magnitude alone from zero and each trial magnitude, then all the effect's
@@ -625,12 +716,13 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
             for mag in (0.0,) + tuple(eff.trial_magnitudes):
                 start = ref.model if mag == 0.0 else ref.model.with_values(
                     {f"{name}{SEP}{eff.magnitude}": mag})
-                trial = refit(data, start, effects_to_fit=[name], max_iter=half,
+                trial = refit(data, start, states=ref.states, effects_to_fit=[name],
+                              max_iter=half,
                               frozen_spencer=frozen, magnitude_only=[name], pool=pool,
                               should_stop=should_stop, on_iter=tick)
                 if first is None or trial.rss_train < first.rss_train:
                     first = trial
-            res = refit(data, first.model, max_iter=candidate_iter - half,
+            res = refit(data, first.model, states=first.states, max_iter=candidate_iter - half,
                         frozen_spencer=frozen, pool=pool, should_stop=should_stop,
                         on_iter=tick)
             res.seconds += first.seconds
@@ -646,7 +738,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         say(0.7, "polishing the best candidates")
         order = sorted(results, key=lambda n: _validation_rmse(data, results[n].force_N))
         # one full Jacobian each, Broyden updates after it
-        ref = refit(data, ref.model, max_iter=polish_iter, full_every=polish_iter + 1,
+        ref = refit(data, ref.model, states=ref.states, max_iter=polish_iter,
+                    full_every=polish_iter + 1,
                     pool=pool, should_stop=should_stop)
         # effects far from linear in their magnitude (free play, current lag) often look poor
         # after stage 1: they are always polished
@@ -657,7 +750,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         tick = _ticker(say, 0.7, 0.2, sum(polish_iters.values()), "polishing the best candidates")
 
         def polished(name: str) -> RefitResult:
-            res = refit(data, results[name].model, max_iter=polish_iters[name],
+            res = refit(data, results[name].model, states=results[name].states,
+                        max_iter=polish_iters[name],
                         full_every=polish_iter + 1, pool=pool, should_stop=should_stop,
                         on_iter=tick)
             res.seconds += results[name].seconds
@@ -681,7 +775,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
             say(0.9, f"refitting {name} from a fresh start")
             other = fresh_start([*base.model.effects, name])
             if other is not None:
-                alt = refit(data, with_field_lag(other, data), effects_to_fit=[name],
+                alt = refit(data, with_field_lag(other, data), states=base.states,
+                            effects_to_fit=[name],
                             max_iter=3 * polish_iter, full_every=1, should_stop=should_stop)
                 if alt.rss_train < results[name].rss_train:
                     alt.seconds += results[name].seconds
@@ -698,7 +793,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         tick = _ticker(say, 0.92, 0.08, 2 * COLD_ITER, "checking the two best from a cold start")
 
         def from_cold(name: str) -> RefitResult:
-            return refit(data, cold_start(name), effects_to_fit=[name], max_iter=COLD_ITER,
+            return refit(data, cold_start(name), states=base.states, effects_to_fit=[name],
+                         max_iter=COLD_ITER,
                          full_every=3, should_stop=should_stop, on_iter=tick)
         # side by side: between full Jacobians each step is one serial simulation
         with ThreadPoolExecutor(threads) as side_by_side:
@@ -733,7 +829,7 @@ def _candidates(data: DiagnosisData, results: dict[str, RefitResult], ref_score:
         gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
         dbic = sc.bic - ref_score.bic
         cand = Candidate(name, sc, dbic, gain, False, dict(res.model.effects[name]),
-                         EFFECTS[name].explanation, res.seconds, res.model)
+                         EFFECTS[name].explanation, res.seconds, res)
         # an effect fitted to nothing gains only by its refit's extra iterations
         cand.significant = is_significant(dbic, gain) and not fitted_to_zero(cand)
         cands.append(cand)
@@ -957,20 +1053,22 @@ class Diagnosis:
         get_effect(effect)
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")
-        start, cold_done = self.model, False
+        start, cold_done = self.current, False
         if self.last_ranking is not None:
             for c in self.last_ranking.candidates:
-                if c.effect == effect and c.model is not None:
-                    start, cold_done = c.model, c.cold_checked
+                if c.effect == effect and c.fit is not None:
+                    start, cold_done = c.fit, c.cold_checked
         samples, metadata, mode = self._source
         best = None
 
         def start_from(what: str, model: DamperModel, n_iter: int, lo: float, hi: float,
                        full_every: int = 1) -> None:
-            """Refit from `model`, filling [lo, hi] of the bar; keep it if it is the best."""
+            """Refit from `model` (and the start's initial states), filling [lo, hi] of the
+            bar; keep it if it is the best."""
             nonlocal best
             say(lo, f"{effect}: {what}")
-            res = refit(self.data, model, effects_to_fit=[effect], max_iter=n_iter,
+            res = refit(self.data, model, states=start.states, effects_to_fit=[effect],
+                        max_iter=n_iter,
                         full_every=full_every, should_stop=should_stop,
                         on_iter=lambda k: say(lo + (hi - lo) * min(1.0, k / n_iter),
                                               f"{effect}: {what}, iteration {k}"))
@@ -980,12 +1078,14 @@ class Diagnosis:
         warm_to, cold_to = (0.25, 0.45) if fresh else (0.6, 1.0)
         if cold_done:            # the ranking's candidate is already the better of both
             warm_to = cold_to
-        start_from("from the ranking's candidate", start, max_iter, 0.0, warm_to, full_every=3)
+        start_from("from the ranking's candidate", start.model, max_iter, 0.0, warm_to,
+                   full_every=3)
         if not cold_done:
             start_from("from the loops' rough model", self.cold_model(effect), COLD_ITER,
                        warm_to, cold_to, full_every=3)
         if fresh:
-            start_from("loop shape centred", with_centred_loop_shape(start), max_iter, 0.45, 0.55)
+            start_from("loop shape centred", with_centred_loop_shape(start.model), max_iter,
+                       0.45, 0.55)
             other = None if samples is None else base_from_fitter(
                 samples, metadata, mode, [*self.model.effects, effect], should_stop=should_stop,
                 progress=lambda f, m: say(0.55 + 0.36 * f, f"{effect}: multi-start fit: {m}"))
@@ -1007,14 +1107,11 @@ class Diagnosis:
 
     def heat(self) -> np.ndarray:
         """Heat the current model has stored in the damper at each sample (J)."""
-        d = self.data
-        heat = np.zeros_like(d.force_N)
-        for lo, hi in d.blocks:
-            out, _ = self.model.simulate(d.time_s[lo:hi], d.displacement_m[lo:hi],
-                                         d.velocity_m_s[lo:hi], d.current_A[lo:hi],
-                                         acceleration_m_s2=d.acceleration_m_s2[lo:hi],
-                                         components=False)
-            heat[lo:hi] = out.heat_J
+        heat = np.zeros_like(self.data.force_N)
+        for b, (lo, hi) in enumerate(self.data.blocks):
+            out = block_output(self.model, self.data, b, self.current.states[b])
+            if out is not None:
+                heat[lo:hi] = out.heat_J
         return heat
 
     def hint(self):

@@ -14,12 +14,13 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import lmfit
 import numpy as np
 
+from fits.estimation.parameters import FreeParam
 from fits.estimation.problem import Problem
 
 
@@ -85,6 +86,28 @@ def least_squares(fcn, params: lmfit.Parameters, *, max_nfev: int, tol: float, j
     kw = {"jac": jac} if jac is not None else {"diff_step": 3e-4}
     return mini.minimize(method="least_squares", max_nfev=max_nfev, ftol=tol, xtol=tol,
                          gtol=tol, x_scale="jac", **kw)
+
+
+def fit_initial_state(residual: Callable[[np.ndarray], np.ndarray],
+                      starts: Sequence[Sequence[float]],
+                      params: Sequence[FreeParam]) -> np.ndarray | None:
+    """A block's initial state with the model held fixed: the coordinates q of `params`
+    (`block_state_params`) that minimise `residual(q)`, best of the `starts`. Two numbers on
+    one block take a few simulations of it; jointly with the model's, the optimiser walks
+    them in small steps (a record cut mid-stroke: 60 iterations to reach 3.2 N of a 1.0 N
+    floor)."""
+    from scipy.optimize import least_squares as scipy_least_squares
+    lo, hi = np.array([p.q_bounds for p in params]).T
+    best, best_cost = None, math.inf
+    for q0 in starts:
+        try:
+            sol = scipy_least_squares(residual, np.clip(np.asarray(q0, float), lo, hi),
+                                      bounds=(lo, hi), diff_step=1e-3, max_nfev=40)
+        except ValueError:
+            continue
+        if sol.cost < best_cost:
+            best, best_cost = sol.x, sol.cost
+    return best
 
 
 def _cost(problem: Problem, params, rtol: float) -> float:

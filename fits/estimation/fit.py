@@ -32,7 +32,8 @@ import pandas as pd
 from fits.estimation import data as fd
 from fits.estimation import fitfile, metrics
 from fits.estimation import starts as ig
-from fits.estimation.engine import EngineResult, FitCancelled, fit_problem
+from fits.estimation.engine import EngineResult, FitCancelled, fit_initial_state, fit_problem
+from fits.estimation.parameters import block_state_params
 from fits.estimation.problem import Block, Problem
 from fits.spencer import parameters as spencer
 
@@ -204,36 +205,22 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
 
 def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[float, float]:
     """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
-    from scipy.optimize import least_squares
-
     from fits.estimation.problem import simulate_block
-    x_scale = max(0.5 * float(np.ptp(blk.x)), 1e-9)
+    params = block_state_params(0, max(0.5 * float(np.ptp(blk.x)), 1e-9))
     f_scale = max(float(np.ptp(blk.f)), 1e-9)
-    z_s = _z_saturation(model, float(blk.i[0]))
+    z_s = (model.at(float(blk.i[0])) if hasattr(model, "at") else model).z_saturation
 
     def unpack(q):
-        return float(blk.x[0]) + q[0] * x_scale, q[1] * z_s
+        return float(blk.x[0]) + params[0].from_q(q[0]), q[1] * z_s
 
     def resid(q):
         e = (simulate_block(model, effects, blk, unpack(q), 1e-5) - blk.f) / f_scale
         e[~np.isfinite(e)] = 10.0
         return e
 
-    best, best_cost = warm, float("inf")
-    for q0 in ([(warm[0] - blk.x[0]) / x_scale, np.clip(warm[1] / z_s, -1.2, 1.2)], [0.0, 0.0]):
-        try:
-            sol = least_squares(resid, np.clip(q0, [-20, -1.2], [20, 1.2]),
-                                bounds=([-20, -1.2], [20, 1.2]), diff_step=1e-3, max_nfev=40)
-        except ValueError:
-            continue
-        if sol.cost < best_cost:
-            best, best_cost = unpack(sol.x), sol.cost
-    return best
-
-
-def _z_saturation(model, u: float) -> float:
-    lvl = model.at(u) if hasattr(model, "at") else model
-    return float((lvl.A / max(lvl.beta + lvl.gamma, 1e-300)) ** (1.0 / lvl.n))
+    q = fit_initial_state(resid, [[(warm[0] - blk.x[0]) / params[0].scale, warm[1] / z_s],
+                                  [0.0, 0.0]], params)
+    return warm if q is None else unpack(q)
 
 
 def _warm_state(model, effects, blk: Block) -> tuple[float, float]:

@@ -5,7 +5,10 @@ parameter and iteration: the diagnosis's trick, as an option of the one optimise
 - the columns given as `frozen` unchanged (the candidates share the base fit's Spencer columns;
   only each effect's own columns are differenced), and
 - the other columns by forward differences in threads (the compiled kernel releases the GIL)
-  every `full_every` iterates, updated by Broyden's rank-one formula in between.
+  every `full_every` iterates, updated by Broyden's rank-one formula in between;
+- a column given in `local` (a block's initial state: it moves only that block's residual)
+  from a simulation of its own rows alone, so all the blocks' state columns together cost
+  about one simulation of the record.
 
 The residual at the iterate is the one the optimiser has just evaluated (`Evaluations` keeps
 it), so a Broyden iterate costs no simulation at all. `iterations` counts the iterates (the
@@ -60,8 +63,13 @@ class SharedJacobian:
                  upper: Sequence[float], *, frozen: np.ndarray | None = None,
                  full_every: int = 3, max_iter: int | None = None,
                  pool: ThreadPoolExecutor | None = None,
-                 on_iter: Callable[[int], None] | None = None):
+                 on_iter: Callable[[int], None] | None = None,
+                 local: dict[int, tuple[slice, Callable[[np.ndarray], np.ndarray]]]
+                 | None = None):
+        """`local[j] = (rows, residual_rows)`: column j is zero outside `rows`, and
+        `residual_rows(q)` gives the residual's `rows` at q."""
         self.evaluations = evaluations
+        self.local = local or {}
         self.steps = np.asarray(steps, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
         self.frozen = frozen
@@ -114,6 +122,11 @@ class SharedJacobian:
             if qj[j] + h > self.upper[j]:
                 h = -h
             qj[j] += h
+            if j in self.local:
+                rows, residual_rows = self.local[j]
+                col = np.zeros_like(r)
+                col[rows] = (residual_rows(qj) - r[rows]) / h
+                return j, col
             return j, (self.evaluations(qj) - r) / h
 
         columns = (self.pool.map(column, self.live) if self.pool is not None

@@ -18,7 +18,7 @@ import lmfit
 
 from fits.model import SEP
 
-__all__ = ["SEP", "FreeParam", "positive", "to_lmfit", "values_of"]
+__all__ = ["SEP", "FreeParam", "block_state_params", "positive", "to_lmfit", "values_of"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,17 @@ def positive(name: str, value: float, *, span: float = 14.0, lower: float | None
     q = math.log(value) if math.isfinite(value) and value > 0 else 0.0
     return FreeParam(name, math.exp(q - span), math.exp(q + span), True, unit=unit,
                      q_range=(q - span, q + span))
+
+
+def block_state_params(block: int, x_scale_m: float) -> list[FreeParam]:
+    """The one initial-state rule of the fits and the diagnosis: every block (a run of samples
+    over which the damper's state carries) starts from a fitted state, y(0) − y_rest in m
+    (scaled by the stroke's half-amplitude) and z(0) in units of the saturated z_s at the
+    block's first current; both start at rest (0). A record that starts mid-stroke leaves y
+    off by up to k0 times its offset, decaying over the slow mode's seconds."""
+    return [FreeParam(f"state{SEP}dy{block}", -20.0 * x_scale_m, 20.0 * x_scale_m, False,
+                      x_scale_m, "m"),
+            FreeParam(f"state{SEP}z{block}", -1.2, 1.2, False, 1.0, "z_s")]
 
 
 def to_lmfit(free: Sequence[FreeParam], values: Mapping[str, float]) -> lmfit.Parameters:

@@ -21,7 +21,7 @@ from functools import cached_property
 import lmfit
 import numpy as np
 
-from fits.estimation.parameters import SEP, FreeParam, positive, to_lmfit, values_of
+from fits.estimation.parameters import SEP, FreeParam, block_state_params, positive, to_lmfit, values_of
 from fits.estimation.starts import A_FIXED, N_FIXED
 from fits.spencer import parameters as spencer
 
@@ -118,9 +118,7 @@ class Problem:
         if self.fit_n:
             out.append((FreeParam("n", 1.0, 4.0, False), start.get("n", N_FIXED)))
         for b in range(len(self.blocks)):
-            out.append((FreeParam(f"state{SEP}dy{b}", -20.0 * self.x_scale,
-                                  20.0 * self.x_scale, False, self.x_scale, "m"), 0.0))
-            out.append((FreeParam(f"state{SEP}z{b}", -1.2, 1.2, False, 1.0, "z_s"), 0.0))
+            out += [(p, 0.0) for p in block_state_params(b, self.x_scale)]
         for name, eff in self.effects.items():
             for ep in eff.params:
                 if ep.name not in getattr(eff, "fitted", (ep.name,)):
@@ -222,7 +220,7 @@ class Problem:
     def block_state(self, p, b: int, si: dict[str, float]) -> tuple[float, float]:
         blk = self.blocks[b]
         lvl = self._z_level(si, float(blk.i[0]))
-        z_s = (lvl["A"] / max(lvl["beta"] + lvl["gamma"], 1e-300)) ** (1.0 / lvl["n"])
+        z_s = spencer.saturated_z(lvl["A"], lvl["beta"], lvl["gamma"], lvl["n"])
         dy, z = (self.coordinate(f"state{SEP}{k}{b}") for k in ("dy", "z"))
         return (float(blk.x[0]) + dy.from_q(_value(p, dy.name)),
                 z.from_q(_value(p, z.name)) * z_s)
@@ -267,14 +265,11 @@ def simulate_block(model, effects: dict, blk: Block, state0, rtol: float) -> np.
 
 
 def _simulate_composite(model, effects: dict, blk: Block, state0, rtol: float) -> np.ndarray:
-    """DamperModel from the block's initial state (y0, z0), bridged in 1e-6 of a sample
-    interval (`ModelState.starting_at`)."""
-    from fits.model.damper import DamperModel, ModelState
+    """DamperModel from the block's initial state (y0, z0), y0 taken as an offset from rest."""
+    from fits.model.damper import DamperModel
     dm = DamperModel(model, effects=effects, rtol=rtol)
-    start = ModelState.starting_at(float(blk.t[0]), float(blk.x[0]), float(blk.v[0]),
-                                   float(blk.i[0]), float(state0[0]), float(state0[1]),
-                                   1e-6 * float(blk.t[1] - blk.t[0]))
-    out, _ = dm.simulate(blk.t, blk.x, blk.v, blk.i, state=start, components=False)
+    out, _ = dm.simulate(blk.t, blk.x, blk.v, blk.i, components=False,
+                         initial_state=(float(state0[0]) - float(blk.x[0]), float(state0[1])))
     return out.force_N
 
 

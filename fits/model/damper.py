@@ -174,18 +174,6 @@ class ModelState:
     reference: _KernelState | None = None      # for components of input/parameter effects
     components: bool = True
 
-    @classmethod
-    def starting_at(cls, t_s: float, x_m: float, v_m_s: float, current_A: float, y_m: float,
-                    z: float, dt_s: float) -> ModelState:
-        """A carry-over that starts the next record from the Spencer state (y, z) at its
-        first sample: a record that ended a negligible instant `dt_s` before it, so the
-        bridging step moves nothing (a full-interval bridge would saturate a stiff z before
-        the first sample)."""
-        prev = _KernelState(t=t_s - dt_s, x=x_m - v_m_s * dt_s, v=v_m_s, command=current_A,
-                            field=current_A, y=y_m - v_m_s * dt_s, z=z, h=0.0, heat=0.0,
-                            power=0.0)
-        return cls(prev, {}, None, False)
-
 
 @dataclass
 class ModelOutput:
@@ -303,11 +291,14 @@ class DamperModel:
 
     def simulate(self, time_s, displacement_m, velocity_m_s, current_A, *,
                  acceleration_m_s2=None, state: ModelState | None = None,
+                 initial_state: tuple[float, float] = (0.0, 0.0),
                  components: bool = True) -> tuple[ModelOutput, ModelState]:
         """Simulate one record or the next chunk of one. Returns (output, state for next chunk).
 
         With no `state` the damper starts at rest (y = x(0), z = 0, no heat) with its field at
-        the first command. `components=False` skips the reference run (faster, for fitting)."""
+        the first command, or `initial_state` = (dy_m, z) away from it: y(0) = rest + dy_m,
+        z(0) = z (a record that starts mid-motion). `components=False` skips the reference run
+        (faster, for fitting)."""
         t = np.ascontiguousarray(time_s, dtype=np.float64)
         x = np.ascontiguousarray(displacement_m, dtype=np.float64)
         v = np.ascontiguousarray(velocity_m_s, dtype=np.float64)
@@ -329,7 +320,7 @@ class DamperModel:
         raw = Signals(t, x, v, c, acc)
         series = self._by_kind("series")
         if series:
-            return self._simulate_in_series(*series[0], raw, state, components)
+            return self._simulate_in_series(*series[0], raw, state, initial_state, components)
 
         effect_states = {} if state is None else dict(state.effects)
         sig = raw
@@ -338,7 +329,7 @@ class DamperModel:
 
         scaling = [eff.scaling(p) for eff, p in self._by_kind("parameter")]
         f_sp, y, z, u, heat, kstate = self._run_spencer(
-            sig, scaling, None if state is None else state.kernel)
+            sig, scaling, None if state is None else state.kernel, initial_state)
         # the whole model runs on the input effects' time points; the output is at the samples
         keep = sig.samples
         at_samples = (lambda arr: arr) if keep is None else (lambda arr: arr[keep])
@@ -348,7 +339,7 @@ class DamperModel:
         modifies_insides = bool(self._by_kind("input") or scaling)
         if components and modifies_insides:
             f_ref, *_, ref_state = self._run_spencer(
-                raw, [], None if state is None else state.reference)
+                raw, [], None if state is None else state.reference, initial_state)
             comps["spencer"] = f_ref
             # the whole change of the Spencer force goes to the inside effects, split evenly
             # between several (their interaction cannot be attributed uniquely)
@@ -374,7 +365,8 @@ class DamperModel:
         return out, ModelState(kstate, effect_states, ref_state, components)
 
     def _simulate_in_series(self, eff: Effect, p: dict[str, float], raw: Signals,
-                            state: ModelState | None, components: bool):
+                            state: ModelState | None, initial_state: tuple[float, float],
+                            components: bool):
         """The damper behind a compliant load path: it strokes x − δ(F). One fixed-point pass
         (the force on the rod's own motion gives δ; the damper runs again on x − δ): the
         error is of order (damper stiffness × compliance)², under 1 % for mounts ten times
@@ -385,7 +377,8 @@ class DamperModel:
             state.effects[eff.name]
         first, first_state = inner.simulate(
             raw.time_s, raw.displacement_m, raw.velocity_m_s, raw.current_A,
-            acceleration_m_s2=raw.acceleration_m_s2, state=first_state, components=components)
+            acceleration_m_s2=raw.acceleration_m_s2, state=first_state,
+            initial_state=initial_state, components=components)
         t, f = raw.time_s, first.force_N
         # backward differences, the previous chunk's last sample in front: chunks take the
         # same differences as the whole record (a record's first sample: the forward one)
@@ -396,7 +389,8 @@ class DamperModel:
         d_rate = eff.deflection_m(p, rate)
         second, second_state = inner.simulate(
             t, raw.displacement_m - d, raw.velocity_m_s - d_rate, raw.current_A,
-            acceleration_m_s2=raw.acceleration_m_s2, state=second_state, components=False)
+            acceleration_m_s2=raw.acceleration_m_s2, state=second_state,
+            initial_state=initial_state, components=False)
         comps = dict(first.components)
         if components:
             comps[eff.name] = second.force_N - f
@@ -404,7 +398,8 @@ class DamperModel:
         carried = (first_state, second_state, (float(t[-1]), float(f[-1])))
         return out, ModelState(second_state.kernel, {eff.name: carried}, None, components)
 
-    def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None):
+    def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None,
+                     initial_state: tuple[float, float] = (0.0, 0.0)):
         t, x, v, cmd = sig.time_s, sig.displacement_m, sig.velocity_m_s, sig.current_A
         x = np.ascontiguousarray(x, dtype=np.float64)
         v = np.ascontiguousarray(v, dtype=np.float64)
@@ -436,7 +431,7 @@ class DamperModel:
             float(x[0]) - table.rows[0][_X0]) >= 0.0 else -1)
         xd0, f0 = float(x[0]) - side0 * g2, 0.0
         if prev is None:
-            y0, z0, h0, q0, p0 = xd0, 0.0, 0.0, 0.0, 0.0
+            y0, z0, h0, q0, p0 = xd0 + initial_state[0], initial_state[1], 0.0, 0.0, 0.0
             has_prev, tp, xp, vp, upv = False, 0.0, 0.0, 0.0, 0.0
         else:
             y0, z0, h0, q0, p0 = prev.y, prev.z, prev.h, prev.heat, prev.power
