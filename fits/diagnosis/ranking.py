@@ -45,7 +45,7 @@ from fits.estimation.parameters import SEP, FreeParam, block_state_params, posit
 from fits.estimation.problem import BAD_RESIDUAL, SIMULATION_FAILURES
 from fits.model.damper import DamperModel
 from fits.model.effects import EFFECTS, get_effect
-from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams
+from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams, steady_z
 from sessions.signals import derivative
 
 BIC_THRESHOLD = -10.0
@@ -182,7 +182,7 @@ def block_output(model: DamperModel, data: DiagnosisData, block: int,
     if state is not None:
         s = model.spencer
         level = s.at(float(data.current_A[lo])) if hasattr(s, "at") else s
-        initial = (float(state[0]), float(state[1]) * level.z_saturation)
+        initial = (float(state[0]), float(state[1]) * steady_z(level))
     try:
         out, _ = model.simulate(data.time_s[sl], data.displacement_m[sl],
                                 data.velocity_m_s[sl], data.current_A[sl],

@@ -208,7 +208,7 @@ def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[f
     from fits.estimation.problem import simulate_block
     params = block_state_params(0, max(0.5 * float(np.ptp(blk.x)), 1e-9))
     f_scale = max(float(np.ptp(blk.f)), 1e-9)
-    z_s = (model.at(float(blk.i[0])) if hasattr(model, "at") else model).z_saturation
+    z_s = spencer.steady_z(model.at(float(blk.i[0])) if hasattr(model, "at") else model)
 
     def unpack(q):
         return float(blk.x[0]) + params[0].from_q(q[0]), q[1] * z_s

@@ -220,7 +220,7 @@ class Problem:
     def block_state(self, p, b: int, si: dict[str, float]) -> tuple[float, float]:
         blk = self.blocks[b]
         lvl = self._z_level(si, float(blk.i[0]))
-        z_s = spencer.saturated_z(lvl["A"], lvl["beta"], lvl["gamma"], lvl["n"])
+        z_s = (lvl["A"] / max(lvl["beta"] + lvl["gamma"], 1e-300)) ** (1.0 / lvl["n"])
         dy, z = (self.coordinate(f"state{SEP}{k}{b}") for k in ("dy", "z"))
         return (float(blk.x[0]) + dy.from_q(_value(p, dy.name)),
                 z.from_q(_value(p, z.name)) * z_s)

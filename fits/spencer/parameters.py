@@ -33,10 +33,6 @@ LEVEL_PARAM_UNITS: dict[str, str] = {
 CM_PER_M = 100.0
 
 
-def saturated_z(A: float, beta: float, gamma: float, n: float) -> float:
-    return float((A / max(beta + gamma, 1e-300)) ** (1.0 / n))
-
-
 @dataclass(frozen=True)
 class SpencerLevel:
     """Spencer parameters at one constant field level (SI)."""
@@ -54,11 +50,6 @@ class SpencerLevel:
 
     def as_row(self) -> np.ndarray:
         return np.array([getattr(self, name) for name in LEVEL_PARAM_NAMES], dtype=np.float64)
-
-    @property
-    def z_saturation(self) -> float:
-        """|z| where ż = 0 in steady sliding: (A / (β + γ))^(1/n)."""
-        return saturated_z(self.A, self.beta, self.gamma, self.n)
 
     def to_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
@@ -291,4 +282,4 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
 
 def steady_z(level: SpencerLevel) -> float:
     """|z| reached under steady sliding in one direction: (A / (β + γ))^(1/n)."""
-    return (level.A / (level.beta + level.gamma)) ** (1.0 / level.n)
+    return float((level.A / max(level.beta + level.gamma, 1e-300)) ** (1.0 / level.n))
