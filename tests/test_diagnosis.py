@@ -387,3 +387,19 @@ def test_a_blocks_state_columns_are_differenced_on_that_block_alone():
         assert np.all(col[rows0] == 0.0)
         np.testing.assert_allclose(col[rows1], brute[rows1], rtol=1e-6, atol=1e-6)
         assert np.abs(col[rows1]).max() > 0
+
+
+def test_a_fresh_start_goes_to_stalled_fits_and_of_the_others_only_the_best():
+    """A stalled local fit (ΔBIC wants it, held-out gain 1–5 %) gets a fresh multi-start fit:
+    always when the effect stalls from zero (free play), else only the best such candidate,
+    and only when no candidate is significant."""
+    def cand(effect, dbic, gain, significant=False):
+        return D.Candidate(effect, None, dbic, gain, significant, {}, "", 0.0)
+
+    stalled = [cand("fluid_inertia", -50.0, 0.028), cand("gas_spring", -40.0, 0.04),
+               cand("free_play", -30.0, 0.02), cand("coulomb_friction", -5.0, 0.03),
+               cand("thermal_fade", -60.0, 0.004)]
+    assert D.fresh_start_candidates(stalled) == ["free_play", "gas_spring"]
+    found = stalled + [cand("channel_skew", -900.0, 0.4, significant=True)]
+    assert D.fresh_start_candidates(found) == ["free_play"]
+    assert D.fresh_start_candidates([cand("gas_spring", -40.0, 0.07)]) == []

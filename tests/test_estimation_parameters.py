@@ -60,3 +60,27 @@ def test_the_fit_decodes_what_it_encodes():
     assert prob.stderr_per_q("f0", pars["f0"].value, si["k1"]) == pytest.approx(400.0 / 600.0)
     assert prob.stderr_per_q("c0", pars["c0"].value, si["k1"]) == pytest.approx(2e3)
     assert prob.stderr_per_q("k1", pars["k1"].value, si["k1"]) == pytest.approx(400.0 / 0.01)
+
+
+def test_the_current_laws_standard_errors_carry_the_ends_correlation():
+    """A global fit fits α, c0 and c1 at the lowest and highest current; the law's intercept
+    and slope (what `spencer_object` reports) get their standard errors from those of the ends
+    and their correlation: the spread of intercept and slope over correlated draws of the ends
+    matches, and ignoring the correlation would not."""
+    prob = Problem([], "global", 1.0, 1.0, i_lo=0.25, i_hi=1.25)
+    rng = np.random.default_rng(3)
+    s_lo, s_hi, rho = 2.0, 5.0, 0.8
+    cov = [[s_lo ** 2, rho * s_lo * s_hi], [rho * s_lo * s_hi, s_hi ** 2]]
+    ends = rng.multivariate_normal([100.0, 300.0], cov, size=4000)
+    laws = [prob.spencer_object({"alpha_lo": lo, "alpha_hi": hi, "c0_lo": 1.0, "c0_hi": 2.0,
+                                 "c1_lo": 1.0, "c1_hi": 2.0, "k0": 1.0, "k1": 0.0, "x0": 0.0,
+                                 "beta": 1.0, "gamma": 1.0, "A": 1.0, "n": 2.0})
+            for lo, hi in ends]
+    intercept = np.array([law.alpha_a for law in laws])
+    slope = np.array([law.alpha_b for law in laws])
+    stderr = {"alpha_lo": s_lo, "alpha_hi": s_hi}
+    got = prob.law_stderr(stderr, {"alpha_lo": {"alpha_hi": rho}})
+    assert got["alpha_a"] == pytest.approx(intercept.std(), rel=0.05)
+    assert got["alpha_b"] == pytest.approx(slope.std(), rel=0.05)
+    plain = prob.law_stderr(stderr, {})
+    assert abs(plain["alpha_b"] - slope.std()) > 0.3 * slope.std()

@@ -760,18 +760,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         results.update(zip(polish, side_by_side.map(polished, polish)))
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
     if fresh_start is not None:
-        # a stalled local fit: wanted by the data (ΔBIC) but short of the held-out rule. An
-        # effect that stalls from zero is always refitted fresh; of the others only the best,
-        # and only when nothing is significant (a rival of an effect already found needs no
-        # rescue, and each fresh start costs a multi-start fit)
-        cands = _candidates(data, results, ref_score)
-        stalled = [c for c in cands if c.delta_bic < BIC_THRESHOLD
-                   and FRESH_START_GAIN < c.validation_gain <= MIN_VALIDATION_GAIN]
-        rescue = [c.effect for c in stalled if EFFECTS[c.effect].stalls_from_zero]
-        others = [c for c in stalled if not EFFECTS[c.effect].stalls_from_zero]
-        if others and not any(c.significant for c in cands):
-            rescue.append(max(others, key=lambda c: c.validation_gain).effect)
-        for name in rescue:
+        for name in fresh_start_candidates(_candidates(data, results, ref_score)):
             say(0.9, f"refitting {name} from a fresh start")
             other = fresh_start([*base.model.effects, name])
             if other is not None:
@@ -835,6 +824,21 @@ def _candidates(data: DiagnosisData, results: dict[str, RefitResult], ref_score:
         cands.append(cand)
     cands.sort(key=lambda c: (c.score.validation_rmse_N, c.delta_bic))
     return cands
+
+
+def fresh_start_candidates(cands: Sequence[Candidate]) -> list[str]:
+    """The candidates that look like a stalled local fit (the data want them, ΔBIC below the
+    threshold, but they gain only FRESH_START_GAIN to MIN_VALIDATION_GAIN held out) and get a
+    fresh multi-start fit: every one that stalls from zero, and of the others the best, only
+    when nothing is significant (a rival of an effect already found needs no rescue, and each
+    fresh start costs a multi-start fit)."""
+    stalled = [c for c in cands if c.delta_bic < BIC_THRESHOLD
+               and FRESH_START_GAIN < c.validation_gain <= MIN_VALIDATION_GAIN]
+    rescue = [c.effect for c in stalled if EFFECTS[c.effect].stalls_from_zero]
+    others = [c for c in stalled if not EFFECTS[c.effect].stalls_from_zero]
+    if others and not any(c.significant for c in cands):
+        rescue.append(max(others, key=lambda c: c.validation_gain).effect)
+    return rescue
 
 
 def _validation_rmse(data: DiagnosisData, force: np.ndarray) -> float:
