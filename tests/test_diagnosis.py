@@ -361,8 +361,8 @@ def test_a_recording_cut_mid_stroke_starts_from_a_fitted_state():
     res = D.refit(data, model, max_iter=10)
     assert at_rest > 5.0                           # noise 1 N
     assert train_rms(res.force_N) < 1.1
-    true_dy = truth.y_m[k] - full.displacement_m.iloc[k]
-    assert res.states[0, 0] == pytest.approx(true_dy, abs=0.05 * abs(true_dy))
+    true_spring_force = sim_rig_damper().k0 * (truth.y_m[k] - full.displacement_m.iloc[k])
+    assert res.states[0, 0] == pytest.approx(true_spring_force, rel=0.05)
 
 
 def test_a_blocks_state_columns_are_differenced_on_that_block_alone():
@@ -373,16 +373,16 @@ def test_a_blocks_state_columns_are_differenced_on_that_block_alone():
     data = D.DiagnosisData.from_samples(s)
     assert len(data.blocks) == 2
     model = DamperModel(sim_rig_damper())
-    states = np.array([[0.0, 0.0], [0.002, 0.3]])
+    states = np.array([[0.0, 0.0], [10.0, 0.3]])
     J = D.refit(data, model, states=states, max_iter=0).jacobian
     n_sp = len(D.spencer_free_params(model))
     base = D.simulate_force(model, data, states)[data.train]
     rows0, rows1 = data.train_rows(0), data.train_rows(1)
-    for k, h in ((0, 1e-2 * data.x_scale_m), (1, 1e-2)):         # dy1, z1
+    for k in (0, 1):                                  # block 1's spring force and z
+        step_q = 1e-2                                 # the refit's step in q (1 % of scale)
         moved = states.copy()
-        moved[1, k] += h
-        brute = (D.simulate_force(model, data, moved)[data.train] - base) / (h / (
-            data.x_scale_m if k == 0 else 1.0))
+        moved[1, k] += step_q * D.state_free_params(data)[2 + k].scale
+        brute = (D.simulate_force(model, data, moved)[data.train] - base) / step_q
         col = J[:, n_sp + 2 + k]
         assert np.all(col[rows0] == 0.0)
         np.testing.assert_allclose(col[rows1], brute[rows1], rtol=1e-6, atol=1e-6)

@@ -41,7 +41,7 @@ from fits.estimation import data as fd
 from fits.estimation.engine import fit_initial_state, least_squares, single_thread_blas
 from fits.estimation.fit import fit
 from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
-from fits.estimation.parameters import SEP, FreeParam, block_state_params, positive
+from fits.estimation.parameters import SEP, FreeParam, positive
 from fits.estimation.problem import BAD_RESIDUAL, SIMULATION_FAILURES
 from fits.model.damper import DamperModel
 from fits.model.effects import EFFECTS, get_effect
@@ -80,8 +80,7 @@ COLD_ITER = 60
 class DiagnosisData:
     """A session's recorded channels, prepared once by the estimation's rules
     (`fits.estimation.data`: blocks, unscored samples, held-out cycles, the model input). Each
-    block starts from a fitted state (`fits.estimation.parameters.block_state_params`), as in
-    the fit."""
+    block starts from a fitted state, as in the fit (`state_free_params`)."""
 
     time_s: np.ndarray
     displacement_m: np.ndarray
@@ -100,9 +99,9 @@ class DiagnosisData:
         return int(self.train.sum())
 
     @property
-    def x_scale_m(self) -> float:
-        """The stroke's half-amplitude: the scale of the blocks' initial y offsets."""
-        return max(0.5 * float(np.ptp(self.displacement_m)), 1e-6)
+    def force_scale_N(self) -> float:
+        """The training force's range: the scale of the blocks' initial spring forces."""
+        return max(float(np.ptp(self.force_N[self.train])), 1e-6)
 
     def train_rows(self, block: int) -> slice:
         """Where a block's training samples sit in the training residual (blocks in order)."""
@@ -154,7 +153,7 @@ def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
 def simulate_force(model: DamperModel, data: DiagnosisData,
                    states: np.ndarray | None = None) -> np.ndarray:
     """Model force over every continuous block, each from its initial state (`states[b]` =
-    (y(0) − y_rest in m, z(0) / z_s), as `block_state_params`; None: at rest)."""
+    (`state_free_params`: k0·(y(0) − y_rest) in N, z(0)/z_s; None: at rest)."""
     out = np.empty_like(data.force_N)
     for b, (lo, hi) in enumerate(data.blocks):
         out[lo:hi] = block_force(model, data, b, None if states is None else states[b])
@@ -182,7 +181,7 @@ def block_output(model: DamperModel, data: DiagnosisData, block: int,
     if state is not None:
         s = model.spencer
         level = s.at(float(data.current_A[lo])) if hasattr(s, "at") else s
-        initial = (float(state[0]), float(state[1]) * steady_z(level))
+        initial = (float(state[0]) / max(level.k0, 1e-12), float(state[1]) * steady_z(level))
     try:
         out, _ = model.simulate(data.time_s[sl], data.displacement_m[sl],
                                 data.velocity_m_s[sl], data.current_A[sl],
@@ -236,13 +235,26 @@ def spencer_free_params(model: DamperModel) -> list[FreeParam]:
 
 def state_free_params(data: DiagnosisData) -> list[FreeParam]:
     """Every block's initial state (y(0) − y_rest, z(0)/z_s), in block order."""
-    return [p for b in range(len(data.blocks)) for p in block_state_params(b, data.x_scale_m)]
+    return [p for b in range(len(data.blocks)) for p in block_state_params(b, data.force_scale_N)]
+
+
+def block_state_params(block: int, force_scale_N: float) -> list[FreeParam]:
+    """A block's initial state as the diagnosis fits it: the force in Spencer's k0 spring,
+    k0·(y(0) − y_rest), and z(0)/z_s (the fit's `fits.estimation.parameters.
+    block_state_params` has y(0) − y_rest in m). In force the state keeps its meaning while
+    a refit moves k0: a base that misses an effect may bend k0 towards zero (the simulated
+    rig with its fluid inertia missing: 4.7 kN/m to 20 N/m with y(0) 0.17 m off rest), and
+    a candidate that restores k0 from there must first undo a state in metres (fluid inertia
+    10.3 N held out instead of 2.5 N)."""
+    f = force_scale_N
+    return [FreeParam(f"state{SEP}k0_force{block}", -f, f, False, 0.01 * f, "N"),
+            FreeParam(f"state{SEP}z{block}", -1.2, 1.2, False, 1.0, "z_s")]
 
 
 def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
     """Each block's initial state with `model` held fixed, from rest: where a refit without
     given states starts them (`fits.estimation.engine.fit_initial_state`)."""
-    params = block_state_params(0, data.x_scale_m)
+    params = block_state_params(0, data.force_scale_N)
     out = np.zeros((len(data.blocks), 2))
     for b, (lo, hi) in enumerate(data.blocks):
         tr = data.train[lo:hi]
