@@ -234,11 +234,12 @@ def spencer_free_params(model: DamperModel) -> list[FreeParam]:
 
 
 def state_free_params(data: DiagnosisData) -> list[FreeParam]:
-    """Every block's initial state (y(0) − y_rest, z(0)/z_s), in block order."""
-    return [p for b in range(len(data.blocks)) for p in block_state_params(b, data.force_scale_N)]
+    """Every block's initial state (`spring_force_state_params`), in block order."""
+    return [p for b in range(len(data.blocks))
+            for p in spring_force_state_params(b, data.force_scale_N)]
 
 
-def block_state_params(block: int, force_scale_N: float) -> list[FreeParam]:
+def spring_force_state_params(block: int, force_scale_N: float) -> list[FreeParam]:
     """A block's initial state as the diagnosis fits it: the force in Spencer's k0 spring,
     k0·(y(0) − y_rest), and z(0)/z_s (the fit's `fits.estimation.parameters.
     block_state_params` has y(0) − y_rest in m). In force the state keeps its meaning while
@@ -254,7 +255,7 @@ def block_state_params(block: int, force_scale_N: float) -> list[FreeParam]:
 def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
     """Each block's initial state with `model` held fixed, from rest: where a refit without
     given states starts them (`fits.estimation.engine.fit_initial_state`)."""
-    params = block_state_params(0, data.force_scale_N)
+    params = spring_force_state_params(0, data.force_scale_N)
     out = np.zeros((len(data.blocks), 2))
     for b, (lo, hi) in enumerate(data.blocks):
         tr = data.train[lo:hi]
