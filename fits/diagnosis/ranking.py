@@ -493,7 +493,8 @@ class Candidate:
     values: dict[str, float]         # the effect's fitted parameters
     explanation: str
     seconds: float
-    fit: RefitResult | None = None   # the refit (model and initial states), a start for add()
+    model: DamperModel | None = None     # the refit, a start for add()
+    states: np.ndarray | None = None     # and its blocks' initial states
     cold_checked: bool = False       # refitted from the loops' rough model as well
 
     def to_dict(self) -> dict:
@@ -831,7 +832,7 @@ def _candidates(data: DiagnosisData, results: dict[str, RefitResult], ref_score:
         gain = 1.0 - sc.validation_rmse_N / ref_score.validation_rmse_N
         dbic = sc.bic - ref_score.bic
         cand = Candidate(name, sc, dbic, gain, False, dict(res.model.effects[name]),
-                         EFFECTS[name].explanation, res.seconds, res)
+                         EFFECTS[name].explanation, res.seconds, res.model, res.states)
         # an effect fitted to nothing gains only by its refit's extra iterations
         cand.significant = is_significant(dbic, gain) and not fitted_to_zero(cand)
         cands.append(cand)
@@ -1070,11 +1071,11 @@ class Diagnosis:
         get_effect(effect)
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")
-        start, cold_done = self.current, False
+        start, states, cold_done = self.model, self.current.states, False
         if self.last_ranking is not None:
             for c in self.last_ranking.candidates:
-                if c.effect == effect and c.fit is not None:
-                    start, cold_done = c.fit, c.cold_checked
+                if c.effect == effect and c.model is not None:
+                    start, states, cold_done = c.model, c.states, c.cold_checked
         samples, metadata, mode = self._source
         best = None
 
@@ -1084,7 +1085,7 @@ class Diagnosis:
             bar; keep it if it is the best."""
             nonlocal best
             say(lo, f"{effect}: {what}")
-            res = refit(self.data, model, states=start.states, effects_to_fit=[effect],
+            res = refit(self.data, model, states=states, effects_to_fit=[effect],
                         max_iter=n_iter,
                         full_every=full_every, should_stop=should_stop,
                         on_iter=lambda k: say(lo + (hi - lo) * min(1.0, k / n_iter),
@@ -1095,13 +1096,13 @@ class Diagnosis:
         warm_to, cold_to = (0.25, 0.45) if fresh else (0.6, 1.0)
         if cold_done:            # the ranking's candidate is already the better of both
             warm_to = cold_to
-        start_from("from the ranking's candidate", start.model, max_iter, 0.0, warm_to,
+        start_from("from the ranking's candidate", start, max_iter, 0.0, warm_to,
                    full_every=3)
         if not cold_done:
             start_from("from the loops' rough model", self.cold_model(effect), COLD_ITER,
                        warm_to, cold_to, full_every=3)
         if fresh:
-            start_from("loop shape centred", with_centred_loop_shape(start.model), max_iter,
+            start_from("loop shape centred", with_centred_loop_shape(start), max_iter,
                        0.45, 0.55)
             other = None if samples is None else base_from_fitter(
                 samples, metadata, mode, [*self.model.effects, effect], should_stop=should_stop,
