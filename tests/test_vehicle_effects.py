@@ -326,3 +326,16 @@ def test_series_compliance_is_the_librarys_law_on_the_stroke_it_leaves(tmp_path)
     r = ride(fit_damper(tmp_path, stiff, "stiff.json"), control=Control("skyhook"), **STRONG)
     assert agreement(r, library_link_force(r, stiff)) < TOLERANCE
     assert agreement(r, library_link_force(r, {})) > 5 * TOLERANCE
+
+
+def test_the_vehicle_takes_a_stiff_contact_as_rigid_as_the_library_does():
+    """A fitted contact stiffer than FreePlay.RIGID_M_N is rigid in the damper model; the
+    vehicle runs it the same way (and a compliant one with its compliance)."""
+    from fits.model.effects import FreePlay
+    from workbench.vehicle.control import effect_vector
+    for compliance, expected in ((0.2 * FreePlay.RIGID_M_N, 0.0), (2e-7, 2e-7)):
+        vec, runs, _ = effect_vector({"free_play": {"gap_m": 3e-4,
+                                                    "contact_compliance_m_N": compliance}})
+        assert runs == ("free_play",)
+        assert vec[kernel.PLAY_HALF_GAP_M] == 1.5e-4
+        assert vec[kernel.PLAY_COMPLIANCE_M_N] == expected

@@ -333,9 +333,12 @@ class FreePlay(Effect):
 
     #: below these the gap is none and the contact rigid: an optimiser that keeps its points
     #: strictly inside the bounds puts 2e-14 m and 1e-17 m/N there, and a contact that stiff
-    #: makes the mount's stiff ODE crawl (0.4 s per simulation instead of 5 ms)
+    #: makes the mount's stiff ODE crawl (0.4 s per simulation instead of 5 ms; a fresh fit
+    #: of a real session at 1e-10 m/N: 0.47 s). A contact stiffer than 2 GN/m gives under
+    #: 1 µm at 2 kN, below an LVDT's noise. The refit's first difference step (1e-9 m/N)
+    #: stays above it, so a rigid contact still sees the gradient towards a compliant one.
     NO_GAP_M = 1e-9
-    RIGID_M_N = 1e-11
+    RIGID_M_N = 5e-10
 
     def scaling(self, p) -> ParameterScaling:
         # without a gap it is no free play (a load path's compliance alone is

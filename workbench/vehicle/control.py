@@ -280,8 +280,10 @@ def effect_vector(effects: Mapping[str, Mapping[str, float]]
             vec[k.YIELD_FADE_PER_J] = p["yield_fade_per_kJ"] / 1000.0
             vec[k.COOLING_TIME_S] = p["cooling_time_s"]
         elif name == "free_play":
-            vec[k.PLAY_HALF_GAP_M] = 0.5 * p["gap_m"]
-            vec[k.PLAY_COMPLIANCE_M_N] = p["contact_compliance_m_N"]
+            # the library's rule: a contact stiffer than FreePlay.RIGID_M_N is rigid
+            play = eff.scaling(p)
+            vec[k.PLAY_HALF_GAP_M] = play.play_half_gap_m
+            vec[k.PLAY_COMPLIANCE_M_N] = play.play_compliance_m_N
         elif name == "series_compliance":
             vec[k.SERIES_COMPLIANCE_M_N] = p["compliance_m_N"]
     return (vec if runs else None), tuple(runs), tuple(neutral)
