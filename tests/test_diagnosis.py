@@ -377,7 +377,7 @@ def test_a_blocks_state_columns_are_differenced_on_that_block_alone():
     J = D.refit(data, model, states=states, max_iter=0).jacobian
     n_sp = len(D.spencer_free_params(model))
     base = D.simulate_force(model, data, states)[data.train]
-    rows0, rows1 = data.train_rows(0), data.train_rows(1)
+    rows0, rows1 = data.train_rows()
     for k in (0, 1):                                  # block 1's spring force and z
         step_q = 1e-2                                 # the refit's step in q (1 % of scale)
         moved = states.copy()

@@ -103,11 +103,11 @@ class DiagnosisData:
         """The training force's range: the scale of the blocks' initial spring forces."""
         return max(float(np.ptp(self.force_N[self.train])), 1e-6)
 
-    def train_rows(self, block: int) -> slice:
-        """Where a block's training samples sit in the training residual (blocks in order)."""
-        counts = [int(self.train[lo:hi].sum()) for lo, hi in self.blocks]
-        start = sum(counts[:block])
-        return slice(start, start + counts[block])
+    def train_rows(self) -> list[slice]:
+        """Where each block's training samples sit in the training residual (blocks in
+        order)."""
+        ends = np.cumsum([int(self.train[lo:hi].sum()) for lo, hi in self.blocks])
+        return [slice(int(e - n), int(e)) for e, n in zip(ends, np.diff(ends, prepend=0))]
 
     @classmethod
     def from_samples(cls, samples: pd.DataFrame, *, metadata: dict | None = None,
@@ -343,9 +343,8 @@ class _Objective:
         """A block's state moves only that block's residual (`SharedJacobian`'s `local`)."""
         if self.state_start is None:
             return {}
-        return {self.state_start + 2 * b + k: (self.data.train_rows(b),
-                                               lambda q, b=b: self.block_residual(q, b))
-                for b in range(len(self.data.blocks)) for k in range(2)}
+        return {self.state_start + 2 * b + k: (rows, lambda q, b=b: self.block_residual(q, b))
+                for b, rows in enumerate(self.data.train_rows()) for k in range(2)}
 
 
 def _fd_step(p: FreeParam) -> float:

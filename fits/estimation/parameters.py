@@ -80,11 +80,12 @@ def positive(name: str, value: float, *, span: float = 14.0, lower: float | None
 
 
 def block_state_params(block: int, x_scale_m: float) -> list[FreeParam]:
-    """The one initial-state rule of the fits and the diagnosis: every block (a run of samples
-    over which the damper's state carries) starts from a fitted state, y(0) − y_rest in m
-    (scaled by the stroke's half-amplitude) and z(0) in units of the saturated z_s at the
-    block's first current; both start at rest (0). A record that starts mid-stroke leaves y
-    off by up to k0 times its offset, decaying over the slow mode's seconds."""
+    """A block's initial state as the fit fits it (a block: a run of samples over which the
+    damper's state carries): y(0) − y_rest in m (scaled by the stroke's half-amplitude) and
+    z(0) in units of the saturated z_s at the block's first current; both start at rest (0).
+    The diagnosis fits the same state with the k0 spring's force in place of y(0) − y_rest
+    (`fits.diagnosis.ranking.spring_force_state_params`). A record that starts mid-stroke
+    leaves y off by up to k0 times its offset, decaying over the slow mode's seconds."""
     return [FreeParam(f"state{SEP}dy{block}", -20.0 * x_scale_m, 20.0 * x_scale_m, False,
                       x_scale_m, "m"),
             FreeParam(f"state{SEP}z{block}", -1.2, 1.2, False, 1.0, "z_s")]
