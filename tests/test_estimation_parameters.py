@@ -24,7 +24,7 @@ def test_log_and_linear_coordinates_round_trip_and_clip():
     assert k1.stderr_si(0.0, 0.5) == 50.0
     gap = FreeParam("free_play__gap_m", 0.0, 2e-3, False, unit="m")
     assert gap.label == "free_play.gap_m" and not gap.is_state
-    assert FreeParam("state__dy0", -1, 1, False).is_state
+    assert FreeParam("state__z0", -1, 1, False).is_state
     free = [c0, k1, gap]
     pars = to_lmfit(free, {"c0": 1500.0, "k1": 250.0, "free_play__gap_m": 1e-4})
     assert pars["c0"].min == c0.q_bounds[0] and pars["k1"].value == 2.5
@@ -45,18 +45,28 @@ def test_the_fit_decodes_what_it_encodes():
     start = {"alpha": 5e4, "c0": 2e3, "c1": 3e4, "k0": 4e3, "beta": 3e6, "gamma": 3e6,
              "k1": 600.0, "x0": 0.012, "fluid_inertia__mass_kg": 7.5}
     pars = prob.make_params(start)
-    assert list(pars) == ["alpha", "c0", "c1", "k0", "beta", "gamma", "k1", "f0",
-                          "state__dy0", "state__z0", "state__dy1", "state__z1",
+    assert list(pars) == ["yield_N", "c0", "c1", "k0", "z_s", "beta_over_gamma", "k1", "f0",
+                          "state__k0_force0", "state__z0", "state__k0_force1", "state__z1",
                           "fluid_inertia__mass_kg"]
     si = prob.si(pars)
     assert {k: si[k] for k in start if "__" not in k} == pytest.approx(
         {k: v for k, v in start.items() if "__" not in k}, rel=1e-12)
     assert si["A"] == 1.0 and si["n"] == 2.0
     assert prob.effect_values(pars) == {"fluid_inertia": pytest.approx({"mass_kg": 7.5})}
-    assert prob.block_state(pars, 1, si) == pytest.approx((0.0, 0.0))
+    model = prob.spencer_object(si)
+    assert prob.block_state(pars, 1, model) == pytest.approx((0.0, 0.0))
+    # a state is the k0 spring's force and z/z_s: 40 N on 4 kN/m is 1 cm off rest
+    pars["state__k0_force1"].value = pars["state__k0_force1"].value + 40.0 / 4.0
+    pars["state__z1"].value = 0.5
+    z_s = (1.0 / 6e6) ** 0.5
+    assert prob.block_state(pars, 1, model) == pytest.approx((0.01, 0.5 * z_s))
     # what a user reads: the offset as x0 (σ(x0) = σ(f0)/|k1|), states and effects dotted
     assert prob.label("f0") == "x0" and prob.label("state__z1") == "state.z1"
     assert prob.label("fluid_inertia__mass_kg") == "fluid_inertia.mass_kg"
+    # the Bouc-Wen part in the coordinates the loop shows apart
+    z_s = (1.0 / 6e6) ** 0.5
+    assert prob.coordinate("yield_N").from_q(pars["yield_N"].value) == pytest.approx(5e4 * z_s)
+    assert pars["beta_over_gamma"].value == pytest.approx(0.0)       # ln(β/γ)
     assert prob.stderr_per_q("f0", pars["f0"].value, si["k1"]) == pytest.approx(400.0 / 600.0)
     assert prob.stderr_per_q("c0", pars["c0"].value, si["k1"]) == pytest.approx(2e3)
     assert prob.stderr_per_q("k1", pars["k1"].value, si["k1"]) == pytest.approx(400.0 / 0.01)
@@ -84,3 +94,32 @@ def test_the_current_laws_standard_errors_carry_the_ends_correlation():
     assert got["alpha_b"] == pytest.approx(slope.std(), rel=0.05)
     plain = prob.law_stderr(stderr, {})
     assert abs(plain["alpha_b"] - slope.std()) > 0.3 * slope.std()
+
+
+def test_alpha_beta_and_gamma_get_standard_errors_from_the_fitted_coordinates():
+    """α, β, γ are fitted as the yield force α·z_s, z_s and ln(β/γ); their
+    standard errors and correlations (`bouc_wen_errors`) match the spread of α, β, γ over
+    correlated draws of the coordinates."""
+    prob = two_block_problem()
+    start = {"alpha": 5e4, "c0": 2e3, "c1": 3e4, "k0": 4e3, "beta": 2e6, "gamma": 6e6,
+             "k1": 600.0, "x0": 0.012}
+    pars = prob.make_params(start)
+    names = list(pars)
+    j = [names.index(k) for k in ("yield_N", "z_s", "beta_over_gamma")]
+    sd = np.array([0.02, 0.05, 0.03])
+    corr = np.array([[1.0, 0.6, -0.3], [0.6, 1.0, 0.2], [-0.3, 0.2, 1.0]])
+    cov = np.zeros((len(names), len(names)))
+    cov[np.ix_(j, j)] = corr * np.outer(sd, sd)
+    stderr, correlations = prob.bouc_wen_errors(pars, cov, names)
+    rng = np.random.default_rng(5)
+    q0 = np.array([pars[k].value for k in names])
+    draws = []
+    for q in rng.multivariate_normal(q0, cov, size=4000):
+        si = prob.si(dict(zip(names, q)))
+        draws.append([si["alpha"], si["beta"], si["gamma"]])
+    draws = np.array(draws)
+    for k, name in enumerate(("alpha", "beta", "gamma")):
+        assert stderr[name] == pytest.approx(draws[:, k].std(), rel=0.08), name
+    assert correlations["beta"]["gamma"] == pytest.approx(
+        np.corrcoef(draws[:, 1], draws[:, 2])[0, 1], abs=0.05)
+    assert prob.bouc_wen_errors(pars, None, names) == ({}, {})

@@ -41,11 +41,11 @@ from fits.estimation import data as fd
 from fits.estimation.engine import fit_initial_state, least_squares, single_thread_blas
 from fits.estimation.fit import fit
 from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
-from fits.estimation.parameters import SEP, FreeParam, positive
+from fits.estimation.parameters import SEP, FreeParam, block_state_params, positive, state_offset
 from fits.estimation.problem import BAD_RESIDUAL, SIMULATION_FAILURES
 from fits.model.damper import DamperModel
 from fits.model.effects import EFFECTS, get_effect
-from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams, steady_z
+from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams
 from sessions.signals import derivative
 
 BIC_THRESHOLD = -10.0
@@ -177,11 +177,8 @@ def block_output(model: DamperModel, data: DiagnosisData, block: int,
     simulation fails."""
     lo, hi = data.blocks[block]
     sl = slice(lo, hi)
-    initial = (0.0, 0.0)
-    if state is not None:
-        s = model.spencer
-        level = s.at(float(data.current_A[lo])) if hasattr(s, "at") else s
-        initial = (float(state[0]) / max(level.k0, 1e-12), float(state[1]) * steady_z(level))
+    initial = (0.0, 0.0) if state is None else state_offset(
+        model.spencer.at(float(data.current_A[lo])), float(state[0]), float(state[1]))
     try:
         out, _ = model.simulate(data.time_s[sl], data.displacement_m[sl],
                                 data.velocity_m_s[sl], data.current_A[sl],
@@ -234,28 +231,16 @@ def spencer_free_params(model: DamperModel) -> list[FreeParam]:
 
 
 def state_free_params(data: DiagnosisData) -> list[FreeParam]:
-    """Every block's initial state (`spring_force_state_params`), in block order."""
+    """Every block's initial state (`fits.estimation.parameters.block_state_params`), in
+    block order."""
     return [p for b in range(len(data.blocks))
-            for p in spring_force_state_params(b, data.force_scale_N)]
-
-
-def spring_force_state_params(block: int, force_scale_N: float) -> list[FreeParam]:
-    """A block's initial state as the diagnosis fits it: the force in Spencer's k0 spring,
-    k0·(y(0) − y_rest), and z(0)/z_s (the fit's `fits.estimation.parameters.
-    block_state_params` has y(0) − y_rest in m). In force the state keeps its meaning while
-    a refit moves k0: a base that misses an effect may bend k0 towards zero (the simulated
-    rig with its fluid inertia missing: 4.7 kN/m to 20 N/m with y(0) 0.17 m off rest), and
-    a candidate that restores k0 from there must first undo a state in metres (fluid inertia
-    10.3 N held out instead of 2.5 N)."""
-    f = force_scale_N
-    return [FreeParam(f"state{SEP}k0_force{block}", -f, f, False, 0.01 * f, "N"),
-            FreeParam(f"state{SEP}z{block}", -1.2, 1.2, False, 1.0, "z_s")]
+            for p in block_state_params(b, data.force_scale_N)]
 
 
 def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
     """Each block's initial state with `model` held fixed, from rest: where a refit without
     given states starts them (`fits.estimation.engine.fit_initial_state`)."""
-    params = spring_force_state_params(0, data.force_scale_N)
+    params = block_state_params(0, data.force_scale_N)
     out = np.zeros((len(data.blocks), 2))
     for b, (lo, hi) in enumerate(data.blocks):
         tr = data.train[lo:hi]

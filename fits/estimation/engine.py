@@ -47,7 +47,6 @@ LOCAL_NFEV = 12         # evaluation budget per free parameter, coarse local fit
 LOCAL_TOL = 1e-4        # coarse fits stop early; the polish refines
 POLISH_NFEV = 5         # evaluation budget per free parameter, full-data polish
 NOISE_STOP = 1.2        # a local fit within this factor of the force noise skips other groups
-AGREE = 0.02            # two local fits whose mean-square costs agree this well end the search
 REFINE_NFEV = 40        # budget per free parameter to converge the best coarse fit tightly (15
                         # stopped short in a flat β–γ–k0 valley: 2.56 N instead of 2.27 N)
 
@@ -178,10 +177,6 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
         say(0.1 + 0.5 * (j + 1) / n_try, f"local fit {j + 1} of {n_try}")
         if math.sqrt(tried[-1][0]) < NOISE_STOP * noise_floor:
             break          # at the noise level already: other basins cannot be much better
-        if len(tried) >= 2:
-            a, b = sorted(c for c, _, _ in tried)[:2]
-            if b - a < AGREE * a:
-                break      # two start groups reached the same optimum: a third adds nothing
     tried.sort(key=lambda r: r[0])
     # converge the winner on the cheap copy, so the expensive polish only corrects for the
     # decimation (coarse stops at LOCAL_TOL; stderr from an unconverged fit would mislead)
@@ -284,6 +279,10 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
                      abs(par.value - par.max) < 1e-6 * max(1.0, abs(par.max))):
             if not problem.coordinate(name).is_state:
                 warns.append(f"{problem.label(name)} is at a bound")
+    # α, β, γ as well as the coordinates fitted (the warnings above are about the latter)
+    derived_se, derived_corr = problem.bouc_wen_errors(p, res.covar, list(res.var_names))
+    stderr.update(derived_se)
+    corr.update(derived_corr)
     return EngineResult(params=p, si=si, stderr=stderr, correlations=corr, warnings=warns,
                         nfev=nfev, seconds=seconds, cost=float(np.mean(res.residual ** 2)))
 

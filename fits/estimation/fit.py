@@ -33,7 +33,7 @@ from fits.estimation import data as fd
 from fits.estimation import fitfile, metrics
 from fits.estimation import starts as ig
 from fits.estimation.engine import EngineResult, FitCancelled, fit_initial_state, fit_problem
-from fits.estimation.parameters import block_state_params
+from fits.estimation.parameters import block_state_params, state_offset
 from fits.estimation.problem import Block, Problem
 from fits.spencer import parameters as spencer
 
@@ -206,20 +206,21 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
 def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[float, float]:
     """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
     from fits.estimation.problem import simulate_block
-    params = block_state_params(0, max(0.5 * float(np.ptp(blk.x)), 1e-9))
     f_scale = max(float(np.ptp(blk.f)), 1e-9)
-    z_s = spencer.steady_z(model.at(float(blk.i[0])) if hasattr(model, "at") else model)
+    params = block_state_params(0, f_scale)
+    level = model.at(float(blk.i[0]))
 
     def unpack(q):
-        return float(blk.x[0]) + params[0].from_q(q[0]), q[1] * z_s
+        dy, z = state_offset(level, params[0].from_q(q[0]), q[1])
+        return float(blk.x[0]) + dy, z
 
     def resid(q):
         e = (simulate_block(model, effects, blk, unpack(q), 1e-5) - blk.f) / f_scale
         e[~np.isfinite(e)] = 10.0
         return e
 
-    q = fit_initial_state(resid, [[(warm[0] - blk.x[0]) / params[0].scale, warm[1] / z_s],
-                                  [0.0, 0.0]], params)
+    warm_q = [params[0].to_q(level.k0 * (warm[0] - blk.x[0])), warm[1] / spencer.steady_z(level)]
+    q = fit_initial_state(resid, [warm_q, [0.0, 0.0]], params)
     return warm if q is None else unpack(q)
 
 

@@ -2,7 +2,7 @@
 diagnosis's refits (`fits.diagnosis.ranking`).
 
 A `FreeParam` is one number the optimiser moves: its name (the model's flat name: `c0`,
-`alpha_lo`, `free_play__gap_m`, `state__dy0`), SI bounds and unit, and the coordinate q the
+`alpha_lo`, `free_play__gap_m`, `state__z0`), SI bounds and unit, and the coordinate q the
 optimiser sees: ln(value) for positive numbers spanning decades, value / scale otherwise, so
 that one finite-difference step suits every parameter. lmfit Parameters are built from and
 read back through it (`to_lmfit`, `values_of`), and a standard error in q becomes one in SI
@@ -17,8 +17,10 @@ from dataclasses import dataclass
 import lmfit
 
 from fits.model import SEP
+from fits.spencer.parameters import SpencerLevel, steady_z
 
-__all__ = ["SEP", "FreeParam", "block_state_params", "positive", "to_lmfit", "values_of"]
+__all__ = ["SEP", "FreeParam", "block_state_params", "positive", "state_offset", "to_lmfit",
+           "values_of"]
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,7 @@ class FreeParam:
 
     @property
     def label(self) -> str:
-        """The name a user reads: `free_play.gap_m`, `state.dy0`, `c0`."""
+        """The name a user reads: `free_play.gap_m`, `state.z0`, `c0`."""
         return self.name.replace(SEP, ".")
 
     @property
@@ -79,16 +81,26 @@ def positive(name: str, value: float, *, span: float = 14.0, lower: float | None
                      q_range=(q - span, q + span))
 
 
-def block_state_params(block: int, x_scale_m: float) -> list[FreeParam]:
-    """A block's initial state as the fit fits it (a block: a run of samples over which the
-    damper's state carries): y(0) − y_rest in m (scaled by the stroke's half-amplitude) and
-    z(0) in units of the saturated z_s at the block's first current; both start at rest (0).
-    The diagnosis fits the same state with the k0 spring's force in place of y(0) − y_rest
-    (`fits.diagnosis.ranking.spring_force_state_params`). A record that starts mid-stroke
-    leaves y off by up to k0 times its offset, decaying over the slow mode's seconds."""
-    return [FreeParam(f"state{SEP}dy{block}", -20.0 * x_scale_m, 20.0 * x_scale_m, False,
-                      x_scale_m, "m"),
+def block_state_params(block: int, force_scale_N: float) -> list[FreeParam]:
+    """A block's initial state, as the fit and the diagnosis both fit it (a block: a run of
+    samples over which the damper's state carries): the force in Spencer's k0 spring,
+    k0·(y(0) − y_rest), within ± the force range, and z(0) in units of the saturated z_s at
+    the block's first current; both start at rest (0). `state_offset` turns them into the
+    model's start. In force the state keeps its meaning while the optimiser moves k0: a base
+    that misses an effect may bend k0 towards zero (the simulated rig with its fluid inertia
+    missing: 4.7 kN/m to 20 N/m with y(0) 0.17 m off rest), and a refit that restores k0 from
+    there would first have to undo a state held in metres (fluid inertia 10.3 N held out
+    instead of 2.5 N)."""
+    f = force_scale_N
+    return [FreeParam(f"state{SEP}k0_force{block}", -f, f, False, 0.01 * f, "N"),
             FreeParam(f"state{SEP}z{block}", -1.2, 1.2, False, 1.0, "z_s")]
+
+
+def state_offset(level: SpencerLevel, k0_force_N: float, z_fraction: float
+                 ) -> tuple[float, float]:
+    """A block state in `block_state_params`' units as the model's start at `level` (the
+    block's first current): (y(0) − y_rest in m, z(0))."""
+    return k0_force_N / max(level.k0, 1e-12), z_fraction * steady_z(level)
 
 
 def to_lmfit(free: Sequence[FreeParam], values: Mapping[str, float]) -> lmfit.Parameters:

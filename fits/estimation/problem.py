@@ -2,12 +2,18 @@
 
 The fitted numbers are `fits.estimation.parameters.FreeParam`s, so that one finite-difference
 step suits every parameter:
-- α, c0, c1, k0, β, γ (and η) are fitted as natural logarithms (positive, many decades);
+- c0, c1, k0 (and η) are fitted as natural logarithms (positive, many decades);
+- the Bouc-Wen part is fitted in the coordinates that the loop shows apart (`yield_N`
+  = α·z_s, the yield force; `z_s`, the saturated z, a yield displacement since A = 1;
+  `beta_over_gamma`, the shape of the knee, as a logarithm): in α, β, γ themselves the
+  poorly identified knee shape is a curved valley, where the local fits stopped wherever
+  their budget ran out (per-level fits of the standard protocol at 1 A: 2.6 N or 3.0–3.6 N
+  by the last bit of the start);
 - k1 and the force offset f0 = −k1·x0 are fitted linearly in units of the force peak-to-peak
   and the stroke amplitude (x0 = −f0/k1 is reported);
 - A (= 1) and n (= 2) are fixed: the Bouc-Wen scale redundancy makes A degenerate with α, β, γ;
-- each block's initial state is fitted (`state__dy{b}`, `state__z{b}`): y(0) − x(0) in
-  amplitudes, z(0) in units of the saturated z_s, so no segment starts from an arbitrary state.
+- each block's initial state is fitted (`parameters.block_state_params`: the k0 spring's force
+  and z(0)/z_s, as in the diagnosis), so no segment starts from an arbitrary state.
 
 Global mode makes α, c0, c1 linear in the (lagged) current between their values at the lowest and
 highest fitted current (both fitted as logs, so the law stays positive over the tested range).
@@ -21,12 +27,21 @@ from functools import cached_property
 import lmfit
 import numpy as np
 
-from fits.estimation.parameters import SEP, FreeParam, block_state_params, positive, to_lmfit, values_of
+from fits.estimation.parameters import (
+    SEP,
+    FreeParam,
+    block_state_params,
+    positive,
+    state_offset,
+    to_lmfit,
+    values_of,
+)
 from fits.estimation.starts import A_FIXED, N_FIXED
 from fits.spencer import parameters as spencer
 
-LOG_NAMES = ("alpha", "c0", "c1", "k0", "beta", "gamma")
 CURRENT_LAW = ("alpha", "c0", "c1")
+#: the fitted name of each current-law parameter (α is fitted as the yield force α·z_s)
+LAW_FITTED = {"alpha": "yield_N", "c0": "c0", "c1": "c1"}
 #: each law's intercept and slope in SpencerParams (value = a + b·i)
 LAW_COEFFICIENTS = {"alpha": ("alpha_a", "alpha_b"), "c0": ("c0a", "c0b"), "c1": ("c1a", "c1b")}
 BAD_RESIDUAL = 10.0      # in force peak-to-peaks: what a diverged simulation scores per sample
@@ -98,18 +113,29 @@ class Problem:
         def log(name, value, **kw):
             return positive(name, value, **kw), value
 
+        n = start.get("n", N_FIXED)
+        total = max(start.get("beta", 1.0) + start.get("gamma", 1.0), 1e-300)
+        z_s = (A_FIXED / total) ** (1.0 / n)
+        fitted = {"yield_N": start.get("alpha", 1.0) * z_s, "c0": start.get("c0", 1.0),
+                  "c1": start.get("c1", 1.0)}
         out: list[tuple[FreeParam, float]] = []
         if self.mode == "per_level":
-            out += [log(name, start.get(name, 1.0)) for name in LOG_NAMES]
+            out += [log(name, value, unit="N" if name == "yield_N" else "N·s/m")
+                    for name, value in fitted.items()]
         else:
             for name in CURRENT_LAW:
-                lo = start.get(f"{name}_lo", start.get(name, 1.0))
-                out.append(log(f"{name}_lo", lo))
+                key = LAW_FITTED[name]
+                scale = z_s if name == "alpha" else 1.0
+                lo = start.get(f"{name}_lo", fitted[key] / scale) * scale
+                out.append(log(f"{key}_lo", lo))
                 if self.i_hi > self.i_lo:
-                    out.append(log(f"{name}_hi", start.get(f"{name}_hi", lo)))
-            out += [log(name, start.get(name, 1.0)) for name in ("k0", "beta", "gamma")]
-            if self.fit_eta:
-                out.append(log("eta", start.get("eta", eta0), lower=0.5, upper=5e4, unit="1/s"))
+                    out.append(log(f"{key}_hi", start.get(f"{name}_hi", lo / scale) * scale))
+        out.append(log("k0", start.get("k0", 1.0), unit="N/m"))
+        out.append(log("z_s", z_s, unit="m"))
+        ratio = start.get("beta", 1.0) / max(start.get("gamma", 1.0), 1e-300)
+        out.append(log("beta_over_gamma", ratio, span=28.0))
+        if self.mode == "global" and self.fit_eta:
+            out.append(log("eta", start.get("eta", eta0), lower=0.5, upper=5e4, unit="1/s"))
         k1_unit = self.force_scale / self.x_scale
         k1, x0 = start.get("k1", 0.0), start.get("x0", 0.0)
         out.append((FreeParam("k1", -5.0 * k1_unit, 50.0 * k1_unit, False, k1_unit, "N/m"), k1))
@@ -118,7 +144,7 @@ class Problem:
         if self.fit_n:
             out.append((FreeParam("n", 1.0, 4.0, False), start.get("n", N_FIXED)))
         for b in range(len(self.blocks)):
-            out += [(p, 0.0) for p in block_state_params(b, self.x_scale)]
+            out += [(p, 0.0) for p in block_state_params(b, self.force_scale)]
         for name, eff in self.effects.items():
             for ep in eff.params:
                 if ep.name not in getattr(eff, "fitted", (ep.name,)):
@@ -145,7 +171,14 @@ class Problem:
         """SI parameter dict from fitted values (the model's numbers: no states, no effects)."""
         coords = self._coordinates
         val = values_of([coords[k] for k in p if k in coords], p)
-        out = {k: v for k, v in val.items() if not (k == "f0" or SEP in k)}
+        out = {k: v for k, v in val.items()
+               if not (k in ("f0", "z_s", "beta_over_gamma") or k.startswith("yield_N")
+                       or SEP in k)}
+        n = val.get("n", N_FIXED)
+        total, ratio = A_FIXED / val["z_s"] ** n, val["beta_over_gamma"]
+        out["beta"], out["gamma"] = total * ratio / (1.0 + ratio), total / (1.0 + ratio)
+        for key in (k for k in val if k.startswith("yield_N")):
+            out[key.replace("yield_N", "alpha")] = val[key] / val["z_s"]
         k1 = val["k1"]
         if abs(k1) < 1e-9:          # keep x0 finite: F depends only on k1·x0 here
             k1 = 1e-9 if k1 >= 0 else -1e-9
@@ -197,6 +230,30 @@ class Problem:
         return spencer.SpencerParams(**law, **common, eta=si.get("eta", float("inf")),
                                      command_unit="A", source="workbench global fit")
 
+    def bouc_wen_errors(self, p, covar: np.ndarray | None, var_names: list[str]
+                        ) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        """Standard errors and correlations of α (each end of a current law), β and γ, to
+        first order from the covariance of the fitted yield force Y, z_s and r = β/γ (and n):
+        α = Y/z_s, β = A·z_s^−n·r/(1 + r), γ = A·z_s^−n/(1 + r)."""
+        if covar is None or "z_s" not in var_names:
+            return {}, {}
+        si = self.si(p)
+        share = si["beta"] / (si["beta"] + si["gamma"])
+        dn = -_value(p, "z_s")                       # q of z_s is ln z_s
+        grads = {key.replace("yield_N", "alpha"): {key: 1.0, "z_s": -1.0}
+                 for key in var_names if key.startswith("yield_N")}
+        grads["beta"] = {"beta_over_gamma": 1.0 - share, "z_s": -si["n"], "n": dn}
+        grads["gamma"] = {"beta_over_gamma": -share, "z_s": -si["n"], "n": dn}
+        # rows: d ln(value)/dq over the fitted coordinates (ln Y, ln z_s, ln β/γ, n)
+        g = np.array([[grad.get(v, 0.0) for v in var_names] for grad in grads.values()])
+        cov = g @ np.asarray(covar) @ g.T
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        names = list(grads)
+        stderr = {name: si[name] * sd[k] for k, name in enumerate(names)}
+        corr = {a: {b: float(cov[i, j] / (sd[i] * sd[j])) for j, b in enumerate(names)
+                    if j != i and sd[i] > 0 and sd[j] > 0} for i, a in enumerate(names)}
+        return stderr, corr
+
     def law_stderr(self, stderr: dict, corr: dict) -> dict[str, float]:
         """Standard errors of the current law's intercept and slope (`spencer_object`'s
         a = (1 + r)·lo − r·hi and b = (hi − lo)/span, r = i_lo/span) from those of its fitted
@@ -217,17 +274,13 @@ class Problem:
             out[b] = math.sqrt(max(s_lo ** 2 + s_hi ** 2 - 2 * cov, 0.0)) / span
         return out
 
-    def block_state(self, p, b: int, si: dict[str, float]) -> tuple[float, float]:
+    def block_state(self, p, b: int, model) -> tuple[float, float]:
+        """Block b's fitted initial state (y(0), z(0)) under `model` (`spencer_object`)."""
         blk = self.blocks[b]
-        lvl = self._z_level(si, float(blk.i[0]))
-        z_s = (lvl["A"] / max(lvl["beta"] + lvl["gamma"], 1e-300)) ** (1.0 / lvl["n"])
-        dy, z = (self.coordinate(f"state{SEP}{k}{b}") for k in ("dy", "z"))
-        return (float(blk.x[0]) + dy.from_q(_value(p, dy.name)),
-                z.from_q(_value(p, z.name)) * z_s)
-
-    def _z_level(self, si, u):
-        return si if self.mode == "per_level" else {"A": si["A"], "beta": si["beta"],
-                                                     "gamma": si["gamma"], "n": si["n"]}
+        force, z = (self.coordinate(name).from_q(_value(p, name))
+                    for name in (f"state{SEP}k0_force{b}", f"state{SEP}z{b}"))
+        dy, z0 = state_offset(model.at(float(blk.i[0])), force, z)
+        return float(blk.x[0]) + dy, z0
 
     # ---- simulation ---------------------------------------------------------------------------
     def simulate(self, p, rtol: float = 1e-5) -> list[np.ndarray]:
@@ -236,7 +289,7 @@ class Problem:
         effects = self.effect_values(p)
         out = []
         for b, blk in enumerate(self.blocks):
-            state0 = self.block_state(p, b, si)
+            state0 = self.block_state(p, b, model)
             out.append(simulate_block(model, effects, blk, state0, rtol))
         return out
 

@@ -48,6 +48,10 @@ class SpencerLevel:
     A: float
     n: float = 2.0
 
+    def at(self, u: float) -> SpencerLevel:
+        """The same at every field level (as `CurrentTable.at` and `SpencerParams.at`)."""
+        return self
+
     def as_row(self) -> np.ndarray:
         return np.array([getattr(self, name) for name in LEVEL_PARAM_NAMES], dtype=np.float64)
 
