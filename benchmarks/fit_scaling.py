@@ -84,7 +84,7 @@ def prepare(samples: pd.DataFrame) -> list:
     unscored = fd.unscored_mask(rec, {})
     problems = []
     for lv in fd.group_levels(rec):
-        prob = F._level_problem(rec, lv.index, 0.2, "per_level", {}, False, unscored)
+        prob = F._level_problem(rec, lv.index, 0.2, "per_level", {}, unscored)
         F._starts_for(prob, None)
         F._decimation(prob)
         problems.append(prob)

@@ -275,7 +275,7 @@ def test_a_per_level_models_field_lag_survives_its_fit_file(tmp_path):
     diagnosis (`--fit`), to evaluate and to the vehicle, instead of dropping it."""
     from fits.diagnosis.diagnosed_fit import fit_result_of
     from fits.estimation.fit import FitResult
-    from fits.estimation.fitfile import load_model, read_dict
+    from fits.estimation.fitfile import read_dict
     from fits.model.damper import DamperModel
     from fits.spencer.parameters import CurrentTable
     s = session_table(seconds=1.0, freqs=(2.0,), currents=(0.0, 1.0))
@@ -287,7 +287,6 @@ def test_a_per_level_models_field_lag_survives_its_fit_file(tmp_path):
     path = tmp_path / "diagnosed.json"
     fit_result_of(diag).to_json(path)
     assert read_dict(path)["eta_1_s"] == pytest.approx(150.0)
-    assert load_model(path).eta == pytest.approx(150.0)
     assert FitResult.from_json(path).damper_model().eta == pytest.approx(150.0)
 
 

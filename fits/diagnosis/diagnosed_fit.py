@@ -8,7 +8,7 @@ import numpy as np
 from fits.diagnosis.residuals import current_levels
 from fits.estimation.fit import FitResult, LevelFit
 from fits.estimation.fitfile import data_range
-from fits.spencer.parameters import LEVEL_PARAM_NAMES, SpencerLevel, SpencerParams
+from fits.spencer.parameters import SpencerLevel, SpencerParams
 
 
 def fit_result_of(diag, session_id: str = "") -> FitResult:
@@ -35,7 +35,7 @@ def fit_result_of(diag, session_id: str = "") -> FitResult:
     if isinstance(sp, SpencerLevel):
         table = {float(np.median(cur)): sp}
     else:
-        table = {float(c): SpencerLevel(**dict(zip(LEVEL_PARAM_NAMES, row)))
+        table = {float(c): SpencerLevel(*row)
                  for c, row in zip(sp.levels, sp.rows)}
     levels = [LevelFit(c, lv.to_dict()) for c, lv in sorted(table.items())]
     return FitResult("per_level", levels, effects=dict(model.effects), metrics=metrics,

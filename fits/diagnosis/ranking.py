@@ -31,13 +31,14 @@ import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import lmfit
 import numpy as np
 import pandas as pd
 
 from fits.estimation import data as fd
+from fits.estimation import metrics
 from fits.estimation.engine import fit_initial_state, least_squares, single_thread_blas
 from fits.estimation.fit import fit
 from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
@@ -189,11 +190,6 @@ def block_output(model: DamperModel, data: DiagnosisData, block: int,
     return out
 
 
-def bic(rss: float, n: int, k: int) -> float:
-    """n·ln(RSS/n) + k·ln(n), as fits.estimation.metrics (Gaussian, variance profiled out)."""
-    return n * math.log(max(rss, 1e-300) / n) + k * math.log(n)
-
-
 # ------------------------------------------------------------------------ free parameters
 
 
@@ -293,7 +289,7 @@ class _Objective:
                  states: np.ndarray):
         self.data, self.template, self.params, self.states0 = data, template, params, states
         self.state_start = next((j for j, p in enumerate(params) if p.is_state), None)
-        self.force_range = max(float(np.ptp(data.force_N[data.train])), 1e-9)
+        self.force_range = data.force_scale_N
 
     def model(self, q: np.ndarray) -> DamperModel:
         return self.template.with_values({p.name: p.from_q(float(v))
@@ -461,10 +457,12 @@ class Score:
            n_params: int) -> Score:
         ptp = float(np.ptp(data.force_N[data.scored]))
         rt = math.sqrt(rss_train / data.n_train)
-        ev = force[data.valid] - data.force_N[data.valid]
-        rv = float(np.sqrt(np.mean(ev ** 2))) if ev.size else float("nan")
-        return cls(label, rt, rv, bic(rss_train, data.n_train, n_params), n_params, rt / ptp,
-                   rv / ptp)
+        rv = metrics.rmse(data.force_N, force, data.valid)
+        bic = metrics.information(rss_train, data.n_train, n_params * math.log(data.n_train))
+        return cls(label, rt, rv, bic, n_params, rt / ptp, rv / ptp)
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in asdict(self).items() if k != "label"}
 
 
 @dataclass
@@ -566,7 +564,7 @@ class Ranking:
         return "current_lag" if self.field_lag is not None and self.field_lag.excessive else None
 
     def to_dict(self) -> dict:
-        return {"base": _score_dict(self.base), "reference": _score_dict(self.reference),
+        return {"base": self.base.to_dict(), "reference": self.reference.to_dict(),
                 "candidates": [c.to_dict() for c in self.candidates], "verdict": self.verdict,
                 "finding": self.finding,
                 "field_lag": None if self.field_lag is None else self.field_lag.to_dict(),
@@ -578,11 +576,6 @@ def verdict_rule() -> str:
             f"validation RMSE falls by more than {100 * MIN_VALIDATION_GAIN:g} %; the verdict is "
             f"the significant candidate with the lowest validation RMSE (within "
             f"{100 * VALIDATION_TIE:g} % of it, the lowest ΔBIC), else none")
-
-
-def _score_dict(s: Score) -> dict:
-    return {"rmse_N": s.rmse_N, "validation_rmse_N": s.validation_rmse_N, "bic": s.bic,
-            "n_params": s.n_params, "nrmse": s.nrmse, "validation_nrmse": s.validation_nrmse}
 
 
 def is_significant(delta_bic: float, validation_gain: float) -> bool:
@@ -734,7 +727,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         results: dict[str, RefitResult] = dict(zip(names, side_by_side.map(
             lambda n: stage_one(n, tick), names)))
         say(0.7, "polishing the best candidates")
-        order = sorted(results, key=lambda n: _validation_rmse(data, results[n].force_N))
+        order = sorted(results, key=lambda n: metrics.rmse(data.force_N, results[n].force_N,
+                                                           data.valid))
         # one full Jacobian each, Broyden updates after it
         ref = refit(data, ref.model, states=ref.states, max_iter=polish_iter,
                     full_every=polish_iter + 1,
@@ -839,11 +833,6 @@ def fresh_start_candidates(cands: Sequence[Candidate]) -> list[str]:
     return rescue
 
 
-def _validation_rmse(data: DiagnosisData, force: np.ndarray) -> float:
-    e = force[data.valid] - data.force_N[data.valid]
-    return float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
-
-
 # ------------------------------------------------------------------------- starting model
 
 
@@ -883,7 +872,8 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
                        c0a=max(c0a, 0.05 * mean("c0")), c0b=c0b, c1a=max(c1a, 0.05 * mean("c1")),
                        c1b=c1b, k0=mean("k0"), k1=mean("k1"), x0=mean("x0"), beta=mean("beta"),
                        gamma=mean("gamma"), A=1.0, n=2.0,
-                       eta=100.0 if _current_steps_inside_blocks(data) else math.inf,
+                       eta=100.0 if any(np.any(np.abs(np.diff(data.current_A[lo:hi])) > 0.05)
+                                        for lo, hi in data.blocks) else math.inf,
                        source="diagnosis initial guess")
     return DamperModel(sp)
 
@@ -899,8 +889,7 @@ def base_from_fitter(samples, metadata, mode: str, effects: Sequence[str] = (), 
                   sample_budget=START_SAMPLE_BUDGET, quick=True)
     except Exception:           # noqa: BLE001 - any failure falls back to the other starts
         return None
-    model = res.damper_model()
-    return model if isinstance(model, DamperModel) else DamperModel(model)
+    return res.damper_model()
 
 
 def better_start(data: DiagnosisData, models: Sequence[DamperModel]) -> DamperModel:
@@ -917,7 +906,6 @@ def with_field_lag(model: DamperModel, data: DiagnosisData, eta0: float = 200.0)
     in for η as well."""
     s = model.spencer
     if isinstance(s, SpencerParams) and not math.isfinite(s.eta) and _current_steps_scored(data):
-        from dataclasses import replace
         return DamperModel(replace(s, eta=eta0), model.effects, rtol=model.rtol)
     return model
 
@@ -941,13 +929,6 @@ def _current_steps_scored(data: DiagnosisData, window_s: float = 0.1) -> bool:
         after = (data.time_s >= data.time_s[k]) & (data.time_s < data.time_s[k] + window_s)
         same_block = any(lo < k < hi for lo, hi in data.blocks)
         if same_block and np.any(data.scored & after):
-            return True
-    return False
-
-
-def _current_steps_inside_blocks(data: DiagnosisData) -> bool:
-    for lo, hi in data.blocks:
-        if np.any(np.abs(np.diff(data.current_A[lo:hi])) > 0.05):
             return True
     return False
 

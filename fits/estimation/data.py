@@ -18,7 +18,7 @@ A *level* is the set of segments at one constant current.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -54,8 +54,6 @@ class LevelData:
     current_A: float
     segments: list[int]
     index: np.ndarray                                   # sample indices into the record
-    blocks: list[tuple[int, int]] = field(default_factory=list)   # ranges into `index`
-    train: np.ndarray | None = None                     # bool over `index`
 
 
 #: a time step longer than this many typical intervals breaks the record (a few dropped
@@ -340,15 +338,10 @@ def group_levels(rec: Record, tol_A: float = 0.05) -> list[LevelData]:
     return levels
 
 
-def current_varies(rec: Record, idx: np.ndarray | None = None, tol_A: float = 0.05) -> bool:
+def current_varies(rec: Record, tol_A: float = 0.05) -> bool:
     """True when the current changes within some segment (steps, switching): needs η."""
-    seg = rec.seg if idx is None else rec.seg[idx]
-    cur = rec.i if idx is None else rec.i[idx]
-    for pos in segment_positions(seg).values():
-        c = cur[pos]
-        if np.percentile(c, 98) - np.percentile(c, 2) > 2 * tol_A:
-            return True
-    return False
+    return any(np.percentile(rec.i[pos], 98) - np.percentile(rec.i[pos], 2) > 2 * tol_A
+               for pos in segment_positions(rec.seg).values())
 
 
 def decimation_step(t: np.ndarray, v: np.ndarray, n_total: int, samples_per_cycle: int = 60,

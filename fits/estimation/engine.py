@@ -37,8 +37,6 @@ class EngineResult:
     warnings: list[str] = field(default_factory=list)
     nfev: int = 0
     seconds: float = 0.0
-    cost: float = float("inf")        # mean squared normalised residual on the full data
-    stages: dict = field(default_factory=dict)   # stage → {"nfev", "seconds"}
 
 
 POOR_NRMSE = 0.05       # a polished fit worse than this triggers the extra starts
@@ -109,11 +107,6 @@ def fit_initial_state(residual: Callable[[np.ndarray], np.ndarray],
     return best
 
 
-def _cost(problem: Problem, params, rtol: float) -> float:
-    r = problem.residual(params, rtol=rtol)
-    return float(np.mean(r * r))
-
-
 def single_thread_blas():
     """Limit BLAS to one thread: the optimiser's SVDs of a tall Jacobian are ~30× slower when
     OpenBLAS threads compete on a loaded 2-core machine (measured 0.46 s vs 0.015 s)."""
@@ -142,21 +135,16 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     n_par = None
     noise_floor = force_noise(problem) / problem.force_scale
 
-    prepare = coarse.make_params
-
     # 1. rank the starts by one simulation each.
     ranked = []
     for k, s in enumerate(starts):
-        p = prepare(s)
-        ranked.append((_cost(coarse, p, 1e-4), k, p))
+        p = coarse.make_params(s)
+        ranked.append((_mean_square(coarse.residual(p, rtol=1e-4)), k, p))
         if should_stop is not None and should_stop():
             raise FitCancelled("fit cancelled")
         say(0.09 * (k + 1) / len(starts), f"ranking start {k + 1} of {len(starts)}")
     ranked.sort(key=lambda r: r[0])
     ranked = _diversified(ranked, starts)
-    stages = {"rank": {"nfev": len(starts), "seconds": time.perf_counter() - t_start,
-                       "samples": coarse.n_samples}}
-    t_stage = time.perf_counter()
     say(0.1, f"ranked {len(starts)} starts")
     # 2. local fits of the best few on the coarse copy.
     tried = []
@@ -173,7 +161,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
                         on_eval=within(0.1 + 0.5 * j / n_try, 0.1 + 0.5 * (j + 1) / n_try,
                                        f"local fit {j + 1} of {n_try}"))
         nfev += res.nfev
-        tried.append((float(np.mean(res.residual ** 2)), k, res.params))
+        tried.append((_mean_square(res.residual), k, res.params))
         say(0.1 + 0.5 * (j + 1) / n_try, f"local fit {j + 1} of {n_try}")
         if math.sqrt(tried[-1][0]) < NOISE_STOP * noise_floor:
             break          # at the noise level already: other basins cannot be much better
@@ -185,17 +173,13 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
                         tol=1e-8, should_stop=should_stop,
                         on_eval=within(0.6, 0.65, "converging the best start"))
         nfev += ref.nfev
-        tried[0] = (float(np.mean(ref.residual ** 2)), tried[0][1], ref.params)
-    stages["local"] = {"nfev": nfev, "seconds": time.perf_counter() - t_stage}
-    t_stage = time.perf_counter()
+        tried[0] = (_mean_square(ref.residual), tried[0][1], ref.params)
     # 3. polish the best on all samples.
     say(0.65, "polishing on all samples")
     best = _polish(problem, tried[0][2], polish_nfev, should_stop,
                    within(0.65, 0.8, "polishing on all samples"))
     nfev += best.nfev
-    stages["polish"] = {"nfev": best.nfev, "seconds": time.perf_counter() - t_stage,
-                        "samples": problem.n_samples}
-    best_cost = float(np.mean(best.residual ** 2))
+    best_cost = _mean_square(best.residual)
     # 4. global stage: remaining starts when the fit is poor.
     if retry_poor and math.sqrt(best_cost) > POOR_NRMSE and len(ranked) > n_local:
         say(0.8, "fit poor: trying the remaining starts")
@@ -203,16 +187,18 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
             res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4,
                             tol=LOCAL_TOL, should_stop=should_stop)
             nfev += res.nfev
-            if float(np.mean(res.residual ** 2)) < tried[0][0]:
+            if _mean_square(res.residual) < tried[0][0]:
                 cand = _polish(problem, res.params, polish_nfev, should_stop)
                 nfev += cand.nfev
-                c = float(np.mean(cand.residual ** 2))
+                c = _mean_square(cand.residual)
                 if c < best_cost:
                     best, best_cost = cand, c
     say(1.0, "fit done")
-    out = _summarise(problem, best, nfev, time.perf_counter() - t_start, stderr)
-    out.stages = stages
-    return out
+    return _summarise(problem, best, nfev, time.perf_counter() - t_start, stderr)
+
+
+def _mean_square(residual: np.ndarray) -> float:
+    return float(np.mean(residual * residual))
 
 
 def force_noise(problem: Problem) -> float:
@@ -284,7 +270,7 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
     stderr.update(derived_se)
     corr.update(derived_corr)
     return EngineResult(params=p, si=si, stderr=stderr, correlations=corr, warnings=warns,
-                        nfev=nfev, seconds=seconds, cost=float(np.mean(res.residual ** 2)))
+                        nfev=nfev, seconds=seconds)
 
 
 def _jacobian(problem: Problem, res) -> np.ndarray | None:

@@ -6,11 +6,9 @@
     force = result.predict(other_samples)            # score on data it was not fitted to
     result.to_json("fit.json"); FitResult.from_json("fit.json")
 
-How a fit runs (see fits/estimation/engine.py for the optimiser, fits/estimation/problem.py for the
-parameterisation): each level's samples are split into blocks over which the damper state carries
-(a break in the record starts a block with a fitted initial state); the last `holdout_fraction` of
-whole cycles of every segment is held out (simulated, state carried through, but not fitted) and
-scored separately as `validation`. Levels are fitted in parallel processes when there are several
+How a fit runs: the samples are prepared by fits/estimation/data.py (blocks, each with a fitted
+initial state; unscored and held-out samples, the latter scored as `validation`), parameterised by
+problem.py and fitted by engine.py; levels are fitted in parallel processes when there are several
 and the record is long.
 """
 from __future__ import annotations
@@ -34,12 +32,11 @@ from fits.estimation import fitfile, metrics
 from fits.estimation import starts as ig
 from fits.estimation.engine import EngineResult, FitCancelled, fit_initial_state, fit_problem
 from fits.estimation.parameters import block_state_params, state_offset
-from fits.estimation.problem import Block, Problem
+from fits.estimation.problem import Block, Problem, simulate_block
 from fits.spencer import parameters as spencer
 
 __all__ = ["fit", "FitResult", "LevelFit", "FitCancelled"]
 
-LEVEL_KEYS = spencer.LEVEL_PARAM_NAMES
 PARALLEL_MIN_SAMPLES = 30_000
 WARMUP_PASSES = 60
 #: scored samples a fit uses at most; longer records are fitted on whole steady cycles of each
@@ -64,7 +61,7 @@ class LevelFit:
     n_evaluations: int = 0                          # model simulations the fit used
 
     def level(self) -> spencer.SpencerLevel:
-        return spencer.SpencerLevel(**{k: self.params[k] for k in LEVEL_KEYS})
+        return spencer.SpencerLevel(**{k: self.params[k] for k in spencer.LEVEL_PARAM_NAMES})
 
 
 @dataclass
@@ -105,13 +102,11 @@ class FitResult:
         return spencer.CurrentTable.from_levels({lv.current_A: lv.level() for lv in self.levels})
 
     def damper_model(self):
-        """The Spencer object, or the composite `fits.model.damper.DamperModel` when effects were fitted."""
-        model = self.spencer_model()
-        if self.effects or (self.global_params is None and math.isfinite(self.eta_1_s)):
-            from fits.model.damper import DamperModel
-            return DamperModel(model, effects=self.effects,
-                               eta=None if self.global_params is not None else self.eta_1_s)
-        return model
+        """The whole model, `fits.model.damper.DamperModel`: Spencer, the effects, and a
+        per-level table's field lag η (a global fit carries its own)."""
+        from fits.model.damper import DamperModel
+        return DamperModel(self.spencer_model(), effects=self.effects,
+                           eta=None if self.global_params is not None else self.eta_1_s)
 
     def predict(self, samples: pd.DataFrame, initial_state: str = "fit") -> np.ndarray:
         """Model force (N) over the continuous record of `samples`, one value per row.
@@ -153,31 +148,22 @@ class FitResult:
 
     def summary(self) -> dict:
         """The CLI's --json object."""
+        g = self.global_params
         return {
             "mode": self.mode,
             "rmse_N": self.metrics.get("rmse_N"), "nrmse": self.metrics.get("nrmse"),
             "r2": self.metrics.get("r2"), "metrics": self.metrics,
             "validation": self.validation,
-            "levels": [{"current_A": lv.current_A, "params": lv.params, "stderr": lv.stderr,
-                        "rmse_N": lv.rmse_N, "nrmse": lv.nrmse, "r2": lv.r2,
-                        "validation": lv.validation, "warnings": lv.warnings}
-                       for lv in self.levels],
-            "global": None if self.global_params is None else _params_dict(self.global_params),
+            "levels": [fitfile.level_dict(lv) for lv in self.levels],
+            "global": None if g is None else {**g.to_dict(),
+                                              "eta": g.eta if math.isfinite(g.eta) else None},
             "effects": self.effects, "warnings": self.warnings, "seconds": self.seconds,
         }
-
-
-def _params_dict(p: spencer.SpencerParams) -> dict:
-    d = p.to_dict()
-    if not math.isfinite(d["eta"]):
-        d["eta"] = None
-    return d
 
 
 # ---- prediction ----------------------------------------------------------------------------------
 def predict_force(model, effects: dict, samples: pd.DataFrame,
                   initial_state: str = "fit") -> np.ndarray:
-    from fits.estimation.problem import simulate_block
     if initial_state not in ("fit", "warmup"):
         raise ValueError(f"unknown initial_state {initial_state!r}; use 'fit' or 'warmup'")
     cols = ["time_s", "displacement_m", "velocity_m_s", fd.input_current_column(samples)]
@@ -205,7 +191,6 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
 
 def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[float, float]:
     """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
-    from fits.estimation.problem import simulate_block
     f_scale = max(float(np.ptp(blk.f)), 1e-9)
     params = block_state_params(0, f_scale)
     level = model.at(float(blk.i[0]))
@@ -269,7 +254,7 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         holdout_fraction: float = 0.2, start: dict | None = None,
         progress: Callable[[float, str], None] | None = None,
         should_stop: Callable[[], bool] | None = None, parallel: bool | None = None,
-        fit_n: bool = False, session_id: str = "",
+        session_id: str = "",
         sample_budget: int = FIT_SAMPLE_BUDGET, quick: bool = False) -> FitResult:
     """Fit the Spencer model (and optional physical `effects`) to a session's samples.
 
@@ -307,10 +292,10 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         warns.append(budget_note)
         say(0.02, budget_note)
     if mode == "per_level":
-        result = _fit_per_level(rec, frac, effect_objs, start, say, should_stop, parallel, fit_n,
+        result = _fit_per_level(rec, frac, effect_objs, start, say, should_stop, parallel,
                                 unscored)
     else:
-        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, fit_n, unscored,
+        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, unscored,
                              quick)
     # the fitted simulation and its masks, aligned with the rows of `samples`
     n_rows = len(samples)
@@ -340,9 +325,9 @@ def _effect_objects(names: Sequence[str]) -> dict:
 
 
 def _level_problem(rec: fd.Record, idx: np.ndarray, frac: float, mode: str,
-                   effects: dict, fit_n: bool, unscored: np.ndarray | None = None) -> Problem:
+                   effects: dict, unscored: np.ndarray) -> Problem:
     blocks = fd.blocks_of(rec, idx)
-    scored = np.ones(len(idx), bool) if unscored is None else ~unscored[idx]
+    scored = ~unscored[idx]
     valid = fd.held_out_mask(rec, idx, blocks, frac, scored)
     train = scored & ~valid
     blks = []
@@ -356,7 +341,7 @@ def _level_problem(rec: fd.Record, idx: np.ndarray, frac: float, mode: str,
     scale_x = max(0.5 * float(np.ptp(x_all)), 1e-6)
     cur = rec.i[idx]
     return Problem(blks, mode, scale_f, scale_x, float(np.percentile(cur, 1)),
-                   float(np.percentile(cur, 99)), False, effects, fit_n)
+                   float(np.percentile(cur, 99)), False, effects)
 
 
 def _starts_for(problem: Problem, extra: dict | None) -> list[dict]:
@@ -400,10 +385,10 @@ def _level_job(problem: Problem, extra: dict | None, slot: int):
     return _run_level(problem, extra, report)
 
 
-def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel, fit_n,
+def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel,
                    unscored) -> FitResult:
     levels = fd.group_levels(rec)
-    problems = [_level_problem(rec, lv.index, frac, "per_level", effects, fit_n, unscored)
+    problems = [_level_problem(rec, lv.index, frac, "per_level", effects, unscored)
                 for lv in levels]
     use_pool = parallel if parallel is not None else (
         len(problems) > 1 and rec.n >= PARALLEL_MIN_SAMPLES and (os.cpu_count() or 1) > 1)
@@ -473,9 +458,9 @@ def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:
         tr, va = train[idx], valid[idx]
         n_vary = sum(1 for q in eng.params.values() if q.vary)
         n_par += n_vary
-        m_tr = metrics.score(rec.f[idx], pred[idx], n_vary, tr)
-        m_va = metrics.score(rec.f[idx], pred[idx], n_vary, va) if va.any() else {}
-        params = {k: float(eng.si[k]) for k in LEVEL_KEYS} if mode == "per_level" else {}
+        m_tr, m_va = _scores(rec.f[idx], pred[idx], n_vary, tr, va)
+        params = ({k: float(eng.si[k]) for k in spencer.LEVEL_PARAM_NAMES}
+                  if mode == "per_level" else {})
         warns = list(eng.warnings)
         if params and params["k1"] < 0:
             warns.append("k1 < 0: the fit trades static stiffness against k0 (unphysical below "
@@ -485,16 +470,21 @@ def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:
                                    int(len(idx)), eng.seconds, int(eng.nfev)))
         fx = prob.effect_values(eng.params)
     result = FitResult(mode, out_levels, effects=fx)
-    result.metrics = metrics.score(rec.f, pred, n_par, train)
-    result.validation = metrics.score(rec.f, pred, n_par, valid) if valid.any() else {}
+    result.metrics, result.validation = _scores(rec.f, pred, n_par, train, valid)
     result.fitted_force, result.train_mask, result.validation_mask = pred, train, valid
     return result
 
 
-def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, unscored,
+def _scores(measured, predicted, n_params: int, train, valid) -> tuple[dict, dict]:
+    """The scores on the training samples and on the held-out ones (none: {})."""
+    held_out = metrics.score(measured, predicted, n_params, valid) if valid.any() else {}
+    return metrics.score(measured, predicted, n_params, train), held_out
+
+
+def _fit_global(rec, frac, effects, start, say, should_stop, unscored,
                 quick: bool = False) -> FitResult:
     idx = np.arange(rec.n)
-    prob = _level_problem(rec, idx, frac, "global", effects, fit_n, unscored)
+    prob = _level_problem(rec, idx, frac, "global", effects, unscored)
     prob = replace(prob, fit_eta=fd.current_varies(rec))   # before any decoding
     levels = fd.group_levels(rec)
     starts: list[dict] = []
@@ -503,7 +493,7 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, unscored,
         say(0.02, "coarse per-level fits for the global start")
         level_si = []
         for k, lv in enumerate(levels):
-            sub = _level_problem(rec, lv.index, frac, "per_level", {}, fit_n, unscored)
+            sub = _level_problem(rec, lv.index, frac, "per_level", {}, unscored)
             res = fit_problem(sub, _starts_for(sub, None)[:6], n_local=1,
                               decimate=max(2, _decimation(sub)), should_stop=should_stop,
                               polish_nfev=1,
@@ -515,14 +505,10 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, unscored,
         lo, hi = level_si[0], level_si[-1]
         shared = {k: float(np.exp(np.mean([np.log(abs(s[k]) + 1e-300) for s in level_si])))
                   for k in ("k0", "beta", "gamma")}
-        for pick in (lo, hi):
-            g = {**shared, "k1": float(np.median([s["k1"] for s in level_si])),
-                 "x0": float(np.median([s["x0"] for s in level_si]))}
-            g["k1"] = g["k1"] if abs(g["k1"]) > 1e-6 else 1.0
+        for pick in (lo, hi):        # the law's ends, the rest from the lowest or highest level
+            g = {name: pick[name] for name in ("k0", "beta", "gamma", "k1", "x0")}
             for name in ("alpha", "c0", "c1"):
                 g[f"{name}_lo"], g[f"{name}_hi"] = lo[name], hi[name]
-            for name in ("k0", "beta", "gamma", "k1", "x0"):
-                g[name] = pick[name]
             starts.append(g)
         starts.append({**starts[0], **shared})
     starts += _starts_for(prob, None)
@@ -549,8 +535,7 @@ def _fit_global(rec, frac, effects, start, say, should_stop, fit_n, unscored,
     n_vary = sum(1 for q in eng.params.values() if q.vary)
     for lv in levels:
         i = lv.index
-        m_tr = metrics.score(rec.f[i], pred[i], n_vary, train[i])
-        m_va = metrics.score(rec.f[i], pred[i], n_vary, valid[i]) if valid[i].any() else {}
+        m_tr, m_va = _scores(rec.f[i], pred[i], n_vary, train[i], valid[i])
         lv_out.append(LevelFit(lv.current_A, glob.at(lv.current_A).to_dict(), {}, {}, [],
                                m_tr["rmse_N"], m_tr["nrmse"], m_tr["r2"], m_va, int(len(i))))
     result.levels = lv_out

@@ -294,24 +294,26 @@ def data_range(**channels) -> dict[str, list[float]]:
     return out
 
 
+def level_dict(lv) -> dict[str, Any]:
+    """A `LevelFit` as the fit file and the CLI's --json hold it."""
+    return {"current_A": lv.current_A, "params": lv.params, "stderr": lv.stderr,
+            "rmse_N": lv.rmse_N, "nrmse": lv.nrmse, "r2": lv.r2,
+            "validation": lv.validation, "warnings": lv.warnings}
+
+
 def fit_to_dict(result) -> dict[str, Any]:
+    """The fit file's contents (non-finite numbers, such as no field lag, become null)."""
     g = result.global_params
-    glob = None
-    eta = result.eta_1_s            # a per-level table's field lag (the diagnosis fits one)
-    if g is not None:
-        glob = {k: v for k, v in g.to_dict().items()}
-        eta = g.eta
-    eta = eta if math.isfinite(eta) else None
     return _clean({
         "format": FORMAT, "software_version": __version__,
         "session_id": result.session_id, "mode": result.mode, "units": _units(result.mode),
-        "levels": [{"current_A": lv.current_A, "params": lv.params, "stderr": lv.stderr,
-                    "rmse_N": lv.rmse_N, "nrmse": lv.nrmse, "r2": lv.r2,
-                    "validation": lv.validation, "warnings": lv.warnings}
-                   for lv in result.levels],
-        "global": glob, "global_stderr": result.global_stderr or {}, "eta_1_s": eta,
+        "levels": [level_dict(lv) for lv in result.levels],
+        "global": None if g is None else g.to_dict(),
+        "global_stderr": result.global_stderr or {},
+        # a per-level table's field lag (the diagnosis fits one); a global law carries its own
+        "eta_1_s": result.eta_1_s if g is None else g.eta,
         "effects": result.effects, "metrics": result.metrics, "validation": result.validation,
-        "warnings": result.warnings, "data_range": getattr(result, "data_range", {}) or {},
+        "warnings": result.warnings, "data_range": result.data_range,
     })
 
 
@@ -361,17 +363,6 @@ def load_damper(path) -> tuple[spencer.SpencerParams | spencer.CurrentTable, dic
     """(Spencer object, effects dict) from a fit file, for the vehicle simulator and the GUI."""
     data = read_dict(path)
     return spencer_of(data, path), {k: dict(v) for k, v in (data.get("effects") or {}).items()}
-
-
-def load_model(path):
-    """The fit file's whole model, `fits.model.damper.DamperModel`: Spencer, the effects, and a
-    per-level table's field lag η (a global fit carries its own)."""
-    from fits.model.damper import DamperModel
-    data = read_dict(path)
-    model = spencer_of(data, path)
-    eta = data.get("eta_1_s") if data["mode"] == "per_level" else None
-    effects = {k: dict(v) for k, v in (data.get("effects") or {}).items()}
-    return DamperModel(model, effects, eta=None if eta is None else float(eta))
 
 
 def range_of(data: dict, path) -> dict[str, list[float]]:

@@ -68,19 +68,21 @@ def r2(measured, predicted, mask=None) -> float:
     return 1.0 - float(np.sum(e * e)) / ss_tot if ss_tot > 0 else float("nan")
 
 
-def _log_sse_per_n(e: np.ndarray) -> float:
-    sse = float(np.sum(e * e))
-    return math.log(max(sse / e.size, 1e-300))
+def information(rss: float, n: int, penalty: float) -> float:
+    """n·ln(RSS/n) + penalty (Gaussian errors, variance profiled out): AIC with 2k, BIC with
+    k·ln(n)."""
+    return n * math.log(max(rss / n, 1e-300)) + penalty
 
 
 def aic(measured, predicted, n_params: int, mask=None) -> float:
     e = residuals(measured, predicted, mask)
-    return e.size * _log_sse_per_n(e) + 2.0 * n_params if e.size else float("nan")
+    return information(float(np.sum(e * e)), e.size, 2.0 * n_params) if e.size else math.nan
 
 
 def bic(measured, predicted, n_params: int, mask=None) -> float:
     e = residuals(measured, predicted, mask)
-    return e.size * _log_sse_per_n(e) + n_params * math.log(e.size) if e.size else float("nan")
+    return (information(float(np.sum(e * e)), e.size, n_params * math.log(e.size))
+            if e.size else math.nan)
 
 
 def score(measured, predicted, n_params: int = 0, mask=None) -> dict[str, float]:

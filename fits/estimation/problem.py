@@ -21,7 +21,7 @@ highest fitted current (both fitted as logs, so the law stays positive over the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import lmfit
@@ -79,43 +79,29 @@ class Problem:
     i_hi: float = 0.0
     fit_eta: bool = False
     effects: dict = field(default_factory=dict)   # {name: Effect} from fits.model.effects, if any
-    fit_n: bool = False
 
     def decimated(self, k: int) -> Problem:
-        if k <= 1:
-            return self
-        return Problem([b.decimated(k) for b in self.blocks], self.mode, self.force_scale,
-                       self.x_scale, self.i_lo, self.i_hi, self.fit_eta, self.effects, self.fit_n)
+        return self if k <= 1 else replace(self, blocks=[b.decimated(k) for b in self.blocks])
 
     @property
     def n_samples(self) -> int:
         return int(sum(len(b.t) for b in self.blocks))
 
-    @property
-    def n_train(self) -> int:
-        return int(sum(b.train.sum() for b in self.blocks))
-
     # ---- parameters (fits.estimation.parameters) ------------------------------------------
-    def free_params(self, start: dict[str, float] | None = None) -> list[FreeParam]:
-        """What this problem fits (log bounds around an SI `start`, which only `make_params`
-        needs: decoding uses the log/scale alone)."""
-        return [fp for fp, _ in self._starting(start or {}, 50.0)]
-
-    def make_params(self, start: dict[str, float], *, eta0: float = 50.0) -> lmfit.Parameters:
+    def make_params(self, start: dict[str, float]) -> lmfit.Parameters:
         """lmfit Parameters (in the coordinates q) at an SI start (per-level dict, or global
         dict with _lo/_hi keys)."""
-        pairs = self._starting(start, eta0)
+        pairs = self._starting(start)
         return to_lmfit([fp for fp, _ in pairs], {fp.name: v for fp, v in pairs})
 
-    def _starting(self, start: dict[str, float], eta0: float) -> list[tuple[FreeParam, float]]:
+    def _starting(self, start: dict[str, float]) -> list[tuple[FreeParam, float]]:
         """(FreeParam, SI start value) of every fitted number; a log parameter's bounds sit
         e^±14 around its start."""
         def log(name, value, **kw):
             return positive(name, value, **kw), value
 
-        n = start.get("n", N_FIXED)
         total = max(start.get("beta", 1.0) + start.get("gamma", 1.0), 1e-300)
-        z_s = (A_FIXED / total) ** (1.0 / n)
+        z_s = (A_FIXED / total) ** (1.0 / N_FIXED)
         fitted = {"yield_N": start.get("alpha", 1.0) * z_s, "c0": start.get("c0", 1.0),
                   "c1": start.get("c1", 1.0)}
         out: list[tuple[FreeParam, float]] = []
@@ -135,14 +121,12 @@ class Problem:
         ratio = start.get("beta", 1.0) / max(start.get("gamma", 1.0), 1e-300)
         out.append(log("beta_over_gamma", ratio, span=28.0))
         if self.mode == "global" and self.fit_eta:
-            out.append(log("eta", start.get("eta", eta0), lower=0.5, upper=5e4, unit="1/s"))
+            out.append(log("eta", start.get("eta", 50.0), lower=0.5, upper=5e4, unit="1/s"))
         k1_unit = self.force_scale / self.x_scale
         k1, x0 = start.get("k1", 0.0), start.get("x0", 0.0)
         out.append((FreeParam("k1", -5.0 * k1_unit, 50.0 * k1_unit, False, k1_unit, "N/m"), k1))
         out.append((FreeParam("f0", -5.0 * self.force_scale, 5.0 * self.force_scale, False,
                               self.force_scale, "N"), -k1 * x0))
-        if self.fit_n:
-            out.append((FreeParam("n", 1.0, 4.0, False), start.get("n", N_FIXED)))
         for b in range(len(self.blocks)):
             out += [(p, 0.0) for p in block_state_params(b, self.force_scale)]
         for name, eff in self.effects.items():
@@ -160,12 +144,13 @@ class Problem:
         return out
 
     def coordinate(self, name: str) -> FreeParam:
-        """The FreeParam of a fitted name (its log/scale: bounds are not needed to decode)."""
+        """The FreeParam of a fitted name (its log/scale: bounds, here around a default start,
+        are not needed to decode)."""
         return self._coordinates[name]
 
     @cached_property
     def _coordinates(self) -> dict[str, FreeParam]:
-        return {p.name: p for p in self.free_params()}
+        return {fp.name: fp for fp, _ in self._starting({})}
 
     def si(self, p: lmfit.Parameters | dict) -> dict[str, float]:
         """SI parameter dict from fitted values (the model's numbers: no states, no effects)."""
@@ -174,8 +159,7 @@ class Problem:
         out = {k: v for k, v in val.items()
                if not (k in ("f0", "z_s", "beta_over_gamma") or k.startswith("yield_N")
                        or SEP in k)}
-        n = val.get("n", N_FIXED)
-        total, ratio = A_FIXED / val["z_s"] ** n, val["beta_over_gamma"]
+        total, ratio = A_FIXED / val["z_s"] ** N_FIXED, val["beta_over_gamma"]
         out["beta"], out["gamma"] = total * ratio / (1.0 + ratio), total / (1.0 + ratio)
         for key in (k for k in val if k.startswith("yield_N")):
             out[key.replace("yield_N", "alpha")] = val[key] / val["z_s"]
@@ -185,7 +169,7 @@ class Problem:
         out["k1"] = k1
         out["x0"] = -val["f0"] / k1
         out["A"] = A_FIXED
-        out["n"] = val.get("n", N_FIXED)
+        out["n"] = N_FIXED
         if self.mode == "global" and not self.i_hi > self.i_lo:
             for name in CURRENT_LAW:
                 out[f"{name}_hi"] = out[f"{name}_lo"]
@@ -233,18 +217,17 @@ class Problem:
     def bouc_wen_errors(self, p, covar: np.ndarray | None, var_names: list[str]
                         ) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
         """Standard errors and correlations of α (each end of a current law), β and γ, to
-        first order from the covariance of the fitted yield force Y, z_s and r = β/γ (and n):
+        first order from the covariance of the fitted yield force Y, z_s and r = β/γ:
         α = Y/z_s, β = A·z_s^−n·r/(1 + r), γ = A·z_s^−n/(1 + r)."""
         if covar is None or "z_s" not in var_names:
             return {}, {}
         si = self.si(p)
         share = si["beta"] / (si["beta"] + si["gamma"])
-        dn = -_value(p, "z_s")                       # q of z_s is ln z_s
         grads = {key.replace("yield_N", "alpha"): {key: 1.0, "z_s": -1.0}
                  for key in var_names if key.startswith("yield_N")}
-        grads["beta"] = {"beta_over_gamma": 1.0 - share, "z_s": -si["n"], "n": dn}
-        grads["gamma"] = {"beta_over_gamma": -share, "z_s": -si["n"], "n": dn}
-        # rows: d ln(value)/dq over the fitted coordinates (ln Y, ln z_s, ln β/γ, n)
+        grads["beta"] = {"beta_over_gamma": 1.0 - share, "z_s": -N_FIXED}
+        grads["gamma"] = {"beta_over_gamma": -share, "z_s": -N_FIXED}
+        # rows: d ln(value)/dq over the fitted coordinates (ln Y, ln z_s, ln β/γ)
         g = np.array([[grad.get(v, 0.0) for v in var_names] for grad in grads.values()])
         cov = g @ np.asarray(covar) @ g.T
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))

@@ -33,7 +33,6 @@ class LoopFeatures:
     yield_N: float           # half the gap between the post-yield branches at v = 0
     amplitude_m: float       # half the stroke
     v_peak_m_s: float        # robust peak |velocity|
-    force_ptp_N: float
 
 
 def loop_features(x: np.ndarray, v: np.ndarray, force: np.ndarray) -> LoopFeatures:
@@ -68,8 +67,7 @@ def loop_features(x: np.ndarray, v: np.ndarray, force: np.ndarray) -> LoopFeatur
         c_pre = float(np.sum(vv * rest[slow]) / max(np.sum(vv * vv), 1e-30))
     c_pre = max(c_pre, 3.0 * c_post)
     return LoopFeatures(offset_N=f0 - k * x_mid, stiffness_N_m=k, c_post_Ns_m=c_post,
-                        c_pre_Ns_m=c_pre, yield_N=fy, amplitude_m=amp, v_peak_m_s=vpk,
-                        force_ptp_N=ptp)
+                        c_pre_Ns_m=c_pre, yield_N=fy, amplitude_m=amp, v_peak_m_s=vpk)
 
 
 def spencer_from_features(feat: LoopFeatures, *, yield_fraction: float = 0.05,

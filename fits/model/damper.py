@@ -36,7 +36,14 @@ from fits.model import SEP
 from fits.model.effects import EFFECTS, KINDS, Effect, Signals, get_effect
 from fits.spencer import jit_cache
 from fits.spencer import kernel as _k
-from fits.spencer.parameters import LEVEL_PARAM_NAMES, CurrentTable, SpencerLevel, SpencerParams
+from fits.spencer.parameters import (
+    LEVEL_PARAM_NAMES,
+    CurrentTable,
+    SpencerLevel,
+    SpencerParams,
+    as_table,
+    lag_continuing,
+)
 from sessions.signals import derivative
 
 jit_cache.drop_if_changed(__file__, _k)      # _spencer_loop inlines the kernel's `advance`
@@ -188,17 +195,6 @@ class ModelOutput:
 # --------------------------------------------------------------------------------- the model
 
 
-def _table_of(spencer) -> tuple[CurrentTable, float]:
-    if isinstance(spencer, SpencerParams):
-        return spencer.table(), float(spencer.eta)
-    if isinstance(spencer, SpencerLevel):
-        return CurrentTable(np.array([0.0]), spencer.as_row()[None, :]), math.inf
-    if isinstance(spencer, CurrentTable):
-        return spencer, math.inf
-    raise TypeError(f"spencer must be SpencerParams, SpencerLevel or CurrentTable, "
-                    f"not {type(spencer).__name__}")
-
-
 class DamperModel:
     """Spencer model + effects. `effects` maps catalogue names to (partial) parameter dicts."""
 
@@ -209,7 +205,7 @@ class DamperModel:
         self.effects: dict[str, dict[str, float]] = {}
         for name, values in (effects or {}).items():
             self.effects[name] = get_effect(name).resolve(values)
-        table, own_eta = _table_of(spencer)
+        table, own_eta = as_table(spencer)
         self._own_eta = own_eta
         self._table = table
         self.eta = own_eta if eta is None else float(eta)
@@ -408,12 +404,9 @@ class DamperModel:
         # the field follows the command through Spencer's η filter
         if not math.isfinite(self.eta):
             u = cmd.copy()
-        elif prev is None:
-            u = _k.first_order_lag(t, cmd, self.eta, float(cmd[0]))
         else:
-            u = _k.first_order_lag(np.concatenate(([prev.t], t)),
-                                   np.concatenate(([prev.command], cmd)), self.eta,
-                                   prev.field)[1:]
+            u = lag_continuing(t, cmd, self.eta,
+                               None if prev is None else (prev.t, prev.command, prev.field))
         heat_rate, v_asym = np.zeros(_k.N_PARAMS), np.zeros(_k.N_PARAMS)
         cooling, v_smooth = math.inf, 1.0
         for sc in scaling:

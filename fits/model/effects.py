@@ -25,12 +25,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from scipy.interpolate import Akima1DInterpolator
 
-from fits.spencer.kernel import first_order_lag
+from fits.spencer.parameters import lag_continuing
 
 
 @dataclass(frozen=True)
@@ -57,9 +57,6 @@ class Signals:
     #: where the recorded samples sit, when an input effect has added time points between
     #: them (None: every point is a sample)
     samples: np.ndarray | None = None
-
-    def with_(self, **kw) -> Signals:
-        return replace(self, **kw)
 
 
 @dataclass(frozen=True)
@@ -130,11 +127,6 @@ class Effect:
 
     def is_neutral(self, p: dict[str, float]) -> bool:
         return all(p[m] == 0.0 for m in self.magnitude_names())
-
-    def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "kind": self.kind, "explanation": self.explanation,
-                "signature": self.signature, "magnitude": self.magnitude,
-                "params": [p.__dict__ for p in self.params]}
 
 
 # ---------------------------------------------------------------------------------- force kind
@@ -241,16 +233,12 @@ class CurrentLag(Effect):
         t_prev, c_prev, outs_prev = (None, None, None) if state is None else state
         out, outs = c, []
         for k, tau in enumerate(taus):
-            if t_prev is None:
-                out = first_order_lag(t, out, 1.0 / tau, float(out[0]))
-            else:      # prepend the last sample of the previous chunk: the same steps as one record
-                before = c_prev if k == 0 else outs_prev[k - 1]
-                out = first_order_lag(np.concatenate(([t_prev], t)),
-                                      np.concatenate(([before], out)), 1.0 / tau,
-                                      outs_prev[k])[1:]
+            before = None if t_prev is None else (
+                t_prev, c_prev if k == 0 else outs_prev[k - 1], outs_prev[k])
+            out = lag_continuing(t, out, 1.0 / tau, before)
             outs.append(float(out[-1]))
         carried = (float(t[-1]), float(c[-1]), tuple(outs))
-        return (sig if not taus else sig.with_(current_A=out)), carried
+        return (sig if not taus else replace(sig, current_A=out)), carried
 
 
 # ------------------------------------------------------------------------------ parameter kind
@@ -438,11 +426,10 @@ def _resampled(t_query, t, f):
     return Akima1DInterpolator(t, f)(np.clip(t_query, t[0], t[-1]))
 
 
-EFFECT_CLASSES = (FluidInertia, CoulombFriction, GasSpring, AsymmetricDamping, ValveAsymmetry,
-                  FreePlay, CurrentLag, ThermalFade, SeriesCompliance, ChannelSkew)
-
 #: The catalogue, by name. Instances are stateless: parameters and chunk state are passed in.
-EFFECTS: dict[str, Effect] = {cls.name: cls() for cls in EFFECT_CLASSES}
+EFFECTS: dict[str, Effect] = {cls.name: cls() for cls in (
+    FluidInertia, CoulombFriction, GasSpring, AsymmetricDamping, ValveAsymmetry, FreePlay,
+    CurrentLag, ThermalFade, SeriesCompliance, ChannelSkew)}
 
 KINDS = ("input", "parameter", "force", "output", "series")
 

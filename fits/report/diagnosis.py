@@ -14,8 +14,9 @@ from fits.diagnosis.residuals import ResidualViews  # noqa: E402
 from fits.model.effects import EFFECTS  # noqa: E402
 
 
-def _save(fig, path: Path) -> str:
-    fig.tight_layout()
+def _save(fig, path: Path, layout: bool = True) -> str:
+    if layout:
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path.name
@@ -54,13 +55,7 @@ def plot_maps(views: ResidualViews, out: Path) -> str:
     axes[0, 0].set_ylabel("v [mm/s]")
     if im is not None:
         fig.colorbar(im, ax=axes[0].tolist(), label="mean residual [N]")
-    return _save_nolayout(fig, out / "residual_xv_maps.png")   # colorbar spans all axes
-
-
-def _save_nolayout(fig, path: Path) -> str:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path.name
+    return _save(fig, out / "residual_xv_maps.png", layout=False)   # colorbar spans all axes
 
 
 def plot_cycles(views: ResidualViews, out: Path) -> str:

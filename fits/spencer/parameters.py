@@ -15,6 +15,7 @@ see `SpencerParams.command_unit`).
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 
@@ -227,6 +228,17 @@ def field_from_command(time_s: np.ndarray, command: np.ndarray, eta: float,
                                    command[0] if u0 is None else float(u0))
 
 
+def lag_continuing(time_s: np.ndarray, signal: np.ndarray, rate: float,
+                   before: tuple[float, float, float] | None = None) -> np.ndarray:
+    """u̇ = −rate·(u − signal) at `time_s`, from u = signal[0], or continuing a previous chunk
+    whose last sample `before` = (t, signal, u) is prepended: the same steps as one record."""
+    if before is None:
+        return _kernel.first_order_lag(time_s, signal, rate, float(signal[0]))
+    t0, s0, u0 = before
+    return _kernel.first_order_lag(np.concatenate(([t0], time_s)),
+                                   np.concatenate(([s0], signal)), rate, float(u0))[1:]
+
+
 # Settings for plain simulation of smooth, oversampled strokes (not for fitting): steps may span
 # many samples and the tolerance is looser, yet on a 2.5 Hz ± 15 mm stroke at 2 kHz the force
 # stays within 2e-4 of peak of Radau at rtol 1e-9 (tests/test_spencer.py).
@@ -261,15 +273,8 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
     else:
         cmd = np.ascontiguousarray(np.broadcast_to(np.asarray(current, dtype=np.float64),
                                                    t.shape))
-    if isinstance(params, SpencerParams):
-        table = params.table()
-        lag = params.eta if eta is None else eta
-    elif isinstance(params, SpencerLevel):
-        table = CurrentTable(np.array([0.0]), params.as_row()[None, :])
-        lag = float("inf") if eta is None else eta
-    else:
-        table = params
-        lag = float("inf") if eta is None else eta
+    table, lag = as_table(params)
+    lag = lag if eta is None else eta
     # a constant command without lag is its own field (cmd is a fresh array, not the caller's)
     u = cmd if constant and not np.isfinite(lag) else field_from_command(t, cmd, lag, field0)
     if isinstance(state0, str):
@@ -282,6 +287,18 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
                                          bool(table.extrapolate), y0, z0, float(rtol),
                                          float(max_step_samples))
     return SpencerResult(force, y, z, u)
+
+
+def as_table(spencer: SpencerParams | SpencerLevel | CurrentTable) -> tuple[CurrentTable, float]:
+    """Any Spencer object as the kernel's table, with its field lag η (inf: none)."""
+    if isinstance(spencer, SpencerParams):
+        return spencer.table(), float(spencer.eta)
+    if isinstance(spencer, SpencerLevel):
+        return CurrentTable(np.array([0.0]), spencer.as_row()[None, :]), math.inf
+    if isinstance(spencer, CurrentTable):
+        return spencer, math.inf
+    raise TypeError(f"spencer must be SpencerParams, SpencerLevel or CurrentTable, "
+                    f"not {type(spencer).__name__}")
 
 
 def steady_z(level: SpencerLevel) -> float:

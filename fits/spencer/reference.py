@@ -16,8 +16,7 @@ from fits.spencer.parameters import SpencerLevel
 def simulate_scipy(time_s: np.ndarray, displacement: Callable[[float], float],
                    velocity: Callable[[float], float], level: SpencerLevel, *,
                    method: str = "Radau", rtol: float = 1e-9, atol: float | None = 1e-12,
-                   analytic_jacobian: bool = True, y0: float | None = None,
-                   z0: float = 0.0) -> np.ndarray:
+                   analytic_jacobian: bool = True) -> np.ndarray:
     """Force at `time_s` for a constant-field level, inputs given as functions of time.
 
     `atol=None` and `analytic_jacobian=False` give a plain `solve_ivp` call (the speed baseline).
@@ -44,7 +43,7 @@ def simulate_scipy(time_s: np.ndarray, displacement: Callable[[float], float],
         return [[-p.k0 / c, p.alpha / c], [dz_dw * p.k0 / c, dz_dz - dz_dw * p.alpha / c]]
 
     t = np.asarray(time_s, dtype=float)
-    start = [displacement(t[0]) if y0 is None else y0, z0]
+    start = [displacement(t[0]), 0.0]            # at rest: y = x, z = 0
     kwargs = {"jac": jac} if analytic_jacobian and method in ("Radau", "BDF", "LSODA") else {}
     if atol is not None:
         kwargs["atol"] = atol

@@ -58,9 +58,10 @@ def run(args) -> int:
         check_output(args.out, "--out", "file")
     base_model = None
     if args.fit:
-        from fits.estimation.fitfile import FitFileError, load_model
+        from fits.estimation.fit import FitResult
+        from fits.estimation.fitfile import FitFileError
         try:
-            base_model = load_model(args.fit)
+            base_model = FitResult.from_json(args.fit).damper_model()
         except FitFileError as exc:
             raise UserError(str(exc)) from None
         except (ValueError, KeyError, TypeError) as exc:

@@ -272,9 +272,7 @@ class DiagnoseTab(QWidget):
         fit = self.state.fit
         if fit is None or not self.from_fit.isChecked():
             return None
-        from fits.model.damper import DamperModel
-        model = fit.damper_model()
-        return model if isinstance(model, DamperModel) else DamperModel(model)
+        return fit.damper_model()
 
     def start(self) -> None:
         session = self.state.session
