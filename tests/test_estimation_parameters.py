@@ -123,3 +123,20 @@ def test_alpha_beta_and_gamma_get_standard_errors_from_the_fitted_coordinates():
     assert correlations["beta"]["gamma"] == pytest.approx(
         np.corrcoef(draws[:, 1], draws[:, 2])[0, 1], abs=0.05)
     assert prob.bouc_wen_errors(pars, None, names) == ({}, {})
+
+
+def test_the_knee_coordinates_round_trip_with_suffixes_and_any_a_and_n():
+    """The fit and the diagnosis free the Bouc-Wen part as the yield force α·z_s, z_s and
+    β/γ; `spencer_from_knee` gives α, β, γ back: per level (suffix `_L1`), for a current law
+    (intercept and slope share the one z_s) and for A and n other than 1 and 2."""
+    from fits.estimation.parameters import knee_of, spencer_from_knee
+    fixed = {"A_L1": 301.0, "n_L1": 2.0, "A": 1.0, "n": 1.5}
+    z1, r1 = knee_of(3e6, 1e6, 301.0, 2.0)
+    z, r = knee_of(2e3, 5e3, 1.0, 1.5)
+    assert z1 == pytest.approx((301.0 / 4e6) ** 0.5) and r1 == pytest.approx(3.0)
+    knee = {"yield_N_L1": 4e4 * z1, "z_s_L1": z1, "beta_over_gamma_L1": r1, "c0_L1": 7.0,
+            "yield_N_a": 1e5 * z, "yield_N_b": 2e5 * z, "z_s": z, "beta_over_gamma": r}
+    back = spencer_from_knee(knee, fixed)
+    assert back == pytest.approx({"alpha_L1": 4e4, "beta_L1": 3e6, "gamma_L1": 1e6,
+                                  "c0_L1": 7.0, "alpha_a": 1e5, "alpha_b": 2e5,
+                                  "beta": 2e3, "gamma": 5e3}, rel=1e-12)

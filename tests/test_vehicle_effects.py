@@ -15,7 +15,7 @@ import pytest
 from scipy import signal
 
 from fits.model.damper import DamperModel
-from fits.spencer.parameters import sim_rig_damper
+from fits.spencer.parameters import sim_rig_damper, steady_z
 from workbench.vehicle import kernel
 from workbench.vehicle.comfort import body_metrics
 from workbench.vehicle.control import Control, damper_from_fit
@@ -339,3 +339,33 @@ def test_the_vehicle_takes_a_stiff_contact_as_rigid_as_the_library_does():
         assert runs == ("free_play",)
         assert vec[kernel.PLAY_HALF_GAP_M] == 1.5e-4
         assert vec[kernel.PLAY_COMPLIANCE_M_N] == expected
+
+
+def test_the_controller_asks_the_mr_part_only_for_what_friction_and_gas_leave():
+    """A continuous law wants a link force; the damper's friction and gas spring give part of
+    it whatever the current, so the command is the current at which the Spencer force plus
+    theirs meets the want (without them in the inverse, 80 N of friction aligned with the want
+    is supplied twice)."""
+    from workbench.vehicle.control import effect_vector
+    table = sim_rig_damper().table()
+    ctrl = Control("skyhook", c_sky_Ns_m=4000.0).vector(0.0, 2.0)
+    fx, _, _ = effect_vector({"coulomb_friction": {"force_N": 80.0},
+                              "gas_spring": {"stiffness_N_m": 2.0e4, "gas_length_m": 0.1}})
+    vs, vu, x, y = 0.3, 0.1, 0.004, 0.003                    # body faster than the wheel
+    z = steady_z(sim_rig_damper().at(0.0))                    # yielding
+    v = vs - vu
+    p = np.empty(kernel.N_PARAMS)
+    fixed = kernel._current_free_force(x, v, fx)
+    assert abs(fixed) > 50.0
+
+    def realised(current):
+        kernel.interpolate_into(current, table.levels, table.rows, True, p)
+        return kernel._damper_force(x, v, y, z, p) + fixed
+
+    cmd = kernel._command(kernel.SKYHOOK, ctrl, vs, vu, x, v, y, z, table.levels, table.rows,
+                          True, p, fixed)
+    assert 0.0 < cmd < 2.0
+    assert realised(cmd) == pytest.approx(4000.0 * vs, rel=0.02)
+    plain = kernel._command(kernel.SKYHOOK, ctrl, vs, vu, x, v, y, z, table.levels,
+                            table.rows, True, p, 0.0)
+    assert plain > cmd and abs(realised(plain) - 4000.0 * vs) > 0.5 * abs(fixed)

@@ -42,7 +42,18 @@ from fits.estimation import metrics
 from fits.estimation.engine import fit_initial_state, least_squares, single_thread_blas
 from fits.estimation.fit import fit
 from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
-from fits.estimation.parameters import SEP, FreeParam, block_state_params, positive, state_offset
+from fits.estimation.parameters import (
+    KNEE,
+    SEP,
+    YIELD,
+    Z_S,
+    FreeParam,
+    block_state_params,
+    knee_of,
+    positive,
+    spencer_from_knee,
+    state_offset,
+)
 from fits.estimation.problem import BAD_RESIDUAL, SIMULATION_FAILURES
 from fits.model.damper import DamperModel
 from fits.model.effects import EFFECTS, get_effect
@@ -194,35 +205,56 @@ def block_output(model: DamperModel, data: DiagnosisData, block: int,
 
 
 def _pos(name, value, lo=1e-3, hi=1e20):
-    # wide: the Bouc-Wen scale is free (A fixed), so α, β, γ can sit at 1e9–1e15 in a fit
-    # the engine found (clipping them to a narrower box ruined generator B's phase-lead base)
+    # wide: the fit's c0, c1, k0 can sit decades from the loop's scale (clipping them to a
+    # narrower box ruined generator B's phase-lead base)
     return positive(name, value, lower=lo, upper=hi)
 
 
-def spencer_free_params(model: DamperModel) -> list[FreeParam]:
-    """Spencer numbers a refit frees. A and n stay fixed (the Bouc-Wen scale redundancy)."""
-    vals = model.spencer_values()
-    out: list[FreeParam] = []
+def _level_ends(model: DamperModel) -> list[str]:
     s = model.spencer
-    if isinstance(s, SpencerParams):
-        # β, γ > 0 keeps z bounded (β + γ ≤ 0 lets it grow without limit and stalls the
-        # integrator), at the price of excluding the rarely fitted γ < 0 loops
-        for name in ("alpha_a", "c0a", "c1a", "k0", "beta", "gamma"):
-            out.append(_pos(name, vals[name]))
-        for name, ref in (("alpha_b", "alpha_a"), ("c0b", "c0a"), ("c1b", "c1a")):
-            sc = max(abs(vals[name]), 0.05 * abs(vals[ref]), 1e-6)
-            out.append(FreeParam(name, -1e12, 1e12, False, sc))
-        out.append(FreeParam("k1", -1e9, 1e9, False, max(abs(vals["k1"]), 100.0)))
-        out.append(FreeParam("x0", -10.0, 10.0, False, max(abs(vals["x0"]), 0.01)))
-        if math.isfinite(s.eta):
-            out.append(_pos("eta", vals["eta"], 1.0, 1e5))
-        return out
-    levels = [""] if isinstance(s, SpencerLevel) else [f"_L{k}" for k in range(len(s.levels))]
-    for suf in levels:
-        for name in ("alpha", "c0", "c1", "k0", "beta", "gamma"):
-            out.append(_pos(name + suf, vals[name + suf]))
-        out.append(FreeParam("k1" + suf, -1e9, 1e9, False, max(abs(vals["k1" + suf]), 100.0)))
-        out.append(FreeParam("x0" + suf, -10.0, 10.0, False, max(abs(vals["x0" + suf]), 0.01)))
+    if isinstance(s, SpencerParams | SpencerLevel):
+        return [""]
+    return [f"_L{k}" for k in range(len(s.levels))]
+
+
+def knee_values(model: DamperModel) -> dict[str, float]:
+    """The model's Bouc-Wen part in the fit's knee coordinates
+    (`fits.estimation.parameters.YIELD`, `Z_S`, `KNEE`); a current law's yield force has an
+    intercept `yield_N_a` and a slope `yield_N_b` (N/A)."""
+    vals = model.spencer_values()
+    out = {}
+    for end in _level_ends(model):
+        z_s, knee = knee_of(vals["beta" + end], vals["gamma" + end], vals["A" + end],
+                            vals["n" + end])
+        out[Z_S + end], out[KNEE + end] = z_s, knee
+        if isinstance(model.spencer, SpencerParams):
+            out[YIELD + "_a"], out[YIELD + "_b"] = vals["alpha_a"] * z_s, vals["alpha_b"] * z_s
+        else:
+            out[YIELD + end] = vals["alpha" + end] * z_s
+    return out
+
+
+def spencer_free_params(model: DamperModel) -> list[FreeParam]:
+    """Spencer numbers a refit frees, the Bouc-Wen part in knee coordinates (`knee_values`;
+    `_Objective.model` turns them back). A and n stay fixed (the Bouc-Wen scale redundancy);
+    β, γ > 0 keeps z bounded, at the price of excluding the rarely fitted β < 0 loops."""
+    vals = {**model.spencer_values(), **knee_values(model)}
+    law = isinstance(model.spencer, SpencerParams)
+    out: list[FreeParam] = []
+    for end in _level_ends(model):
+        c0, c1 = ("c0a", "c1a") if law else ("c0" + end, "c1" + end)
+        y = YIELD + ("_a" if law else end)
+        out += [_pos(y, vals[y], 1e-6, 1e9), _pos(c0, vals[c0]), _pos(c1, vals[c1]),
+                _pos("k0" + end, vals["k0" + end]), _pos(Z_S + end, vals[Z_S + end], 1e-12, 10.0),
+                _pos(KNEE + end, vals[KNEE + end], 1e-30, 1e30)]
+        if law:       # the current law's slopes
+            for name, ref in ((YIELD + "_b", YIELD + "_a"), ("c0b", "c0a"), ("c1b", "c1a")):
+                sc = max(abs(vals[name]), 0.05 * abs(vals[ref]), 1e-6)
+                out.append(FreeParam(name, -1e12, 1e12, False, sc))
+        out.append(FreeParam("k1" + end, -1e9, 1e9, False, max(abs(vals["k1" + end]), 100.0)))
+        out.append(FreeParam("x0" + end, -10.0, 10.0, False, max(abs(vals["x0" + end]), 0.01)))
+    if law and math.isfinite(model.spencer.eta):
+        out.append(_pos("eta", vals["eta"], 1.0, 1e5))
     return out
 
 
@@ -290,10 +322,13 @@ class _Objective:
         self.data, self.template, self.params, self.states0 = data, template, params, states
         self.state_start = next((j for j, p in enumerate(params) if p.is_state), None)
         self.force_range = data.force_scale_N
+        self.fixed = template.spencer_values()        # A and n of the knee coordinates
 
     def model(self, q: np.ndarray) -> DamperModel:
-        return self.template.with_values({p.name: p.from_q(float(v))
-                                          for p, v in zip(self.params, q) if not p.is_state})
+        """The template at q, the knee coordinates turned back into α, β, γ."""
+        return self.template.with_values(spencer_from_knee(
+            {p.name: p.from_q(float(v)) for p, v in zip(self.params, q) if not p.is_state},
+            self.fixed))
 
     def states(self, q: np.ndarray) -> np.ndarray:
         if self.state_start is None:
@@ -417,7 +452,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
     for name in template.effects:
         params += effect_free_params(name, name in set(magnitude_only))
     obj = _Objective(data, template, params, states)
-    vals = template.flat_values()
+    vals = {**template.flat_values(), **knee_values(template)}
     vals.update({p.name: v for p, v in zip(state_free_params(data), states.ravel())})
     q0 = np.array([p.to_q(vals[p.name]) for p in params])
     frozen = None

@@ -19,8 +19,8 @@ import lmfit
 from fits.model import SEP
 from fits.spencer.parameters import SpencerLevel, steady_z
 
-__all__ = ["SEP", "FreeParam", "block_state_params", "positive", "state_offset", "to_lmfit",
-           "values_of"]
+__all__ = ["KNEE", "SEP", "YIELD", "Z_S", "FreeParam", "block_state_params", "knee_of",
+           "positive", "spencer_from_knee", "state_offset", "to_lmfit", "values_of"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +79,38 @@ def positive(name: str, value: float, *, span: float = 14.0, lower: float | None
     q = math.log(value) if math.isfinite(value) and value > 0 else 0.0
     return FreeParam(name, math.exp(q - span), math.exp(q + span), True, unit=unit,
                      q_range=(q - span, q + span))
+
+
+#: the Bouc-Wen part's coordinates, shared by the fit and the diagnosis: the yield force α·z_s,
+#: the saturated z_s (a yield displacement at A = 1) and the knee's shape β/γ. In α, β, γ the
+#: poorly identified knee shape is a curved valley, where local fits stop wherever their budget
+#: runs out; here it is one axis. A name may carry a suffix: `yield_N_L0` goes with `z_s_L0`,
+#: `yield_N_a` (the law's intercept) with `z_s`.
+YIELD, Z_S, KNEE = "yield_N", "z_s", "beta_over_gamma"
+
+
+def knee_of(beta: float, gamma: float, A: float = 1.0, n: float = 2.0) -> tuple[float, float]:
+    """(z_s, β/γ) of a Bouc-Wen part: z_s = (A/(β + γ))^(1/n)."""
+    return (A / max(beta + gamma, 1e-300)) ** (1.0 / n), beta / max(gamma, 1e-300)
+
+
+def spencer_from_knee(values: Mapping[str, float], fixed: Mapping[str, float] | None = None
+                      ) -> dict[str, float]:
+    """`values` with the knee coordinates replaced by α, β, γ: α = Y/z_s, β + γ = A/z_s^n,
+    β/γ = r, with A and n (suffixed as z_s) from `fixed`, else 1 and 2."""
+    fixed = fixed or {}
+    out = {k: v for k, v in values.items() if not k.startswith((YIELD, Z_S, KNEE))}
+    for key, z_s in values.items():
+        if key.startswith(Z_S):
+            end = key[len(Z_S):]
+            total = fixed.get("A" + end, 1.0) / z_s ** fixed.get("n" + end, 2.0)
+            r = values[KNEE + end]
+            out["beta" + end], out["gamma" + end] = total * r / (1.0 + r), total / (1.0 + r)
+    for key, y in values.items():
+        if key.startswith(YIELD):
+            end = key[len(YIELD):]
+            out["alpha" + end] = y / values[Z_S + end if Z_S + end in values else Z_S]
+    return out
 
 
 def block_state_params(block: int, force_scale_N: float) -> list[FreeParam]:

@@ -3,12 +3,9 @@
 The fitted numbers are `fits.estimation.parameters.FreeParam`s, so that one finite-difference
 step suits every parameter:
 - c0, c1, k0 (and η) are fitted as natural logarithms (positive, many decades);
-- the Bouc-Wen part is fitted in the coordinates that the loop shows apart (`yield_N`
-  = α·z_s, the yield force; `z_s`, the saturated z, a yield displacement since A = 1;
-  `beta_over_gamma`, the shape of the knee, as a logarithm): in α, β, γ themselves the
-  poorly identified knee shape is a curved valley, where the local fits stopped wherever
-  their budget ran out (per-level fits of the standard protocol at 1 A: 2.6 N or 3.0–3.6 N
-  by the last bit of the start);
+- the Bouc-Wen part is fitted in the knee coordinates (`parameters.YIELD`, `Z_S`, `KNEE`:
+  the yield force α·z_s, z_s and β/γ, as logarithms): in α, β, γ the per-level fits of the
+  standard protocol at 1 A landed at 2.6 N or 3.0–3.6 N by the last bit of the start;
 - k1 and the force offset f0 = −k1·x0 are fitted linearly in units of the force peak-to-peak
   and the stroke amplitude (x0 = −f0/k1 is reported);
 - A (= 1) and n (= 2) are fixed: the Bouc-Wen scale redundancy makes A degenerate with α, β, γ;
@@ -28,10 +25,15 @@ import lmfit
 import numpy as np
 
 from fits.estimation.parameters import (
+    KNEE,
     SEP,
+    YIELD,
+    Z_S,
     FreeParam,
     block_state_params,
+    knee_of,
     positive,
+    spencer_from_knee,
     state_offset,
     to_lmfit,
     values_of,
@@ -41,7 +43,7 @@ from fits.spencer import parameters as spencer
 
 CURRENT_LAW = ("alpha", "c0", "c1")
 #: the fitted name of each current-law parameter (α is fitted as the yield force α·z_s)
-LAW_FITTED = {"alpha": "yield_N", "c0": "c0", "c1": "c1"}
+LAW_FITTED = {"alpha": YIELD, "c0": "c0", "c1": "c1"}
 #: each law's intercept and slope in SpencerParams (value = a + b·i)
 LAW_COEFFICIENTS = {"alpha": ("alpha_a", "alpha_b"), "c0": ("c0a", "c0b"), "c1": ("c1a", "c1b")}
 BAD_RESIDUAL = 10.0      # in force peak-to-peaks: what a diverged simulation scores per sample
@@ -100,13 +102,12 @@ class Problem:
         def log(name, value, **kw):
             return positive(name, value, **kw), value
 
-        total = max(start.get("beta", 1.0) + start.get("gamma", 1.0), 1e-300)
-        z_s = (A_FIXED / total) ** (1.0 / N_FIXED)
-        fitted = {"yield_N": start.get("alpha", 1.0) * z_s, "c0": start.get("c0", 1.0),
+        z_s, knee = knee_of(start.get("beta", 1.0), start.get("gamma", 1.0), A_FIXED, N_FIXED)
+        fitted = {YIELD: start.get("alpha", 1.0) * z_s, "c0": start.get("c0", 1.0),
                   "c1": start.get("c1", 1.0)}
         out: list[tuple[FreeParam, float]] = []
         if self.mode == "per_level":
-            out += [log(name, value, unit="N" if name == "yield_N" else "N·s/m")
+            out += [log(name, value, unit="N" if name == YIELD else "N·s/m")
                     for name, value in fitted.items()]
         else:
             for name in CURRENT_LAW:
@@ -117,9 +118,8 @@ class Problem:
                 if self.i_hi > self.i_lo:
                     out.append(log(f"{key}_hi", start.get(f"{name}_hi", lo / scale) * scale))
         out.append(log("k0", start.get("k0", 1.0), unit="N/m"))
-        out.append(log("z_s", z_s, unit="m"))
-        ratio = start.get("beta", 1.0) / max(start.get("gamma", 1.0), 1e-300)
-        out.append(log("beta_over_gamma", ratio, span=28.0))
+        out.append(log(Z_S, z_s, unit="m"))
+        out.append(log(KNEE, knee, span=28.0))
         if self.mode == "global" and self.fit_eta:
             out.append(log("eta", start.get("eta", 50.0), lower=0.5, upper=5e4, unit="1/s"))
         k1_unit = self.force_scale / self.x_scale
@@ -156,13 +156,7 @@ class Problem:
         """SI parameter dict from fitted values (the model's numbers: no states, no effects)."""
         coords = self._coordinates
         val = values_of([coords[k] for k in p if k in coords], p)
-        out = {k: v for k, v in val.items()
-               if not (k in ("f0", "z_s", "beta_over_gamma") or k.startswith("yield_N")
-                       or SEP in k)}
-        total, ratio = A_FIXED / val["z_s"] ** N_FIXED, val["beta_over_gamma"]
-        out["beta"], out["gamma"] = total * ratio / (1.0 + ratio), total / (1.0 + ratio)
-        for key in (k for k in val if k.startswith("yield_N")):
-            out[key.replace("yield_N", "alpha")] = val[key] / val["z_s"]
+        out = spencer_from_knee({k: v for k, v in val.items() if not (k == "f0" or SEP in k)})
         k1 = val["k1"]
         if abs(k1) < 1e-9:          # keep x0 finite: F depends only on k1·x0 here
             k1 = 1e-9 if k1 >= 0 else -1e-9
@@ -219,14 +213,14 @@ class Problem:
         """Standard errors and correlations of α (each end of a current law), β and γ, to
         first order from the covariance of the fitted yield force Y, z_s and r = β/γ:
         α = Y/z_s, β = A·z_s^−n·r/(1 + r), γ = A·z_s^−n/(1 + r)."""
-        if covar is None or "z_s" not in var_names:
+        if covar is None or Z_S not in var_names:
             return {}, {}
         si = self.si(p)
         share = si["beta"] / (si["beta"] + si["gamma"])
-        grads = {key.replace("yield_N", "alpha"): {key: 1.0, "z_s": -1.0}
-                 for key in var_names if key.startswith("yield_N")}
-        grads["beta"] = {"beta_over_gamma": 1.0 - share, "z_s": -N_FIXED}
-        grads["gamma"] = {"beta_over_gamma": -share, "z_s": -N_FIXED}
+        grads = {key.replace(YIELD, "alpha"): {key: 1.0, Z_S: -1.0}
+                 for key in var_names if key.startswith(YIELD)}
+        grads["beta"] = {KNEE: 1.0 - share, Z_S: -N_FIXED}
+        grads["gamma"] = {KNEE: -share, Z_S: -N_FIXED}
         # rows: d ln(value)/dq over the fitted coordinates (ln Y, ln z_s, ln β/γ)
         g = np.array([[grad.get(v, 0.0) for v in var_names] for grad in grads.values()])
         cov = g @ np.asarray(covar) @ g.T

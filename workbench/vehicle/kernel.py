@@ -97,10 +97,11 @@ def _damper_force(xr, vr, y, z, p):
 
 
 @njit(cache=True, nogil=True)
-def _command(mode, ctrl, vs, vu, xr, vd, y, z, levels, rows, extrap, p):
+def _command(mode, ctrl, vs, vu, xr, vd, y, z, levels, rows, extrap, p, f_fixed):
     """Coil command for the next substep from the state at its start; the controller's force
     model takes the damper's own stroke (xr, vd): behind a series compliance or a mount with
-    play that is not the link's relative motion."""
+    play that is not the link's relative motion. `f_fixed`: the effects' force that no current
+    changes (`_current_free_force`), which the MR part need not supply."""
     i_min = ctrl[1]
     i_max = ctrl[2]
     if mode == CONSTANT:
@@ -133,7 +134,7 @@ def _command(mode, ctrl, vs, vu, xr, vd, y, z, levels, rows, extrap, p):
     span = f_hi - f_lo
     if span == 0.0:
         return i_min
-    w = (desired - f_lo) / span
+    w = (desired - f_fixed - f_lo) / span
     w = min(max(w, 0.0), 1.0)
     return i_min + w * (i_max - i_min)
 
@@ -244,6 +245,18 @@ def _friction(v, fx):
         level += bump
         dlevel = -2.0 * v / (vs * vs) * bump
     return level * th, dlevel * th + level * (1.0 - th * th) / eps
+
+
+@njit(cache=True, nogil=True)
+def _current_free_force(x, v, fx):
+    """The friction and gas-spring force at stroke x and velocity v: no coil current changes
+    it. (Fluid inertia's needs the substep's acceleration, not known when the command is set.)"""
+    f = 0.0
+    if fx[FRICTION_N] != 0.0 or fx[BREAKAWAY_N] != 0.0:
+        f += _friction(v, fx)[0]
+    if fx[GAS_STIFFNESS_N_M] != 0.0:
+        f += _gas(x, fx)[0]
+    return f
 
 
 @njit(cache=True, nogil=True)
@@ -381,7 +394,8 @@ def simulate_mr(phi, g0, g1, a_c, b_c, x0, q, qd, sub, dt, levels, rows, extrap,
     y = xd                   # damper at rest before the record
     z = 0.0
     h = 0.0
-    cmd = _command(mode, ctrl, x[_VS], x[_VU], xd, vd, y, z, levels, scaled, extrap, p)
+    cmd = _command(mode, ctrl, x[_VS], x[_VU], xd, vd, y, z, levels, scaled, extrap, p,
+                   _current_free_force(xd, vd, fx))
     u = cmd                  # field settled at the first command
     for i in range(n_lag):
         stages[i] = cmd
@@ -458,7 +472,8 @@ def simulate_mr(phi, g0, g1, a_c, b_c, x0, q, qd, sub, dt, levels, rows, extrap,
                 f_alpha *= 1.0 - a_alpha * flow
             _scale_rows(rows, scaled, f_alpha, f_c0, f_c1)
         xp_at = xp if play else xd
-        cmd = _command(mode, ctrl, x[_VS], x[_VU], xp_at, vd, y, z, levels, scaled, extrap, p)
+        cmd = _command(mode, ctrl, x[_VS], x[_VU], xp_at, vd, y, z, levels, scaled, extrap, p,
+                       _current_free_force(xd, vd, fx))
         if chain:
             for i in range(n_lag):
                 acc_i = 0.0
