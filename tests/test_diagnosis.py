@@ -296,13 +296,13 @@ def test_two_significant_candidates_are_both_refitted_from_the_cold_start():
     does not)."""
     from benchmarks.diagnosis import MAGNITUDES, standard
     from drivers.simrig import simulate_session
-    both = {k: dict(MAGNITUDES[k]) for k in ("channel_skew", "fluid_inertia")}
+    both = {k: dict(MAGNITUDES[k]) for k in ("channel_skew", "coulomb_friction")}
     samples, meta = simulate_session(standard(True), effects=both, seed=0)
     data = D.DiagnosisData.from_samples(samples, metadata={k: v for k, v in meta.items()
                                                            if k != "simulation"})
     # a rough base, a few iterations: the warm refits stop short, the cold ones go on
     base = D.refit(data, D.with_field_lag(D.initial_model(data), data), max_iter=4)
-    kw = dict(effects=["channel_skew", "fluid_inertia"], candidate_iter=4, polish_iter=2)
+    kw = dict(effects=["channel_skew", "coulomb_friction"], candidate_iter=4, polish_iter=2)
     warm = {c.effect: c for c in D.rank_effects(data, base, **kw).candidates}
     assert all(c.significant and not c.cold_checked for c in warm.values())
 
@@ -312,10 +312,10 @@ def test_two_significant_candidates_are_both_refitted_from_the_cold_start():
         calls.append(name)
         return D.with_field_lag(base.model.with_values({}), data)
     checked = {c.effect: c for c in D.rank_effects(data, base, cold_start=cold, **kw).candidates}
-    assert sorted(calls) == ["channel_skew", "fluid_inertia"]
+    assert sorted(calls) == ["channel_skew", "coulomb_friction"]
     assert all(c.cold_checked for c in checked.values())
-    inertia = checked["fluid_inertia"].score.validation_rmse_N
-    assert inertia < 0.95 * warm["fluid_inertia"].score.validation_rmse_N
+    skew = checked["channel_skew"].score.validation_rmse_N
+    assert skew < 0.95 * warm["channel_skew"].score.validation_rmse_N
 
     def hopeless(name):                  # a start far off: the warm refits stand
         return base.model.with_values({"k1": 1e7})
