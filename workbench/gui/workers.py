@@ -9,6 +9,9 @@ spawned Python process kept for the application's life, for the fits and the dia
 run for seconds to minutes in Python and numpy code that holds the GIL; in a thread of this
 process they stalled the event loop for 100–200 ms at a time. Arguments and results cross by
 pickle; progress comes back through a queue and cancel goes out through shared memory.
+A thread reads that queue, and the GUI thread emits what it read (every DRAIN_MS): a Qt
+signal emitted from a plain Python thread crashed the window (a segfault in the pump thread,
+PySide6 6.12, while a diagnosis reported progress).
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ import atexit
 import inspect
 import itertools
 import multiprocessing
+import queue
 import threading
 import traceback
 from collections.abc import Callable
@@ -23,9 +27,10 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from PySide6.QtCore import QObject, QRunnable, QThreadPool, Signal
+from PySide6.QtCore import QObject, QRunnable, QThreadPool, QTimer, Signal
 
 CANCEL_SLOTS = 256          # job ids map onto these cancel flags (never 256 jobs at once)
+DRAIN_MS = 25               # how often the GUI thread delivers the job process's messages
 
 
 class JobSignals(QObject):
@@ -137,6 +142,10 @@ class JobProcess:
         self._running: dict[int, tuple[ProcessJob, Future]] = {}
         self._lock = threading.Lock()
         self._pool = self._new_pool()
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()   # pump thread → GUI thread
+        self._drain_timer = QTimer()
+        self._drain_timer.timeout.connect(self._drain)
+        self._drain_timer.start(DRAIN_MS)
         threading.Thread(target=self._pump, name="job-progress", daemon=True).start()
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -146,6 +155,7 @@ class JobProcess:
         return pool
 
     def _pump(self) -> None:
+        """The job process's messages, in order, to the GUI thread's inbox (no Qt here)."""
         while True:
             try:
                 msg = self._progress.get()
@@ -153,7 +163,15 @@ class JobProcess:
                 return
             if msg is None:
                 return
-            job_id, fraction, text = msg
+            self._inbox.put(msg)
+
+    def _drain(self) -> None:
+        """In the GUI thread: emit the progress and results the pump thread has read."""
+        while True:
+            try:
+                job_id, fraction, text = self._inbox.get_nowait()
+            except queue.Empty:
+                return
             if fraction is None:               # the job's future is done
                 self._deliver(*self._running.pop(job_id))
                 continue
