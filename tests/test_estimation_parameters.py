@@ -74,31 +74,34 @@ def test_the_fit_decodes_what_it_encodes():
 
 def test_the_current_laws_standard_errors_carry_the_ends_correlation():
     """A global fit fits α, c0 and c1 at the lowest and highest current; the law's intercept
-    and slope (what `spencer_object` reports) get their standard errors from those of the ends
-    and their correlation: the spread of intercept and slope over correlated draws of the ends
-    matches, and ignoring the correlation would not."""
+    and slope (what `spencer_object` reports) get their standard errors from the covariance of
+    the fitted ends (`model_errors`): the spread of intercept and slope over correlated draws
+    of the ends matches, and ignoring the correlation would not."""
     prob = Problem([], "global", 1.0, 1.0, i_lo=0.25, i_hi=1.25)
+    pars = prob.make_params({"alpha_lo": 5e4, "alpha_hi": 2e5, "c0_lo": 100.0, "c0_hi": 300.0,
+                             "c1_lo": 1e4, "c1_hi": 3e4, "k0": 1e3, "beta": 1e6,
+                             "gamma": 1e6, "k1": 10.0})
+    names = list(pars)
+    j = [names.index("c0_lo"), names.index("c0_hi")]
+    sd, rho = np.array([0.1, 0.04]), 0.8        # 10 N and 12 N at 100 and 300 N·s/m
+    cov = np.zeros((len(names), len(names)))
+    cov[np.ix_(j, j)] = np.array([[1.0, rho], [rho, 1.0]]) * np.outer(sd, sd)
     rng = np.random.default_rng(3)
-    s_lo, s_hi, rho = 2.0, 5.0, 0.8
-    cov = [[s_lo ** 2, rho * s_lo * s_hi], [rho * s_lo * s_hi, s_hi ** 2]]
-    ends = rng.multivariate_normal([100.0, 300.0], cov, size=4000)
-    laws = [prob.spencer_object({"alpha_lo": lo, "alpha_hi": hi, "c0_lo": 1.0, "c0_hi": 2.0,
-                                 "c1_lo": 1.0, "c1_hi": 2.0, "k0": 1.0, "k1": 0.0, "x0": 0.0,
-                                 "beta": 1.0, "gamma": 1.0, "A": 1.0, "n": 2.0})
-            for lo, hi in ends]
-    intercept = np.array([law.alpha_a for law in laws])
-    slope = np.array([law.alpha_b for law in laws])
-    stderr = {"alpha_lo": s_lo, "alpha_hi": s_hi}
-    got = prob.law_stderr(stderr, {"alpha_lo": {"alpha_hi": rho}})
-    assert got["alpha_a"] == pytest.approx(intercept.std(), rel=0.05)
-    assert got["alpha_b"] == pytest.approx(slope.std(), rel=0.05)
-    plain = prob.law_stderr(stderr, {})
-    assert abs(plain["alpha_b"] - slope.std()) > 0.3 * slope.std()
+    q0 = np.array([pars[k].value for k in names])
+    laws = [prob.spencer_object(prob.si(dict(zip(names, q))))
+            for q in rng.multivariate_normal(q0, cov, size=4000)]
+    intercept = np.array([law.c0a for law in laws])
+    slope = np.array([law.c0b for law in laws])
+    got, _ = prob.model_errors(pars, cov, names)
+    assert got["c0a"] == pytest.approx(intercept.std(), rel=0.05)
+    assert got["c0b"] == pytest.approx(slope.std(), rel=0.05)
+    plain, _ = prob.model_errors(pars, cov * np.eye(len(names)), names)
+    assert abs(plain["c0b"] - slope.std()) > 0.3 * slope.std()
 
 
 def test_alpha_beta_and_gamma_get_standard_errors_from_the_fitted_coordinates():
     """α, β, γ are fitted as the yield force α·z_s, z_s and ln(β/γ); their
-    standard errors and correlations (`bouc_wen_errors`) match the spread of α, β, γ over
+    standard errors and correlations (`model_errors`) match the spread of α, β, γ over
     correlated draws of the coordinates."""
     prob = two_block_problem()
     start = {"alpha": 5e4, "c0": 2e3, "c1": 3e4, "k0": 4e3, "beta": 2e6, "gamma": 6e6,
@@ -110,7 +113,7 @@ def test_alpha_beta_and_gamma_get_standard_errors_from_the_fitted_coordinates():
     corr = np.array([[1.0, 0.6, -0.3], [0.6, 1.0, 0.2], [-0.3, 0.2, 1.0]])
     cov = np.zeros((len(names), len(names)))
     cov[np.ix_(j, j)] = corr * np.outer(sd, sd)
-    stderr, correlations = prob.bouc_wen_errors(pars, cov, names)
+    stderr, correlations = prob.model_errors(pars, cov, names)
     rng = np.random.default_rng(5)
     q0 = np.array([pars[k].value for k in names])
     draws = []
@@ -122,7 +125,7 @@ def test_alpha_beta_and_gamma_get_standard_errors_from_the_fitted_coordinates():
         assert stderr[name] == pytest.approx(draws[:, k].std(), rel=0.08), name
     assert correlations["beta"]["gamma"] == pytest.approx(
         np.corrcoef(draws[:, 1], draws[:, 2])[0, 1], abs=0.05)
-    assert prob.bouc_wen_errors(pars, None, names) == ({}, {})
+    assert prob.model_errors(pars, None, names) == ({}, {})
 
 
 def test_the_knee_coordinates_round_trip_with_suffixes_and_any_a_and_n():

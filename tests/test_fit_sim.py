@@ -162,13 +162,14 @@ def test_global_mode_linear_current_law():
         assert got["c0"] == pytest.approx(true["c0"], rel=0.05)
     assert [lv.current_A for lv in res.levels] == pytest.approx([0.0, 0.5, 1.0])
     # the law's intercept and slope get standard errors (what the window's table shows):
-    # at i_lo = 0 A the intercept's is the low end's, the slope's combines both ends
+    # at i_lo = 0 A the intercept's is the low end's, the slope's combines both ends (α is
+    # fitted as the yield force α·z_s: its law's errors come through z_s as well)
     se = res.global_stderr
-    for name, (a, b) in {"alpha": ("alpha_a", "alpha_b"), "c0": ("c0a", "c0b"),
-                         "c1": ("c1a", "c1b")}.items():
-        assert se[a] == pytest.approx(se[f"{name}_lo"])
+    for name, (a, b) in {"c0": ("c0a", "c0b"), "c1": ("c1a", "c1b")}.items():
+        assert se[a] == pytest.approx(se[f"{name}_lo"], rel=1e-4)
         assert 0 < se[b] <= se[f"{name}_lo"] + se[f"{name}_hi"]
     assert se["c0a"] < 0.1 * g.c0a
+    assert all(0 < se[k] < math.inf for k in ("alpha_a", "alpha_b", "beta", "gamma"))
 
 
 def test_effect_fitted_jointly_with_spencer():

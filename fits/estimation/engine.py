@@ -266,7 +266,7 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
             if not problem.coordinate(name).is_state:
                 warns.append(f"{problem.label(name)} is at a bound")
     # α, β, γ as well as the coordinates fitted (the warnings above are about the latter)
-    derived_se, derived_corr = problem.bouc_wen_errors(p, res.covar, list(res.var_names))
+    derived_se, derived_corr = problem.model_errors(p, res.covar, list(res.var_names))
     stderr.update(derived_se)
     corr.update(derived_corr)
     return EngineResult(params=p, si=si, stderr=stderr, correlations=corr, warnings=warns,

@@ -528,7 +528,7 @@ def _fit_global(rec, frac, effects, start, say, should_stop, unscored,
                        "global", effects)
     glob = prob.spencer_object(eng.si)
     result.global_params = glob
-    result.global_stderr = {**eng.stderr, **prob.law_stderr(eng.stderr, eng.correlations)}
+    result.global_stderr = dict(eng.stderr)
     # per-level view of the global law: metrics on each level's samples
     lv_out = []
     pred, train, valid = result.fitted_force, result.train_mask, result.validation_mask

@@ -17,7 +17,6 @@ highest fitted current (both fitted as logs, so the law stays positive over the 
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -208,48 +207,34 @@ class Problem:
         return spencer.SpencerParams(**law, **common, eta=si.get("eta", float("inf")),
                                      command_unit="A", source="workbench global fit")
 
-    def bouc_wen_errors(self, p, covar: np.ndarray | None, var_names: list[str]
-                        ) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
-        """Standard errors and correlations of α (each end of a current law), β and γ, to
-        first order from the covariance of the fitted yield force Y, z_s and r = β/γ:
-        α = Y/z_s, β = A·z_s^−n·r/(1 + r), γ = A·z_s^−n/(1 + r)."""
-        if covar is None or Z_S not in var_names:
+    def model_errors(self, p, covar: np.ndarray | None, var_names: list[str]
+                     ) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        """Standard errors and correlations of the model's numbers that are not fitted as they
+        stand (α, β, γ; a current law's intercepts and slopes), to first order from the
+        covariance of the fitted coordinates (central differences in q)."""
+        if covar is None:
             return {}, {}
-        si = self.si(p)
-        share = si["beta"] / (si["beta"] + si["gamma"])
-        grads = {key.replace(YIELD, "alpha"): {key: 1.0, Z_S: -1.0}
-                 for key in var_names if key.startswith(YIELD)}
-        grads["beta"] = {KNEE: 1.0 - share, Z_S: -N_FIXED}
-        grads["gamma"] = {KNEE: -share, Z_S: -N_FIXED}
-        # rows: d ln(value)/dq over the fitted coordinates (ln Y, ln z_s, ln β/γ)
-        g = np.array([[grad.get(v, 0.0) for v in var_names] for grad in grads.values()])
+        q0 = {k: _value(p, k) for k in p}
+
+        def numbers(name: str | None = None, step: float = 0.0) -> dict[str, float]:
+            si = self.si(q0 if name is None else {**q0, name: q0[name] + step})
+            model = self.spencer_object(si).to_dict()
+            keys = ("alpha", "beta", "gamma") if self.mode == "per_level" else (
+                "beta", "gamma", *(k for pair in LAW_COEFFICIENTS.values() for k in pair))
+            return {k: float(model[k]) for k in keys}
+
+        h = 1e-6
+        names = list(numbers())
+        g = np.empty((len(names), len(var_names)))
+        for j, v in enumerate(var_names):
+            up, down = numbers(v, h), numbers(v, -h)
+            g[:, j] = [(up[k] - down[k]) / (2 * h) for k in names]
         cov = g @ np.asarray(covar) @ g.T
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        names = list(grads)
-        stderr = {name: si[name] * sd[k] for k, name in enumerate(names)}
+        stderr = {name: float(sd[k]) for k, name in enumerate(names)}
         corr = {a: {b: float(cov[i, j] / (sd[i] * sd[j])) for j, b in enumerate(names)
                     if j != i and sd[i] > 0 and sd[j] > 0} for i, a in enumerate(names)}
         return stderr, corr
-
-    def law_stderr(self, stderr: dict, corr: dict) -> dict[str, float]:
-        """Standard errors of the current law's intercept and slope (`spencer_object`'s
-        a = (1 + r)·lo − r·hi and b = (hi − lo)/span, r = i_lo/span) from those of its fitted
-        ends and their correlation."""
-        out = {}
-        span = self.i_hi - self.i_lo
-        for name, (a, b) in LAW_COEFFICIENTS.items():
-            s_lo = stderr.get(f"{name}_lo", math.nan)
-            if f"{name}_hi" not in stderr or span <= 0:
-                out[a] = s_lo
-                continue
-            s_hi = stderr[f"{name}_hi"]
-            rho = (corr.get(f"{name}_lo") or {}).get(f"{name}_hi", 0.0)
-            r = self.i_lo / span
-            cov = rho * s_lo * s_hi
-            out[a] = math.sqrt(max((1 + r) ** 2 * s_lo ** 2 + r ** 2 * s_hi ** 2
-                                   - 2 * r * (1 + r) * cov, 0.0))
-            out[b] = math.sqrt(max(s_lo ** 2 + s_hi ** 2 - 2 * cov, 0.0)) / span
-        return out
 
     def block_state(self, p, b: int, model) -> tuple[float, float]:
         """Block b's fitted initial state (y(0), z(0)) under `model` (`spencer_object`)."""
