@@ -235,12 +235,12 @@ def baseline_one_level(fs, cap_s: float = 120.0) -> dict:
 def sim_recovery() -> dict:
     """Standard protocol, no effect: fitted parameters vs truth, residual vs noise floor.
 
-    Identified by this protocol (10 mm at 1–4 Hz): the yield force α·z_s, c0, c1, k0 and the
-    static offset k1·x0. Not identified: the β/γ split and with it α·A (at ≥ 0.5 A the Bouc-Wen
-    state saturates within ~20 µm of relative stroke, below the LVDT noise, so fits with very
-    different β/γ reach the same residual, below the noise floor), and k1 alone (k1·x at 10 mm
-    is ~5 N, traded against k0). Their relative standard errors (lmfit covariance) are shown,
-    but a local covariance does not see this non-linear degeneracy."""
+    Identified by this protocol (10 mm at 1–4 Hz): the yield force α·z_s, c0, c1, k0, the
+    static offset k1·x0 and, since the fit frees the knee coordinates (α·z_s, z_s, β/γ), the
+    β/γ split and with it α·A (seeds 1–4: β·A and γ·A within 4.1 % at every level, about the
+    reported standard errors; in α, β, γ the local fits stopped in a curved valley 30–90 %
+    off at ≥ 0.5 A, which looked like a protocol that cannot tell them apart). Not identified:
+    k1 alone (k1·x at 10 mm is ~5 N, traded against k0)."""
     from fits.estimation import metrics
     from fits.estimation.fit import fit
     from fits.spencer import parameters as spencer
@@ -281,7 +281,7 @@ def sim_recovery() -> dict:
 
 #: Scale-free combinations (A fixed at 1 in the fit, the truth has A = 301): α·A, β·A^(n−1) …
 INVARIANTS = ("yield α·z_s", "alpha·A", "beta·A", "gamma·A", "c0", "c1", "k0", "k1", "k1·x0")
-IDENTIFIED = ("yield α·z_s", "c0", "c1", "k0", "k1·x0")
+IDENTIFIED = ("yield α·z_s", "alpha·A", "beta·A", "gamma·A", "c0", "c1", "k0", "k1·x0")
 SOURCE = {"alpha·A": "alpha", "beta·A": "beta", "gamma·A": "gamma", "c0": "c0", "c1": "c1",
           "k0": "k0", "k1": "k1", "k1·x0": "x0"}
 
