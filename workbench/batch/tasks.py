@@ -325,7 +325,8 @@ def normalise_diagnose(settings: Mapping[str, Any]) -> dict:
 
 
 def diagnose_columns(path: Path, settings: dict) -> dict:
-    from fits.diagnosis.ranking import Diagnosis, check_diagnosable
+    from fits.diagnosis.data import check_diagnosable
+    from fits.diagnosis.ranking import Diagnosis
 
     samples, meta = open_for_task(path, settings["include_transients"])
     check_diagnosable(samples, meta)

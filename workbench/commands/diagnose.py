@@ -46,7 +46,8 @@ def _check_effects(names, what: str) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from fits.diagnosis.ranking import Diagnosis, check_diagnosable
+    from fits.diagnosis.data import check_diagnosable
+    from fits.diagnosis.ranking import Diagnosis
     from workbench.commands.fit import open_session_or_fail
 
     _check_effects(args.add, "--add")

@@ -1,0 +1,305 @@
+"""A diagnosis refit: the model's Spencer numbers (in the fit's knee coordinates), the blocks'
+initial states and the named effects' numbers fitted on the training samples through the
+engine's `least_squares` with a shared Jacobian (`fits.estimation.jacobian`)."""
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import lmfit
+import numpy as np
+
+from fits.diagnosis.data import DiagnosisData, block_force, simulate_force
+from fits.estimation.engine import fit_initial_state, least_squares, single_thread_blas
+from fits.estimation.jacobian import BudgetSpent, Evaluations, SharedJacobian
+from fits.estimation.parameters import (
+    KNEE,
+    SEP,
+    YIELD,
+    Z_S,
+    FreeParam,
+    block_state_params,
+    knee_of,
+    positive,
+    spencer_from_knee,
+)
+from fits.estimation.problem import BAD_RESIDUAL
+from fits.model.damper import DamperModel
+from fits.model.effects import get_effect
+from fits.spencer.parameters import SpencerLevel, SpencerParams
+
+THREADS = 2
+FTOL = 1e-5                         # a refit stops when an iterate gains less of the cost
+TRUST_BOX = 3.0                     # half-width of a refit call's box, in steps (see _solve)
+MAX_RECENTRES = 8
+
+def _pos(name, value, lo=1e-3, hi=1e20):
+    # wide: the fit's c0, c1, k0 can sit decades from the loop's scale (clipping them to a
+    # narrower box ruined generator B's phase-lead base)
+    return positive(name, value, lower=lo, upper=hi)
+
+
+def _level_ends(model: DamperModel) -> list[str]:
+    s = model.spencer
+    if isinstance(s, SpencerParams | SpencerLevel):
+        return [""]
+    return [f"_L{k}" for k in range(len(s.levels))]
+
+
+def knee_values(model: DamperModel) -> dict[str, float]:
+    """The model's Bouc-Wen part in the fit's knee coordinates
+    (`fits.estimation.parameters.YIELD`, `Z_S`, `KNEE`); a current law's yield force has an
+    intercept `yield_N_a` and a slope `yield_N_b` (N/A)."""
+    vals = model.spencer_values()
+    out = {}
+    for end in _level_ends(model):
+        z_s, knee = knee_of(vals["beta" + end], vals["gamma" + end], vals["A" + end],
+                            vals["n" + end])
+        out[Z_S + end], out[KNEE + end] = z_s, knee
+        if isinstance(model.spencer, SpencerParams):
+            out[YIELD + "_a"], out[YIELD + "_b"] = vals["alpha_a"] * z_s, vals["alpha_b"] * z_s
+        else:
+            out[YIELD + end] = vals["alpha" + end] * z_s
+    return out
+
+
+def spencer_free_params(model: DamperModel) -> list[FreeParam]:
+    """Spencer numbers a refit frees, the Bouc-Wen part in knee coordinates (`knee_values`;
+    `_Objective.model` turns them back). A and n stay fixed (the Bouc-Wen scale redundancy);
+    β, γ > 0 keeps z bounded, at the price of excluding the rarely fitted β < 0 loops."""
+    vals = {**model.spencer_values(), **knee_values(model)}
+    law = isinstance(model.spencer, SpencerParams)
+    out: list[FreeParam] = []
+    for end in _level_ends(model):
+        c0, c1 = ("c0a", "c1a") if law else ("c0" + end, "c1" + end)
+        y = YIELD + ("_a" if law else end)
+        out += [_pos(y, vals[y], 1e-6, 1e9), _pos(c0, vals[c0]), _pos(c1, vals[c1]),
+                _pos("k0" + end, vals["k0" + end]), _pos(Z_S + end, vals[Z_S + end], 1e-12, 10.0),
+                _pos(KNEE + end, vals[KNEE + end], 1e-30, 1e30)]
+        if law:       # the current law's slopes
+            for name, ref in ((YIELD + "_b", YIELD + "_a"), ("c0b", "c0a"), ("c1b", "c1a")):
+                sc = max(abs(vals[name]), 0.05 * abs(vals[ref]), 1e-6)
+                out.append(FreeParam(name, -1e12, 1e12, False, sc))
+        out.append(FreeParam("k1" + end, -1e9, 1e9, False, max(abs(vals["k1" + end]), 100.0)))
+        out.append(FreeParam("x0" + end, -10.0, 10.0, False, max(abs(vals["x0" + end]), 0.01)))
+    if law and math.isfinite(model.spencer.eta):
+        out.append(_pos("eta", vals["eta"], 1.0, 1e5))
+    return out
+
+
+def state_free_params(data: DiagnosisData) -> list[FreeParam]:
+    """Every block's initial state (`fits.estimation.parameters.block_state_params`), in
+    block order."""
+    return [p for b in range(len(data.blocks))
+            for p in block_state_params(b, data.force_scale_N)]
+
+
+def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
+    """Each block's initial state with `model` held fixed, from rest: where a refit without
+    given states starts them (`fits.estimation.engine.fit_initial_state`)."""
+    params = block_state_params(0, data.force_scale_N)
+    out = np.zeros((len(data.blocks), 2))
+    for b, (lo, hi) in enumerate(data.blocks):
+        tr = data.train[lo:hi]
+        if tr.any():
+            measured = data.force_N[lo:hi][tr]
+            q = fit_initial_state(lambda q, b=b, tr=tr, measured=measured: block_force(
+                model, data, b, (params[0].from_q(q[0]), q[1]))[tr] - measured,
+                [[0.0, 0.0]], params)
+            if q is not None:
+                out[b] = params[0].from_q(q[0]), q[1]
+    return out
+
+
+def effect_free_params(name: str, magnitude_only: bool = False) -> list[FreeParam]:
+    eff = get_effect(name)
+    out = []
+    for p in eff.params:
+        if p.name not in eff.fitted or (magnitude_only
+                                        and p.name not in eff.magnitude_names()):
+            continue
+        if p.log:
+            out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, True))
+        else:
+            out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, False,
+                                 (p.upper - p.lower) / 20.0))
+    return out
+
+
+# ------------------------------------------------------------------------------ optimiser
+
+
+@dataclass
+class RefitResult:
+    model: DamperModel
+    force_N: np.ndarray              # model force over the whole record
+    rss_train: float
+    n_params: int
+    jacobian: np.ndarray | None      # the last (max_iter=0: differences at the start)
+    params: list[FreeParam]
+    evaluations: int
+    seconds: float
+    states: np.ndarray               # the blocks' initial states (`simulate_force`)
+
+
+class _Objective:
+    """The training residual of `template` with `params` moved to q; the blocks' initial
+    states are among them (contiguous, from `state_start`) or fixed at `states`."""
+
+    def __init__(self, data: DiagnosisData, template: DamperModel, params: list[FreeParam],
+                 states: np.ndarray):
+        self.data, self.template, self.params, self.states0 = data, template, params, states
+        self.state_start = next((j for j, p in enumerate(params) if p.is_state), None)
+        self.force_range = data.force_scale_N
+        self.fixed = template.spencer_values()        # A and n of the knee coordinates
+
+    def model(self, q: np.ndarray) -> DamperModel:
+        """The template at q, the knee coordinates turned back into α, β, γ."""
+        return self.template.with_values(spencer_from_knee(
+            {p.name: p.from_q(float(v)) for p, v in zip(self.params, q) if not p.is_state},
+            self.fixed))
+
+    def states(self, q: np.ndarray) -> np.ndarray:
+        if self.state_start is None:
+            return self.states0
+        j = self.state_start
+        n = self.states0.size
+        return np.array([p.from_q(float(v)) for p, v in zip(self.params[j:j + n], q[j:j + n])]
+                        ).reshape(self.states0.shape)
+
+    def _clipped(self, error: np.ndarray) -> np.ndarray:
+        # a diverged simulation scores at most BAD_RESIDUAL force ranges per sample, as in
+        # the fit (its squares would overflow the optimiser's cost)
+        bound = BAD_RESIDUAL * self.force_range
+        return np.clip(error, -bound, bound)
+
+    def residual_and_force(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        force = simulate_force(self.model(q), self.data, self.states(q))
+        tr = self.data.train
+        return self._clipped(force[tr] - self.data.force_N[tr]), force
+
+    def block_residual(self, q: np.ndarray, block: int) -> np.ndarray:
+        lo, hi = self.data.blocks[block]
+        tr = self.data.train[lo:hi]
+        force = block_force(self.model(q), self.data, block, self.states(q)[block])
+        return self._clipped(force[tr] - self.data.force_N[lo:hi][tr])
+
+    def local_columns(self) -> dict:
+        """A block's state moves only that block's residual (`SharedJacobian`'s `local`)."""
+        if self.state_start is None:
+            return {}
+        return {self.state_start + 2 * b + k: (rows, lambda q, b=b: self.block_residual(q, b))
+                for b, rows in enumerate(self.data.train_rows()) for k in range(2)}
+
+
+def _fd_step(p: FreeParam) -> float:
+    # effect magnitudes and initial states: a step of 1 % of their scale (free play must
+    # clear the LVDT's LSB)
+    return 1e-2 if SEP in p.name else 1e-3
+
+
+def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray | None,
+           full_every: int, pool: ThreadPoolExecutor, should_stop, on_iter):
+    """The engine's least-squares call on the training residual in the coordinates q, with
+    the shared Jacobian (`fits.estimation.jacobian`): frozen columns, Broyden updates between
+    full differences every `full_every` iterates, at most `max_iter` iterates.
+
+    Each call is confined to a box around its start, ±TRUST_BOX steps of the former
+    Levenberg–Marquardt's step caps (a factor e^TRUST_BOX of a log parameter, 3·TRUST_BOX
+    scale units of a linear one), and called again around its end when it ended on the box's
+    edge: long refits still travel, but no first step lands decades away, where the stiff
+    integration crawls. A fit that stops on a Broyden-updated Jacobian is checked from its
+    end with a fresh one (a rough Jacobian can point nowhere). Returns (q, force, rss, J) of
+    the best point evaluated, and how many simulations it took."""
+    lo = np.array([p.q_bounds[0] for p in obj.params])
+    hi = np.array([p.q_bounds[1] for p in obj.params])
+    half = TRUST_BOX * np.array([1.0 if p.log else 3.0 for p in obj.params])
+    q = np.clip(np.asarray(q0, float), lo, hi)
+    evals = Evaluations(obj.residual_and_force)
+    jac = SharedJacobian(evals, [_fd_step(p) for p in obj.params], hi, frozen=frozen,
+                         full_every=full_every, max_iter=max(max_iter, 1), pool=pool,
+                         on_iter=on_iter, local=obj.local_columns())
+    evals(q)                            # the start always counts, even when stopped at once
+    if max_iter <= 0:
+        jac(q)
+    else:
+        names = [p.name for p in obj.params]
+
+        def vector(pars) -> np.ndarray:
+            return np.array([pars[n].value for n in names])
+
+        def residual(pars) -> np.ndarray:
+            if should_stop is not None and should_stop():
+                raise BudgetSpent
+            return evals.at(vector(pars))
+
+        for _call in range(MAX_RECENTRES):
+            box_lo, box_hi = np.maximum(lo, q - half), np.minimum(hi, q + half)
+            pars = lmfit.Parameters()
+            for n, v, a, b in zip(names, q, box_lo, box_hi):
+                pars.add(n, value=float(v), min=float(a), max=float(b))
+            try:
+                least_squares(residual, pars, max_nfev=10 * max_iter + 10, tol=FTOL,
+                              jac=lambda p: jac(vector(p)), covariance=False)
+            except BudgetSpent:
+                break
+            q = evals.best[1]
+            edge = (np.isclose(q, box_lo, rtol=0, atol=1e-9) & (box_lo > lo)) | \
+                   (np.isclose(q, box_hi, rtol=0, atol=1e-9) & (box_hi < hi))
+            if edge.any():
+                continue                # still going somewhere: a new box around its end
+            if jac.fresh or not jac.live:
+                break
+            jac.difference_next()
+    cost, q, force = evals.best
+    return q, force, cost, jac.J, evals.count
+
+
+def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None = None,
+          effects_to_fit: Iterable[str] = (), fit_spencer: bool = True, max_iter: int = 30,
+          frozen_spencer: np.ndarray | None = None,
+          magnitude_only: Iterable[str] = (), full_every: int = 3, pool=None,
+          should_stop=None, on_iter: Callable[[int], None] | None = None) -> RefitResult:
+    """Refit `model`'s Spencer numbers, the blocks' initial states (from `states`, else from
+    `fitted_states`) and the named effects' numbers on the training samples.
+
+    Effects named but absent from `model` are added at their defaults (zero magnitude).
+    Effects in `magnitude_only` free only their magnitude (their shape parameters have no
+    gradient while the magnitude is zero, so a first pass moves the magnitude alone)."""
+    tic = time.perf_counter()
+    template = model
+    for name in effects_to_fit:
+        if name not in template.effects:
+            template = template.with_values({f"{name}{SEP}{p.name}": p.default
+                                             for p in get_effect(name).params})
+    if states is None:
+        states = fitted_states(data, template) if fit_spencer else \
+            np.zeros((len(data.blocks), 2))
+    states = np.asarray(states, dtype=float)
+    params = spencer_free_params(template) + state_free_params(data) if fit_spencer else []
+    n_sp = len(params)
+    for name in template.effects:
+        params += effect_free_params(name, name in set(magnitude_only))
+    obj = _Objective(data, template, params, states)
+    vals = {**template.flat_values(), **knee_values(template)}
+    vals.update({p.name: v for p, v in zip(state_free_params(data), states.ravel())})
+    q0 = np.array([p.to_q(vals[p.name]) for p in params])
+    frozen = None
+    if frozen_spencer is not None:
+        frozen = np.full((data.n_train, len(params)), np.nan)
+        frozen[:, :n_sp] = frozen_spencer[:, :n_sp]
+    with contextlib.ExitStack() as own:
+        if pool is None:
+            # a refit of its own: one BLAS thread (the limit is process-wide, so callers that
+            # run refits side by side set it once around them: `rank_effects`)
+            pool = own.enter_context(ThreadPoolExecutor(THREADS))
+            own.enter_context(single_thread_blas())
+        q, f, rss, J, n_sim = _solve(obj, q0, max_iter=max_iter, frozen=frozen,
+                                     full_every=full_every, pool=pool, should_stop=should_stop,
+                                     on_iter=on_iter)
+    return RefitResult(obj.model(q), f, rss, len(params), J, params, n_sim,
+                       time.perf_counter() - tic, obj.states(q))
