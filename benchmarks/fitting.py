@@ -287,8 +287,9 @@ SOURCE = {"alpha·A": "alpha", "beta·A": "beta", "gamma·A": "gamma", "c0": "c0
 
 
 def invariants(p: dict) -> dict:
+    from fits.estimation.parameters import knee_of
     scale = p["A"] ** (p["n"] - 1)
-    z_s = (p["A"] / (p["beta"] + p["gamma"])) ** (1 / p["n"])
+    z_s, _ = knee_of(p["beta"], p["gamma"], p["A"], p["n"])
     return {"yield α·z_s": p["alpha"] * z_s, "alpha·A": p["alpha"] * p["A"],
             "beta·A": p["beta"] * scale, "gamma·A": p["gamma"] * scale, "c0": p["c0"],
             "c1": p["c1"], "k0": p["k0"], "k1": p["k1"], "k1·x0": p["k1"] * p["x0"]}
