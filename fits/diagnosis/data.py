@@ -21,11 +21,13 @@ HOLDOUT_FRACTION = 0.25
 MIN_TRAIN_SAMPLES = 200             # scored training samples: ~10× the model's parameters
 MIN_VALID_SAMPLES = 20              # held-out samples the candidates are judged on
 
+
 @dataclass
 class DiagnosisData:
     """A session's recorded channels, prepared once by the estimation's rules
     (`fits.estimation.data`: blocks, unscored samples, held-out cycles, the model input). Each
-    block starts from a fitted state, as in the fit (`state_free_params`)."""
+    block starts from a fitted state, as in the fit
+    (`fits.diagnosis.refit.state_free_params`)."""
 
     time_s: np.ndarray
     displacement_m: np.ndarray

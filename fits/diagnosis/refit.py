@@ -37,6 +37,7 @@ FTOL = 1e-5                         # a refit stops when an iterate gains less o
 TRUST_BOX = 3.0                     # half-width of a refit call's box, in steps (see _solve)
 MAX_RECENTRES = 8
 
+
 def _pos(name, value, lo=1e-3, hi=1e20):
     # wide: the fit's c0, c1, k0 can sit decades from the loop's scale (clipping them to a
     # narrower box ruined generator B's phase-lead base)

@@ -1,5 +1,5 @@
 """The one vocabulary of fitted numbers, shared by the fit (`fits.estimation.problem`) and the
-diagnosis's refits (`fits.diagnosis.ranking`).
+diagnosis's refits (`fits.diagnosis.refit`).
 
 A `FreeParam` is one number the optimiser moves: its name (the model's flat name: `c0`,
 `alpha_lo`, `free_play__gap_m`, `state__z0`), SI bounds and unit, and the coordinate q the
