@@ -98,7 +98,7 @@ def table(workers: int = 2) -> list[dict]:
     print(f"\nmedian {100 * np.median(vals):.2f} % (reference {100 * np.median(refs):.2f} %); "
           f"files at or below the reference: {int(np.sum(vals <= refs))} of {len(vals)}; "
           f"mean fit time {np.mean([o['seconds'] for o in out]):.1f} s per file")
-    print("\n### Held-out validation (last 20 % of cycles not fitted), NRMSE %\n")
+    print("\n### Held-out validation (last 25 % of cycles not fitted), NRMSE %\n")
     print("| stroke, frequency | " + " | ".join(f"{c:g} A" for c in CURRENTS) + " |")
     print("|---|" + "---|" * len(CURRENTS))
     for row in ROWS:

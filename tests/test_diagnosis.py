@@ -59,6 +59,16 @@ def test_separate_files_keep_their_own_holdout_and_split_files_one_block():
     assert sorted({int(k) for k in seg[d.valid]}) == [3]   # short steps: a whole one held out
 
 
+def test_the_fit_and_the_diagnosis_hold_out_the_same_samples():
+    from fits.estimation.fit import fit
+    s = session_table(seconds=3.0, freqs=(1.0, 2.0), currents=(0.0, 1.0))   # 4 × 3 s, one block
+    diagnosed = D.DiagnosisData.from_samples(s)
+    fitted = fit(s, mode="global", quick=True, parallel=False)
+    assert diagnosed.valid.any()
+    np.testing.assert_array_equal(fitted.validation_mask, diagnosed.valid)
+    np.testing.assert_array_equal(fitted.train_mask, diagnosed.train)
+
+
 def test_field_lag_is_named_when_eta_is_far_slower_than_the_coil_should_be():
     from dataclasses import replace
     data = D.DiagnosisData.from_samples(session_table())        # current steps inside the block

@@ -17,7 +17,6 @@ from fits.estimation.problem import SIMULATION_FAILURES
 from fits.model.damper import DamperModel
 from sessions.signals import derivative
 
-HOLDOUT_FRACTION = 0.25
 MIN_TRAIN_SAMPLES = 200             # scored training samples: ~10× the model's parameters
 MIN_VALID_SAMPLES = 20              # held-out samples the candidates are judged on
 
@@ -58,7 +57,7 @@ class DiagnosisData:
 
     @classmethod
     def from_samples(cls, samples: pd.DataFrame, *, metadata: dict | None = None,
-                     holdout_fraction: float = HOLDOUT_FRACTION,
+                     holdout_fraction: float = fd.HOLDOUT_FRACTION,
                      score_steps: bool = True) -> DiagnosisData:
         """`score_steps`: score the transients an import flags after a current step inside one
         recording (the current's rise and the first partial cycle): the model carries its
@@ -79,7 +78,7 @@ class DiagnosisData:
 
 
 def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
-                      holdout_fraction: float = HOLDOUT_FRACTION) -> DiagnosisData:
+                      holdout_fraction: float = fd.HOLDOUT_FRACTION) -> DiagnosisData:
     """The prepared data, or ValueError (one sentence) when the record is too short to
     diagnose: checked in milliseconds, before any fit."""
     n = len(samples)

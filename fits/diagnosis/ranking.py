@@ -36,7 +36,6 @@ import numpy as np
 import pandas as pd
 
 from fits.diagnosis.data import (
-    HOLDOUT_FRACTION,
     DiagnosisData,
     block_output,
     simulate_force,
@@ -49,6 +48,7 @@ from fits.diagnosis.refit import (
     state_free_params,
 )
 from fits.estimation import metrics
+from fits.estimation.data import HOLDOUT_FRACTION
 from fits.estimation.engine import single_thread_blas
 from fits.estimation.fit import fit
 from fits.estimation.parameters import (

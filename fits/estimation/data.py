@@ -26,6 +26,10 @@ import pandas as pd
 from sessions import schema
 from sessions.signals import smoothed_in_blocks
 
+#: the held-out share of every segment's whole cycles (or of its segments), for the fits and
+#: the diagnosis alike
+HOLDOUT_FRACTION = 0.25
+
 
 @dataclass
 class Record:

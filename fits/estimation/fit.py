@@ -251,7 +251,7 @@ def _final_state(model, blk: Block, state0) -> tuple[float, float]:
 # ---- the fit ------------------------------------------------------------------------------------
 def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str] = (),
         metadata: dict | None = None, holdout: str | None = "last_cycles",
-        holdout_fraction: float = 0.2, start: dict | None = None,
+        holdout_fraction: float = fd.HOLDOUT_FRACTION, start: dict | None = None,
         progress: Callable[[float, str], None] | None = None,
         should_stop: Callable[[], bool] | None = None, parallel: bool | None = None,
         session_id: str = "",

@@ -251,7 +251,8 @@ def normalise_fit(settings: Mapping[str, Any]) -> dict:
     holdout = s.pop("holdout", "last_cycles")
     if holdout not in ("last_cycles", None):
         raise ValueError(f"unknown holdout {holdout!r}; use last_cycles or none")
-    fraction = float(s.pop("holdout_fraction", 0.2))
+    from fits.estimation.data import HOLDOUT_FRACTION
+    fraction = float(s.pop("holdout_fraction", HOLDOUT_FRACTION))
     if not (math.isfinite(fraction) and 0.0 <= fraction < 0.9):
         raise ValueError("--holdout-fraction must be between 0 and 0.9")
     transients = _flag(s.pop("include_transients", False))

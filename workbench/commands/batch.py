@@ -37,8 +37,8 @@ def register(subparsers) -> None:
     fit.add_argument("--with", dest="effects", action="append", default=[], metavar="EFFECT",
                      help="also fit a physical effect (repeatable)")
     fit.add_argument("--no-holdout", action="store_true", help="fit every cycle")
-    fit.add_argument("--holdout-fraction", type=float, default=0.2,
-                     help="fraction of whole cycles per segment held out (default 0.2)")
+    fit.add_argument("--holdout-fraction", type=float, default=None,
+                     help="fraction of whole cycles per segment held out (default 0.25, as in the diagnosis)")
     fit.set_defaults(mode="per_level")
     diag = _task_parser(sub, "diagnose", "rank the missing physical effects of every session")
     diag.add_argument("--mode", choices=("global", "per_level"), default="global",
@@ -102,11 +102,13 @@ def _task_parser(sub, name: str, text: str, transients: bool = True):
 
 def settings_of(args) -> dict:
     if args.task == "fit":
-        check_finite(holdout_fraction=args.holdout_fraction)
-        return {"mode": args.mode, "effects": list(args.effects),
-                "holdout": None if args.no_holdout else "last_cycles",
-                "holdout_fraction": args.holdout_fraction,
-                "include_transients": bool(args.include_transients)}
+        settings = {"mode": args.mode, "effects": list(args.effects),
+                    "holdout": None if args.no_holdout else "last_cycles",
+                    "include_transients": bool(args.include_transients)}
+        if args.holdout_fraction is not None:      # else the library's (normalise_fit)
+            check_finite(holdout_fraction=args.holdout_fraction)
+            settings["holdout_fraction"] = args.holdout_fraction
+        return settings
     if args.task == "diagnose":
         return {"mode": args.mode, "effects": args.effects,
                 "include_transients": bool(args.include_transients)}

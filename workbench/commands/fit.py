@@ -31,8 +31,8 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--no-holdout", action="store_true",
                    help="fit every cycle (no held-out validation cycles)")
-    p.add_argument("--holdout-fraction", type=float, default=0.2,
-                   help="fraction of whole cycles per segment held out (default 0.2)")
+    p.add_argument("--holdout-fraction", type=float, default=None,
+                   help="fraction of whole cycles per segment held out (default 0.25, as in the diagnosis)")
     add_transients_option(p)
     p.set_defaults(func=run, mode="per_level")
 
@@ -89,9 +89,11 @@ def print_table(summary: dict, out=None) -> None:
 
 
 def run(args) -> int:
+    from fits.estimation.data import HOLDOUT_FRACTION
     from fits.estimation.fit import fit
-    check_finite(holdout_fraction=args.holdout_fraction)
-    if not 0.0 <= args.holdout_fraction < 0.9:
+    fraction = HOLDOUT_FRACTION if args.holdout_fraction is None else args.holdout_fraction
+    check_finite(holdout_fraction=fraction)
+    if not 0.0 <= fraction < 0.9:
         raise UserError("--holdout-fraction must be between 0 and 0.9")
     if args.out:
         check_output(args.out, "--out", "file")
@@ -110,7 +112,7 @@ def run(args) -> int:
     try:
         result = fit(samples, mode=args.mode, effects=tuple(args.effects), metadata=meta,
                      holdout=None if args.no_holdout else "last_cycles",
-                     holdout_fraction=args.holdout_fraction, progress=progress,
+                     holdout_fraction=fraction, progress=progress,
                      session_id=str(meta.get("session_id", "")))
     except (ValueError, KeyError) as exc:
         raise UserError(f"cannot fit {args.session}: {exc}") from None

@@ -37,6 +37,7 @@ from PySide6.QtWidgets import (
 )
 
 import fits.estimation.fit  # noqa: F401 - at start-up, not first in a worker (imports hold the GIL)
+from fits.estimation.data import HOLDOUT_FRACTION
 from workbench.gui import workers
 from workbench.gui.plots import COMPARISON_KEY, ComparisonPanel
 from workbench.gui.signals import on_click
@@ -221,7 +222,7 @@ class FitTab(QWidget):
             self.effects.addItem(item)
         self.effects.setMaximumHeight(170)
         form.addWidget(self.effects)
-        self.holdout = QCheckBox("hold out the last 20 % of cycles")
+        self.holdout = QCheckBox(f"hold out the last {100 * HOLDOUT_FRACTION:.0f} % of cycles")
         self.holdout.setToolTip("scored separately as validation, never fitted")
         self.holdout.setChecked(True)
         form.addWidget(self.holdout)
