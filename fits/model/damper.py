@@ -84,23 +84,17 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     p = np.empty(_k.N_PARAMS)
     scaled = rows.copy()
     factor = np.ones(_k.N_PARAMS)
-    fade = False
-    directional = False
-    for col in range(_k.N_PARAMS):
-        fade = fade or heat_rate[col] > 0.0
-        directional = directional or v_asym[col] != 0.0
+    fade = np.any(heat_rate > 0.0)
+    directional = np.any(v_asym != 0.0)
     many = levels.shape[0] > 1
     u_before = u_p if has_prev else u[0]
     c_start = _k.coefficients_at(u_before, levels, scaled, extrap, p)
     for i in range(n):
-        if i == 0:
-            v_mid = v[0] if not has_prev else 0.5 * (v_p + v[0])
-            if has_prev:
-                dt = t[0] - t_p
-                heat = heat * math.exp(-dt / cooling_time_s) + power * dt
-        else:
-            v_mid = 0.5 * (v[i - 1] + v[i])
-            dt = t[i] - t[i - 1]
+        stepping = i > 0 or has_prev     # from the previous sample (else: the record's first)
+        t0, x0, v0 = (t[i - 1], x[i - 1], v[i - 1]) if i > 0 else (t_p, x_p, v_p)
+        v_mid = 0.5 * (v0 + v[i]) if stepping else v[0]
+        if stepping:
+            dt = t[i] - t0
             heat = heat * math.exp(-dt / cooling_time_s) + power * dt
         rescaled = False
         if fade or directional:
@@ -118,8 +112,7 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
                     for col in range(_k.N_PARAMS):
                         scaled[r, col] = rows[r, col] * factor[col]
                 c_start = _k.coefficients_at(u_before, levels, scaled, extrap, p)
-        if i > 0 or has_prev:
-            t0, x0, v0 = (t[i - 1], x[i - 1], v[i - 1]) if i > 0 else (t_p, x_p, v_p)
+        if stepping:
             varying = many and u[i] != u_before
             if cm > 0.0:
                 xd, y, z, h, f_p = _k.advance_mount(t0, t[i], x0, x[i], xd, y, z, h,
@@ -137,7 +130,7 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
             c_start = _k.coefficients_at(u[i], levels, scaled, extrap, p)
         if g2 <= 0.0 and cm <= 0.0:
             f_i = _k.force_c(x[i], v[i], y, z, c_start)
-        elif i > 0 or has_prev:
+        elif stepping:
             f_i = f_p
         elif cm > 0.0:
             f_i = 0.0          # at rest against the end of the gap: the mount unloaded
@@ -202,13 +195,10 @@ class DamperModel:
                  effects: Mapping[str, Mapping[str, float]] | None = None, *,
                  eta: float | None = None, rtol: float = 1e-6):
         self.spencer = spencer
-        self.effects: dict[str, dict[str, float]] = {}
-        for name, values in (effects or {}).items():
-            self.effects[name] = get_effect(name).resolve(values)
-        table, own_eta = as_table(spencer)
-        self._own_eta = own_eta
-        self._table = table
-        self.eta = own_eta if eta is None else float(eta)
+        self.effects: dict[str, dict[str, float]] = {
+            name: get_effect(name).resolve(values) for name, values in (effects or {}).items()}
+        self._table, self._own_eta = as_table(spencer)
+        self.eta = self._own_eta if eta is None else float(eta)
         self.rtol = float(rtol)
 
     def __repr__(self) -> str:
@@ -310,8 +300,7 @@ class DamperModel:
             raise ValueError("components were off for the earlier chunks of this record")
         acc = None if acceleration_m_s2 is None else np.ascontiguousarray(acceleration_m_s2,
                                                                           dtype=np.float64)
-        needs_acc = any(n == "fluid_inertia" for n in self.effects)
-        if acc is None and needs_acc:
+        if acc is None and "fluid_inertia" in self.effects:
             acc = derivative(t, v, order=1, window_s=0.03)
         raw = Signals(t, x, v, c, acc)
         series = self._by_kind("series")
@@ -326,9 +315,6 @@ class DamperModel:
         scaling = [eff.scaling(p) for eff, p in self._by_kind("parameter")]
         f_sp, y, z, u, heat, kstate = self._run_spencer(
             sig, scaling, None if state is None else state.kernel, initial_state)
-        # the whole model runs on the input effects' time points; the output is at the samples
-        keep = sig.samples
-        at_samples = (lambda arr: arr) if keep is None else (lambda arr: arr[keep])
 
         comps: dict[str, np.ndarray] = {}
         ref_state = None
@@ -341,23 +327,22 @@ class DamperModel:
             # between several (their interaction cannot be attributed uniquely)
             inside = [e.name for e, _ in self._by_kind("input") + self._by_kind("parameter")]
             for name in inside:
-                comps[name] = (at_samples(f_sp) - f_ref) / len(inside)
+                comps[name] = (f_sp - f_ref) / len(inside)
         elif components:
-            comps["spencer"] = at_samples(f_sp)
+            comps["spencer"] = f_sp
 
         total = f_sp.copy()
         for eff, p in self._by_kind("force"):
             f_e = eff.force(p, sig)
             total = total + f_e
             if components:
-                comps[eff.name] = at_samples(f_e)
+                comps[eff.name] = f_e
         for eff, p in self._by_kind("output"):
             new, effect_states[eff.name] = eff.apply(p, total, sig, effect_states.get(eff.name))
             if components:
-                comps[eff.name] = at_samples(new - total)
+                comps[eff.name] = new - total
             total = new
-        out = ModelOutput(at_samples(total), comps, at_samples(y), at_samples(z), at_samples(u),
-                          at_samples(heat))
+        out = ModelOutput(total, comps, y, z, u, heat)
         return out, ModelState(kstate, effect_states, ref_state, components)
 
     def _simulate_in_series(self, eff: Effect, p: dict[str, float], raw: Signals,
@@ -397,9 +382,6 @@ class DamperModel:
     def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None,
                      initial_state: tuple[float, float] = (0.0, 0.0)):
         t, x, v, cmd = sig.time_s, sig.displacement_m, sig.velocity_m_s, sig.current_A
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        v = np.ascontiguousarray(v, dtype=np.float64)
-        cmd = np.ascontiguousarray(cmd, dtype=np.float64)
         table = self._table
         # the field follows the command through Spencer's η filter
         if not math.isfinite(self.eta):
@@ -441,8 +423,4 @@ class DamperModel:
         return force, ys, zs, u, qs, ks
 
 
-def effect_names() -> tuple[str, ...]:
-    return tuple(EFFECTS)
-
-
-__all__ = ["DamperModel", "ModelOutput", "ModelState", "effect_names", "KINDS", "SEP"]
+__all__ = ["DamperModel", "ModelOutput", "ModelState", "KINDS", "SEP"]

@@ -54,9 +54,6 @@ class Signals:
     velocity_m_s: np.ndarray
     current_A: np.ndarray
     acceleration_m_s2: np.ndarray | None = None
-    #: where the recorded samples sit, when an input effect has added time points between
-    #: them (None: every point is a sample)
-    samples: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -84,14 +81,15 @@ class Effect:
     """Base class. Subclasses set the class attributes and implement their kind's hook."""
 
     name: ClassVar[str]
-    kind: ClassVar[str]                 # "force" | "input" | "parameter" | "output"
+    kind: ClassVar[str]                 # "force" | "input" | "parameter" | "output" | "series"
     explanation: ClassVar[str]
     signature: ClassVar[str]
     params: ClassVar[tuple[EffectParam, ...]]
-    magnitude: ClassVar[str]            # the parameter whose zero makes the effect neutral
-    #: all parameters whose zero together makes it neutral (default: `magnitude` alone)
-    magnitudes: ClassVar[tuple[str, ...]] = ()
-    fitted: ClassVar[tuple[str, ...]]   # parameters a fit frees; the others stay at their value
+    #: the parameters whose zero together makes the effect neutral
+    magnitudes: ClassVar[tuple[str, ...]]
+    magnitude: ClassVar[str]            # the first of them (set from `magnitudes`)
+    #: parameters a fit frees, the others staying at their value (default: all of them)
+    fitted: ClassVar[tuple[str, ...]]
     order: ClassVar[int] = 0            # order among effects of the same kind
     #: extra starting magnitudes for a fit (besides zero) where the force is far from linear
     #: in the magnitude, so that a fit from zero alone can stall
@@ -104,6 +102,12 @@ class Effect:
     #: the effect leaves no trace unless the current changes inside scored, continuous data
     #: (a lag of the field behind the command): without such steps it is not ranked
     needs_current_steps: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        cls.magnitude = cls.magnitudes[0]
+        if "fitted" not in vars(cls):
+            cls.fitted = tuple(p.name for p in cls.params)
 
     def param(self, name: str) -> EffectParam:
         for p in self.params:
@@ -123,7 +127,7 @@ class Effect:
         return {p.name: float(values.get(p.name, p.default)) for p in self.params}
 
     def magnitude_names(self) -> tuple[str, ...]:
-        return self.magnitudes or (self.magnitude,)
+        return self.magnitudes
 
     def is_neutral(self, p: dict[str, float]) -> bool:
         return all(p[m] == 0.0 for m in self.magnitude_names())
@@ -141,8 +145,7 @@ class FluidInertia(Effect):
     signature = ("residual in phase with acceleration (proportional to it), growing with the "
                  "square of the frequency, the same at every current")
     params = (EffectParam("mass_kg", 0.0, 0.0, 500.0, "kg"),)
-    magnitude = "mass_kg"
-    fitted = ("mass_kg",)
+    magnitudes = ("mass_kg",)
 
     def force(self, p, sig: Signals) -> np.ndarray:
         if sig.acceleration_m_s2 is None:
@@ -165,9 +168,7 @@ class CoulombFriction(Effect):
               EffectParam("breakaway_N", 0.0, 0.0, 2000.0, "N"),
               EffectParam("stribeck_m_s", 0.005, 5e-4, 0.1, "m/s", log=True),
               EffectParam("smoothing_m_s", 0.002, 1e-4, 0.05, "m/s", log=True))
-    magnitude = "force_N"
     magnitudes = ("force_N", "breakaway_N")
-    fitted = ("force_N", "breakaway_N", "stribeck_m_s", "smoothing_m_s")
 
     def force(self, p, sig: Signals) -> np.ndarray:
         v = sig.velocity_m_s
@@ -191,8 +192,7 @@ class GasSpring(Effect):
     MIN_RATIO = 0.05        # the column never collapses below this fraction of its length
     params = (EffectParam("stiffness_N_m", 0.0, 0.0, 2.0e6, "N/m"),
               EffectParam("gas_length_m", 0.03, 0.012, 1.0, "m", log=True))
-    magnitude = "stiffness_N_m"
-    fitted = ("stiffness_N_m", "gas_length_m")
+    magnitudes = ("stiffness_N_m",)
 
     def force(self, p, sig: Signals) -> np.ndarray:
         kappa = self.POLYTROPIC_INDEX
@@ -220,9 +220,7 @@ class CurrentLag(Effect):
     needs_current_steps = True
     params = (EffectParam("tau_s", 0.0, 0.0, 0.3, "s"),
               EffectParam("second_tau_s", 0.0, 0.0, 0.3, "s"))
-    magnitude = "tau_s"
     magnitudes = ("tau_s", "second_tau_s")
-    fitted = ("tau_s", "second_tau_s")
     trial_magnitudes = (0.01, 0.04)
 
     def transform(self, p, sig: Signals, state):
@@ -257,9 +255,7 @@ class ThermalFade(Effect):
     params = (EffectParam("fade_per_kJ", 0.0, 0.0, 0.2, "1/kJ"),
               EffectParam("yield_fade_per_kJ", 0.0, 0.0, 0.2, "1/kJ"),
               EffectParam("cooling_time_s", 1800.0, 30.0, 1.0e5, "s", log=True))
-    magnitude = "fade_per_kJ"
     magnitudes = ("fade_per_kJ", "yield_fade_per_kJ")
-    fitted = ("fade_per_kJ", "yield_fade_per_kJ", "cooling_time_s")
 
     def scaling(self, p) -> ParameterScaling:
         viscous = p["fade_per_kJ"] / 1000.0
@@ -284,9 +280,7 @@ class ValveAsymmetry(Effect):
     FLOW_SMOOTHING_M_S = 0.005
     params = (EffectParam("viscous_asymmetry", 0.0, -0.6, 0.6, "1"),
               EffectParam("yield_asymmetry", 0.0, -0.6, 0.6, "1"))
-    magnitude = "viscous_asymmetry"
     magnitudes = ("viscous_asymmetry", "yield_asymmetry")
-    fitted = ("viscous_asymmetry", "yield_asymmetry")
 
     def scaling(self, p) -> ParameterScaling:
         # compression is ẋ > 0: the factor (1 − a·tanh) lowers it for a > 0
@@ -312,11 +306,9 @@ class FreePlay(Effect):
     # 0.199 mm and 0.197 mm/kN).
     params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),
               EffectParam("contact_compliance_m_N", 0.0, 0.0, 2.0e-6, "m/N"))
-    magnitude = "gap_m"
-    fitted = ("gap_m", "contact_compliance_m_N")
+    magnitudes = ("gap_m",)
     trial_magnitudes = (0.0001, 0.0004)
     stalls_from_zero = True
-
     size_params = ("contact_compliance_m_N",)
 
     #: below these the gap is none and the contact rigid: an optimiser that keeps its points
@@ -339,7 +331,6 @@ class FreePlay(Effect):
                                 else 0.0)
 
 
-
 # ------------------------------------------------------------------------------- series kind
 
 
@@ -356,8 +347,7 @@ class SeriesCompliance(Effect):
     # The load path is a spring of compliance C (m/N) in series with the damper: the piston
     # strokes x − C·F. Stiff mounts are 2–20 MN/m: C of 0.05–0.5 mm/kN.
     params = (EffectParam("compliance_m_N", 0.0, 0.0, 2.0e-6, "m/N"),)
-    magnitude = "compliance_m_N"
-    fitted = ("compliance_m_N",)
+    magnitudes = ("compliance_m_N",)
     trial_magnitudes = (3.0e-7,)
 
     def deflection_m(self, p, force: np.ndarray) -> np.ndarray:
@@ -370,7 +360,6 @@ class SeriesCompliance(Effect):
 class AsymmetricDamping(Effect):
     name = "asymmetric_damping"
     kind = "output"
-    order = 0
     explanation = ("The valves let oil through more easily one way than the other, so the damper "
                    "is stronger in rebound than in compression (or the reverse).")
     signature = ("residual even in velocity: the same sign on both strokes, growing with the "
@@ -378,8 +367,7 @@ class AsymmetricDamping(Effect):
     # F → F·(1 + r·sign F): compression/rebound force ratio (1 + r)/(1 − r) (x > 0 is
     # compression and the damping force has the sign of ẋ, as in valve_asymmetry)
     params = (EffectParam("asymmetry", 0.0, -0.5, 0.5, "1"),)
-    magnitude = "asymmetry"
-    fitted = ("asymmetry",)
+    magnitudes = ("asymmetry",)
 
     def apply(self, p, force, sig: Signals, state):
         return force + p["asymmetry"] * np.abs(force), state
@@ -398,8 +386,7 @@ class ChannelSkew(Effect):
     # exact in chunks); τ < 0 needs future samples and holds the chunk's last value.
     MAX_DELAY_S = 0.02
     params = (EffectParam("delay_s", 0.0, -MAX_DELAY_S, MAX_DELAY_S, "s"),)
-    magnitude = "delay_s"
-    fitted = ("delay_s",)
+    magnitudes = ("delay_s",)
 
     def apply(self, p, force, sig: Signals, state):
         tau = p["delay_s"]

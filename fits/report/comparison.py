@@ -35,6 +35,13 @@ def level_rows(samples, level: float | None, tol_A: float = 0.05,
     return rows
 
 
+def _broken(index, step, *columns):
+    """The columns at rows `index` with a NaN wherever it skips rows (other levels, settle
+    intervals), so that no straight line joins the end of one segment to the start of the next."""
+    gaps = np.flatnonzero(np.diff(index) > step) + 1
+    return [np.insert(np.asarray(c, dtype=float)[index], gaps, np.nan) for c in columns]
+
+
 def comparison_figure(samples, predicted, *, kind: str = "time", level: float | None = None,
                       mask: np.ndarray | None = None, title: str | None = None,
                       max_points: int = 20000) -> Figure:
@@ -48,24 +55,18 @@ def comparison_figure(samples, predicted, *, kind: str = "time", level: float | 
     rows &= np.isfinite(pred)
     if not rows.any():
         raise ValueError("no samples to plot at this level")
-    xval = samples[col].to_numpy()[rows] * scale
-    meas = samples["force_N"].to_numpy()[rows]
-    model = pred[rows]
-    step = max(1, len(xval) // max_points)
-    # Break the lines where rows are not contiguous (other levels, settle intervals), so that
-    # no straight line joins the end of one segment to the start of the next.
-    index = np.flatnonzero(rows)[::step]
-    gaps = np.flatnonzero(np.diff(index) > step) + 1
-    xs, ms, mo = (np.insert(a[::step].astype(float), gaps, np.nan) for a in (xval, meas, model))
+    xval = samples[col].to_numpy() * scale
+    force = samples["force_N"].to_numpy()
+    meas, model = force[rows], pred[rows]
+    step = max(1, len(meas) // max_points)
+    xs, ms, mo = _broken(np.flatnonzero(rows)[::step], step, xval, force, pred)
     fig = Figure(figsize=(8.0, 6.0), dpi=100)
     ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     if mask is not None:         # rows left out of scoring (transients, settle), drawn grey
         grey = np.flatnonzero(level_rows(samples, level) & ~np.asarray(mask, bool))[::step]
         if grey.size:
-            cut = np.flatnonzero(np.diff(grey) > step) + 1
-            ax.plot(np.insert(samples[col].to_numpy()[grey] * scale, cut, np.nan),
-                    np.insert(samples["force_N"].to_numpy()[grey], cut, np.nan), "-",
-                    color="0.75", lw=0.8, label="not scored (transients)")
+            ax.plot(*_broken(grey, step, xval, force), "-", color="0.75", lw=0.8,
+                    label="not scored (transients)")
     ax.plot(xs, ms, "-", color="0.2", lw=1.0, label="measured")
     ax.plot(xs, mo, "-", color="tab:red", lw=1.0, alpha=0.85, label="model")
     ax.set_ylabel("force [N]")

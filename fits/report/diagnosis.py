@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 
 from fits.diagnosis.residuals import ResidualViews  # noqa: E402
 from fits.model.effects import EFFECTS  # noqa: E402
+from fits.report.comparison import KINDS  # noqa: E402
 
 
 def _save(fig, path: Path, layout: bool = True) -> str:
@@ -24,12 +25,10 @@ def _save(fig, path: Path, layout: bool = True) -> str:
 
 def plot_vs(views: ResidualViews, out: Path) -> str:
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    specs = [("time_s", "time [s]", views.time_s, 1.0),
-             ("displacement_m", "displacement [mm]", views.displacement_m, 1e3),
-             ("velocity_m_s", "velocity [mm/s]", views.velocity_m_s, 1e3),
-             ("acceleration_m_s2", "acceleration [m/s²]", views.acceleration_m_s2, 1.0)]
-    for ax, (key, label, raw, k) in zip(axes.flat, specs):
-        ax.plot(raw * k, views.residual_N, ".", ms=1, alpha=0.25, color="0.5")
+    # the comparison plots' axes (time, displacement, velocity), and the acceleration
+    specs = [*KINDS.values(), ("acceleration_m_s2", "acceleration [m/s²]", 1.0)]
+    for ax, (key, label, k) in zip(axes.flat, specs):
+        ax.plot(getattr(views, key) * k, views.residual_N, ".", ms=1, alpha=0.25, color="0.5")
         b = views.vs[key]
         ax.plot(b.centers * k, b.mean, "-", color="C3", lw=2, label="bin mean")
         ax.axhline(0, color="k", lw=0.6)

@@ -28,36 +28,21 @@ _INV_1M2D = 1.0 / (1.0 - 2.0 * _D)      # of the continuous extension
 @njit(cache=True, nogil=True)
 def interpolate_into(u, levels, rows, extrapolate, out):
     k = levels.shape[0]
-    if k == 1:
-        for i in range(N_PARAMS):
-            out[i] = rows[0, i]
+    if k == 1 or (not extrapolate and u <= levels[0]):
+        out[:] = rows[0]
         return
-    if u <= levels[0]:
-        j = 0
-        if not extrapolate:
-            for i in range(N_PARAMS):
-                out[i] = rows[0, i]
-            return
-    elif u >= levels[k - 1]:
+    if not extrapolate and u >= levels[k - 1]:
+        out[:] = rows[k - 1]
+        return
+    j = 0
+    if u >= levels[k - 1]:
         j = k - 2
-        if not extrapolate:
-            for i in range(N_PARAMS):
-                out[i] = rows[k - 1, i]
-            return
-    else:
-        j = 0
+    elif u > levels[0]:
         while levels[j + 1] < u:
             j += 1
     w = (u - levels[j]) / (levels[j + 1] - levels[j])
     for i in range(N_PARAMS):
         out[i] = rows[j, i] + w * (rows[j + 1, i] - rows[j, i])
-
-
-@njit(cache=True, nogil=True)
-def interpolate_row(u, levels, rows, extrapolate):
-    out = np.empty(N_PARAMS)
-    interpolate_into(u, levels, rows, extrapolate, out)
-    return out
 
 
 @njit(cache=True, nogil=True)
@@ -113,18 +98,13 @@ _AY, _CY, _KY, _GAM, _BET, _AA, _NN, _BOUND, _FC1, _FK1, _FX0 = range(11)
 
 
 @njit(cache=True, nogil=True)
-def _coefficients(p):
-    inv_s = 1.0 / (p[_C0] + p[_C1])
-    return (p[_ALPHA] * inv_s, p[_C0] * inv_s, p[_K0] * inv_s, p[_GAMMA], p[_BETA], p[_A],
-            p[_N], z_bound(p), p[_C1], p[_K1], p[_X0])
-
-
-@njit(cache=True, nogil=True)
 def coefficients_at(u, levels, rows, extrap, p):
     """The rate and force coefficients at field u (the `c` of `advance_c`, `force_c`); `p`
     receives the interpolated parameter row."""
     interpolate_into(u, levels, rows, extrap, p)
-    return _coefficients(p)
+    inv_s = 1.0 / (p[_C0] + p[_C1])
+    return (p[_ALPHA] * inv_s, p[_C0] * inv_s, p[_K0] * inv_s, p[_GAMMA], p[_BETA], p[_A],
+            p[_N], z_bound(p), p[_C1], p[_K1], p[_X0])
 
 
 @njit(cache=True, nogil=True)
@@ -147,8 +127,8 @@ def _rosenbrock_step(h, y, z, xa, va, xb, vb, xc, vc, dx, dv, ca, cb, cc):
     """One ode23s step of length h from (y, z): inputs at the start (a), middle (b) and end (c)
     of the step, input slopes dx, dv, and the rate coefficients at those three instants.
 
-    Returns (ok, yn, zn, error vector ey, ez, k1y, k1z, k2y, k2z, w_start, w_end) with
-    w = ẋ − ẏ; ok is False when W is singular.
+    Returns (ok, yn, zn, error vector ey, ez, k1y, k1z, k2y, k2z, w_start, w_end, the start's
+    |z| bound) with w = ẋ − ẏ; ok is False when W is singular.
     """
     # rates and the analytic 2×2 Jacobian in (y, z) at the start
     ydot = ca[_AY] * z + ca[_CY] * va + ca[_KY] * (xa - y)
@@ -173,7 +153,7 @@ def _rosenbrock_step(h, y, z, xa, va, xb, vb, xc, vc, dx, dv, ca, cb, cc):
     a22 = 1.0 - hd * j22
     det = a11 * a22 - a12 * a21
     if not (abs(det) > 1e-300) or not math.isfinite(det):
-        return False, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, w, w
+        return False, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, w, w, ca[_BOUND]
     inv = 1.0 / det
     bound = ca[_BOUND]
     r1 = f0y + hd * ty
@@ -194,25 +174,21 @@ def _rosenbrock_step(h, y, z, xa, va, xb, vb, xc, vc, dx, dv, ca, cb, cc):
     k3z = (a11 * r2 - a21 * r1) * inv
     ey = h / 6.0 * (k1y - 2.0 * k2y + k3y)
     ez = h / 6.0 * (k1z - 2.0 * k2z + k3z)
-    return True, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w, vc - f2y
+    return True, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w, vc - f2y, bound
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _step_between(h, y, z, xa, va, ua, xb, vb, ub, xc, vc, uc, dx, dv, varying, c, levels, rows,
                   extrap, p):
     """`_rosenbrock_step` with the coefficients `c` throughout or, when `varying`, at the field
-    levels ua, ub, uc; also returns the start's |z| bound. (The coefficient tuples are never
-    reassigned, so LLVM keeps them in registers.)"""
+    levels ua, ub, uc. (The coefficient tuples are never reassigned, so LLVM keeps them in
+    registers.)"""
     if varying:
-        ca = coefficients_at(ua, levels, rows, extrap, p)
-        ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1 = _rosenbrock_step(
-            h, y, z, xa, va, xb, vb, xc, vc, dx, dv, ca,
-            coefficients_at(ub, levels, rows, extrap, p),
-            coefficients_at(uc, levels, rows, extrap, p))
-        return ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1, ca[_BOUND]
-    ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1 = _rosenbrock_step(
-        h, y, z, xa, va, xb, vb, xc, vc, dx, dv, c, c, c)
-    return ok, yn, zn, ey, ez, k1y, k1z, k2y, k2z, w0, w1, c[_BOUND]
+        return _rosenbrock_step(h, y, z, xa, va, xb, vb, xc, vc, dx, dv,
+                                coefficients_at(ua, levels, rows, extrap, p),
+                                coefficients_at(ub, levels, rows, extrap, p),
+                                coefficients_at(uc, levels, rows, extrap, p))
+    return _rosenbrock_step(h, y, z, xa, va, xb, vb, xc, vc, dx, dv, c, c, c)
 
 
 @njit(cache=True, nogil=True)
@@ -514,12 +490,6 @@ def _piston_rates(f_mount, xd, y, z, c):
 
 
 @njit(cache=True, nogil=True)
-def _free_rates(xd, y, z, c):
-    """(ẋd, ẏ, ż) of the piston in an open gap: no force passes."""
-    return _piston_rates(0.0, xd, y, z, c)
-
-
-@njit(cache=True, nogil=True)
 def free_span(span, xd, y, z, c):
     """Advance the free piston (xd, y, z) by `span` seconds: classical RK4 with as many
     substeps as the z equation's rate needs for stability (capped), z kept in its bound."""
@@ -529,12 +499,13 @@ def free_span(span, xd, y, z, c):
         w0 * zn1 + abs(z) * zn1 * c[_AY] / c[_CY])
     m = int(min(max(math.ceil(span * rate / 2.0), 1.0), FREE_SUBSTEPS_MAX))
     h = span / m
+    hh = 0.5 * h
     bound = c[_BOUND]
-    for _ in range(m):
-        a1, b1, c1 = _free_rates(xd, y, z, c)
-        a2, b2, c2 = _free_rates(xd + 0.5 * h * a1, y + 0.5 * h * b1, _clip(z + 0.5 * h * c1, bound), c)
-        a3, b3, c3 = _free_rates(xd + 0.5 * h * a2, y + 0.5 * h * b2, _clip(z + 0.5 * h * c2, bound), c)
-        a4, b4, c4 = _free_rates(xd + h * a3, y + h * b3, _clip(z + h * c3, bound), c)
+    for _ in range(m):          # in the open gap no force passes: the piston's force is 0
+        a1, b1, c1 = _piston_rates(0.0, xd, y, z, c)
+        a2, b2, c2 = _piston_rates(0.0, xd + hh * a1, y + hh * b1, _clip(z + hh * c1, bound), c)
+        a3, b3, c3 = _piston_rates(0.0, xd + hh * a2, y + hh * b2, _clip(z + hh * c2, bound), c)
+        a4, b4, c4 = _piston_rates(0.0, xd + h * a3, y + h * b3, _clip(z + h * c3, bound), c)
         xd += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         y += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
         z = _clip(z + h / 6.0 * (c1 + 2.0 * c2 + 2.0 * c3 + c4), bound)
@@ -545,13 +516,15 @@ EVENT_ITERATIONS = 3          # regula falsi steps that place an event inside an
 
 
 @njit(cache=True, nogil=True)
-def _hermite(theta, span, x0, x1, v0, v1):
-    """The rod's position at fraction theta of an interval, cubic in x and ẋ at its ends: the
-    contact events sit near reversals, where the chord misses a sine by A·ω²·Δt²/8."""
+def _inputs_at(theta, span, x0, x1, v0, v1, u0, u1):
+    """(x, ẋ, u) at fraction theta of an interval, ẋ and u linear. The rod's position is cubic
+    in x and ẋ at its ends: the contact events sit near reversals, where the chord misses a
+    sine by A·ω²·Δt²/8."""
     t2 = theta * theta
     t3 = t2 * theta
     return ((2.0 * t3 - 3.0 * t2 + 1.0) * x0 + (t3 - 2.0 * t2 + theta) * span * v0
-            + (3.0 * t2 - 2.0 * t3) * x1 + (t3 - t2) * span * v1)
+            + (3.0 * t2 - 2.0 * t3) * x1 + (t3 - t2) * span * v1,
+            v0 + theta * (v1 - v0), u0 + theta * (u1 - u0))
 
 
 @njit(cache=True, nogil=True)
@@ -577,8 +550,7 @@ def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z
             for _ in range(EVENT_ITERATIONS):
                 theta = lo + (hi - lo) * f_lo / (f_lo - f_hi)
                 tm = t0 + theta * span
-                xm = _hermite(theta, span, x0, x1, v0, v1)
-                vm, um = v0 + theta * (v1 - v0), u0 + theta * (u1 - u0)
+                xm, vm, um = _inputs_at(theta, span, x0, x1, v0, v1, u0, u1)
                 y_e, z_e, h_e = advance_c(t0, tm, x0 - side * g2, xm - side * g2, v0, vm, u0, um,
                                           levels, rows, extrap, y, z, h, rtol, z_scale, p, c,
                                           varying)
@@ -589,8 +561,7 @@ def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z
                 else:
                     hi, f_hi = theta, fm
         ta = t0 + theta * span
-        xa = _hermite(theta, span, x0, x1, v0, v1)
-        va, ua = v0 + theta * (v1 - v0), u0 + theta * (u1 - u0)
+        xa, va, ua = _inputs_at(theta, span, x0, x1, v0, v1, u0, u1)
         y, z, h = y_e, z_e, h_e
         xd = xa - side * g2
         side = 0
@@ -608,14 +579,13 @@ def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z
         for _ in range(EVENT_ITERATIONS):
             theta = lo + (hi - lo) * g_lo / (g_lo - g_hi)
             xd_e, y_e, z_e = free_span(theta * rest, xd, y, z, c)
-            gm = s * (_hermite(theta, rest, xa, x1, va, v1) - xd_e) - g2
+            gm = s * (_inputs_at(theta, rest, xa, x1, va, v1, ua, u1)[0] - xd_e) - g2
             if gm < 0.0:
                 lo, g_lo = theta, gm
             else:
                 hi, g_hi = theta, gm
     tb = ta + theta * rest
-    xb, vb, ub = _hermite(theta, rest, xa, x1, va, v1), va + theta * (v1 - va), ua + theta * (
-        u1 - ua)
+    xb, vb, ub = _inputs_at(theta, rest, xa, x1, va, v1, ua, u1)
     y, z = y_e, z_e
     if t1 - tb > 1e-9 * span:
         y, z, h = advance_c(tb, t1, xb - s * g2, x1 - s * g2, vb, v1, ub, u1, levels, rows,
@@ -640,10 +610,8 @@ def _mount_force(e, g2, cm):
 
 @njit(cache=True, nogil=True)
 def _mount_rates(x, xd, y, z, c, g2, cm):
-    """(ẋd, ẏ, ż, mount force) behind a compliant mount with play."""
-    fm = _mount_force(x - xd, g2, cm)
-    xd_dot, ydot, zdot = _piston_rates(fm, xd, y, z, c)
-    return xd_dot, ydot, zdot, fm
+    """(ẋd, ẏ, ż) behind a compliant mount with play."""
+    return _piston_rates(_mount_force(x - xd, g2, cm), xd, y, z, c)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -682,15 +650,15 @@ def advance_mount(t0, t1, x0, x1, xd, y, z, h, rtol, z_scale, c, g2, cm):
         if last:
             h = t1 - tau
         xa = x0 + (tau - t0) * dxdt
-        f0a, f0b, f0c, _ = _mount_rates(xa, xd, y, z, c, g2, cm)
+        f0a, f0b, f0c = _mount_rates(xa, xd, y, z, c, g2, cm)
         # the Jacobian in (xd, y, z) and ∂f/∂t (through the rod) by differences
         dx_ = 1e-7 * max(abs(xd), 1e-6)
         dy_ = 1e-7 * max(abs(y), 1e-6)
         dz_ = 1e-7 * max(abs(z), atol_z * 1e3, 1e-12)
-        r1a, r1b, r1c, _ = _mount_rates(xa, xd + dx_, y, z, c, g2, cm)
-        r2a, r2b, r2c, _ = _mount_rates(xa, xd, y + dy_, z, c, g2, cm)
-        r3a, r3b, r3c, _ = _mount_rates(xa, xd, y, z + dz_, c, g2, cm)
-        rta, rtb, rtc, _ = _mount_rates(xa + dx_, xd, y, z, c, g2, cm)
+        r1a, r1b, r1c = _mount_rates(xa, xd + dx_, y, z, c, g2, cm)
+        r2a, r2b, r2c = _mount_rates(xa, xd, y + dy_, z, c, g2, cm)
+        r3a, r3b, r3c = _mount_rates(xa, xd, y, z + dz_, c, g2, cm)
+        rta, rtb, rtc = _mount_rates(xa + dx_, xd, y, z, c, g2, cm)
         hd = h * _D
         ta_, tb_, tc_ = ((rta - f0a) / dx_ * dxdt, (rtb - f0b) / dx_ * dxdt,
                          (rtc - f0c) / dx_ * dxdt)
@@ -702,14 +670,13 @@ def advance_mount(t0, t1, x0, x1, xd, y, z, h, rtol, z_scale, c, g2, cm):
         ok, k1a, k1b, k1c = _solve3(w11, w12, w13, w21, w22, w23, w31, w32, w33,
                                     f0a + hd * ta_, f0b + hd * tb_, f0c + hd * tc_)
         if ok:
-            f1a, f1b, f1c, _ = _mount_rates(xa + 0.5 * h * dxdt, xd + 0.5 * h * k1a,
-                                            y + 0.5 * h * k1b, _clip(z + 0.5 * h * k1c, bound),
-                                            c, g2, cm)
+            f1a, f1b, f1c = _mount_rates(xa + 0.5 * h * dxdt, xd + 0.5 * h * k1a, y + 0.5 * h * k1b,
+                                         _clip(z + 0.5 * h * k1c, bound), c, g2, cm)
             ok, s1, s2, s3 = _solve3(w11, w12, w13, w21, w22, w23, w31, w32, w33,
                                      f1a - k1a, f1b - k1b, f1c - k1c)
             k2a, k2b, k2c = s1 + k1a, s2 + k1b, s3 + k1c
             nx, ny, nz = xd + h * k2a, y + h * k2b, z + h * k2c
-            f2a, f2b, f2c, _ = _mount_rates(xa + h * dxdt, nx, ny, _clip(nz, bound), c, g2, cm)
+            f2a, f2b, f2c = _mount_rates(xa + h * dxdt, nx, ny, _clip(nz, bound), c, g2, cm)
             ok3, k3a, k3b, k3c = _solve3(
                 w11, w12, w13, w21, w22, w23, w31, w32, w33,
                 f2a - _E32 * (k2a - f1a) - 2.0 * (k1a - f0a) + hd * ta_,

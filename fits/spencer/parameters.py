@@ -109,12 +109,15 @@ class CurrentTable:
         object.__setattr__(self, "rows", rows)
 
     @classmethod
-    def from_levels(cls, levels: Mapping[float, SpencerLevel]) -> CurrentTable:
+    def from_levels(cls, levels: Mapping[float, SpencerLevel],
+                    extrapolate: bool = False) -> CurrentTable:
         keys = sorted(levels)
-        return cls(np.array(keys, dtype=float), np.vstack([levels[k].as_row() for k in keys]))
+        return cls(np.array(keys, dtype=float), np.vstack([levels[k].as_row() for k in keys]),
+                   extrapolate)
 
     def at(self, u: float) -> SpencerLevel:
-        row = _kernel.interpolate_row(float(u), self.levels, self.rows, self.extrapolate)
+        row = np.empty(len(LEVEL_PARAM_NAMES))
+        _kernel.interpolate_into(float(u), self.levels, self.rows, self.extrapolate, row)
         return SpencerLevel(*row)
 
 
@@ -149,9 +152,7 @@ class SpencerParams:
                             beta=self.beta, gamma=self.gamma, A=self.A, n=self.n)
 
     def table(self) -> CurrentTable:
-        return CurrentTable(np.array([0.0, 1.0]), np.vstack([self.at(0.0).as_row(),
-                                                             self.at(1.0).as_row()]),
-                            extrapolate=True)
+        return CurrentTable.from_levels({0.0: self.at(0.0), 1.0: self.at(1.0)}, extrapolate=True)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -294,7 +295,7 @@ def as_table(spencer: SpencerParams | SpencerLevel | CurrentTable) -> tuple[Curr
     if isinstance(spencer, SpencerParams):
         return spencer.table(), float(spencer.eta)
     if isinstance(spencer, SpencerLevel):
-        return CurrentTable(np.array([0.0]), spencer.as_row()[None, :]), math.inf
+        return CurrentTable.from_levels({0.0: spencer}), math.inf
     if isinstance(spencer, CurrentTable):
         return spencer, math.inf
     raise TypeError(f"spencer must be SpencerParams, SpencerLevel or CurrentTable, "
