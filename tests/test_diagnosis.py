@@ -311,7 +311,7 @@ def test_two_significant_candidates_are_both_refitted_from_the_cold_start():
     data = D.DiagnosisData.from_samples(samples, metadata={k: v for k, v in meta.items()
                                                            if k != "simulation"})
     # a rough base, a few iterations: the warm refits stop short, the cold ones go on
-    base = D.refit(data, D.with_field_lag(D.initial_model(data), data), max_iter=4)
+    base = D.refit(data, D.with_field_lag(D.initial_model(data), data), max_iter=1)
     kw = dict(effects=["channel_skew", "coulomb_friction"], candidate_iter=4, polish_iter=2)
     warm = {c.effect: c for c in D.rank_effects(data, base, **kw).candidates}
     assert all(c.significant and not c.cold_checked for c in warm.values())

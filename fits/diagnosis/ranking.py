@@ -47,6 +47,7 @@ from fits.diagnosis.refit import (
     spencer_free_params,
     state_free_params,
 )
+from fits.estimation import data as fd
 from fits.estimation import metrics
 from fits.estimation.data import HOLDOUT_FRACTION
 from fits.estimation.engine import single_thread_blas
@@ -54,6 +55,7 @@ from fits.estimation.fit import fit
 from fits.estimation.parameters import (
     SEP,
 )
+from fits.estimation.starts import loop_features, spencer_from_features
 from fits.model.damper import DamperModel
 from fits.model.effects import EFFECTS, get_effect
 from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams
@@ -476,29 +478,18 @@ def fresh_start_candidates(cands: Sequence[Candidate]) -> list[str]:
 
 
 def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
-    """A rough Spencer model from the loops alone (per level: offset, stiffness, post-yield
-    slope, yield force), good enough for the base refit to converge from."""
-    from fits.diagnosis.residuals import current_levels
-    ids, reps = current_levels(data.current_A[data.scored])
-    m_idx = np.flatnonzero(data.scored)
+    """The fit's start from the loops alone (`fits.estimation.starts`: offset, stiffness, the
+    pre- and post-yield slopes, the yield force) per current level, good enough for the base
+    refit to converge from; a current law through the levels' numbers."""
+    m = data.scored
+    rec = fd.Record(data.time_s[m], data.displacement_m[m], data.velocity_m_s[m],
+                    data.force_N[m], data.current_A[m], data.segment[m])
     rows = {}
-    for k, cur in enumerate(reps):
-        sel = m_idx[ids == k]
-        x, v, f = data.displacement_m[sel], data.velocity_m_s[sel], data.force_N[sel]
-        vmax = float(np.percentile(np.abs(v), 99)) or 1e-3
-        amp = 0.5 * float(np.ptp(np.percentile(x, [1, 99]))) or 1e-3
-        X = np.column_stack([np.ones_like(x), x, v, np.tanh(v / (0.05 * vmax))])
-        (off, k1, c, fy), *_ = np.linalg.lstsq(X, f, rcond=None)
-        c = max(float(c), 1.0)
-        fy = max(float(fy), 1.0)
-        delta = 0.01 * amp                      # yield displacement: z saturates within it
-        c0 = 1.1 * c
-        c1 = 10.0 * c0
-        k1 = float(k1)
-        x0 = float(np.clip(-off / k1, -1.0, 1.0)) if abs(k1) > 1.0 else 0.0
-        rows[float(cur)] = SpencerLevel(alpha=1.1 * fy / delta, c0=c0, c1=c1, k0=max(abs(k1), 100.0),
-                                        k1=k1, x0=x0, beta=0.5 / delta ** 2, gamma=0.5 / delta ** 2,
-                                        A=1.0, n=2.0)
+    for level in fd.group_levels(rec):
+        k = level.index
+        features = loop_features(rec.x[k], rec.v[k], rec.f[k])
+        rows[level.current_A] = SpencerLevel(**spencer_from_features(
+            features, period_s=fd.period_of(rec.t[k], rec.v[k])))
     if mode == "per_level" or len(rows) == 1:
         if len(rows) == 1:
             return DamperModel(next(iter(rows.values())))
