@@ -69,6 +69,19 @@ def test_the_fit_and_the_diagnosis_hold_out_the_same_samples():
     np.testing.assert_array_equal(fitted.train_mask, diagnosed.train)
 
 
+def test_a_lone_sample_between_two_breaks_is_never_scored():
+    s = session_table(seconds=2.0, freqs=(1.0,), currents=(0.0, 1.0))
+    lone = 1500
+    t = s["time_s"].to_numpy().copy()
+    t[lone:] += 1.0                      # a gap before the lone sample and one after it
+    t[lone + 1:] += 1.0
+    s["time_s"] = t
+    d = D.DiagnosisData.from_samples(s)
+    assert all(not (lo <= lone < hi) for lo, hi in d.blocks)
+    assert not d.scored[lone] and not d.train[lone] and not d.valid[lone]
+    assert np.isfinite(d.acceleration_m_s2).all()
+
+
 def test_field_lag_is_named_when_eta_is_far_slower_than_the_coil_should_be():
     from dataclasses import replace
     data = D.DiagnosisData.from_samples(session_table())        # current steps inside the block

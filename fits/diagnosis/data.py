@@ -10,9 +10,7 @@ import numpy as np
 import pandas as pd
 
 from fits.estimation import data as fd
-from fits.estimation.parameters import (
-    state_offset,
-)
+from fits.estimation.parameters import state_offset
 from fits.estimation.problem import SIMULATION_FAILURES
 from fits.model.damper import DamperModel
 from sessions.signals import derivative
@@ -66,15 +64,17 @@ class DiagnosisData:
         rec = fd.record_from_samples(samples, metadata)
         all_idx = np.arange(rec.n)
         blocks = fd.blocks_of(rec, all_idx)
-        a = np.empty_like(rec.v)
+        a = np.zeros_like(rec.v)
+        in_a_block = np.zeros(rec.n, dtype=bool)     # a lone sample between breaks is in none
         for lo, hi in blocks:
             a[lo:hi] = derivative(rec.t[lo:hi], rec.v[lo:hi], order=1, window_s=0.03) \
                 if hi - lo > 8 else 0.0
-        scored = ~fd.unscored_mask(rec, metadata, score_step_transients=score_steps,
-                                   blocks=blocks)
+            in_a_block[lo:hi] = True
+        scored = in_a_block & ~fd.unscored_mask(rec, metadata,
+                                                score_step_transients=score_steps, blocks=blocks)
         valid = fd.held_out_mask(rec, all_idx, blocks, holdout_fraction, scored)
-        return cls(rec.t, rec.x, rec.v, rec.i, a, rec.f, rec.seg,
-                   blocks, scored, scored & ~valid, valid)
+        return cls(rec.t, rec.x, rec.v, rec.i, a, rec.f, rec.seg, blocks, scored,
+                   scored & ~valid, valid)
 
 
 def check_diagnosable(samples: pd.DataFrame, metadata: dict | None = None,
@@ -100,7 +100,7 @@ def simulate_force(model: DamperModel, data: DiagnosisData,
                    states: np.ndarray | None = None) -> np.ndarray:
     """Model force over every continuous block, each from its initial state (`states[b]` =
     (`state_free_params`: k0·(y(0) − y_rest) in N, z(0)/z_s; None: at rest)."""
-    out = np.empty_like(data.force_N)
+    out = np.zeros_like(data.force_N)
     for b, (lo, hi) in enumerate(data.blocks):
         out[lo:hi] = block_force(model, data, b, None if states is None else states[b])
     return out

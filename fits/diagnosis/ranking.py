@@ -35,11 +35,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from fits.diagnosis.data import (
-    DiagnosisData,
-    block_output,
-    simulate_force,
-)
+from fits.diagnosis.data import DiagnosisData, block_output, simulate_force
 from fits.diagnosis.refit import (
     THREADS,
     RefitResult,
@@ -52,9 +48,7 @@ from fits.estimation import metrics
 from fits.estimation.data import HOLDOUT_FRACTION
 from fits.estimation.engine import single_thread_blas
 from fits.estimation.fit import fit
-from fits.estimation.parameters import (
-    SEP,
-)
+from fits.estimation.parameters import SEP
 from fits.estimation.starts import loop_features, spencer_from_features
 from fits.model.damper import DamperModel
 from fits.model.effects import EFFECTS, get_effect
@@ -300,8 +294,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  polish_top: int = 3, polish_iter: int = 5,
                  progress: Callable[[float, str], None] | None = None,
                  fresh_start: Callable[[list[str]], DamperModel | None] | None = None,
-                 should_stop=None, metadata: dict | None = None,
-                 threads: int = THREADS,
+                 should_stop=None, metadata: dict | None = None, threads: int = THREADS,
                  cold_start: Callable[[str], DamperModel] | None = None) -> Ranking:
     """Fit base + each effect (not already in the base) and rank them on held-out data.
 
@@ -349,9 +342,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                 start = ref.model if mag == 0.0 else ref.model.with_values(
                     {f"{name}{SEP}{eff.magnitude}": mag})
                 trial = refit(data, start, states=ref.states, effects_to_fit=[name],
-                              max_iter=half,
-                              frozen_spencer=frozen, magnitude_only=[name], pool=pool,
-                              should_stop=should_stop, on_iter=tick)
+                              max_iter=half, frozen_spencer=frozen, magnitude_only=[name],
+                              pool=pool, should_stop=should_stop, on_iter=tick)
                 if first is None or trial.rss_train < first.rss_train:
                     first = trial
             res = refit(data, first.model, states=first.states, max_iter=candidate_iter - half,
@@ -372,8 +364,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                                                            data.valid))
         # one full Jacobian each, Broyden updates after it
         ref = refit(data, ref.model, states=ref.states, max_iter=polish_iter,
-                    full_every=polish_iter + 1,
-                    pool=pool, should_stop=should_stop)
+                    full_every=polish_iter + 1, pool=pool, should_stop=should_stop)
         # effects far from linear in their magnitude (free play, current lag) often look poor
         # after stage 1: they are always polished
         polish = order[:polish_top] + [n for n in order[polish_top:]
@@ -384,9 +375,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
 
         def polished(name: str) -> RefitResult:
             res = refit(data, results[name].model, states=results[name].states,
-                        max_iter=polish_iters[name],
-                        full_every=polish_iter + 1, pool=pool, should_stop=should_stop,
-                        on_iter=tick)
+                        max_iter=polish_iters[name], full_every=polish_iter + 1, pool=pool,
+                        should_stop=should_stop, on_iter=tick)
             res.seconds += results[name].seconds
             return res
 
@@ -398,8 +388,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
             other = fresh_start([*base.model.effects, name])
             if other is not None:
                 alt = refit(data, with_field_lag(other, data), states=base.states,
-                            effects_to_fit=[name],
-                            max_iter=3 * polish_iter, full_every=1, should_stop=should_stop)
+                            effects_to_fit=[name], max_iter=3 * polish_iter, full_every=1,
+                            should_stop=should_stop)
                 if alt.rss_train < results[name].rss_train:
                     alt.seconds += results[name].seconds
                     results[name] = alt
@@ -416,8 +406,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
 
         def from_cold(name: str) -> RefitResult:
             return refit(data, cold_start(name), states=base.states, effects_to_fit=[name],
-                         max_iter=COLD_ITER,
-                         full_every=3, should_stop=should_stop, on_iter=tick)
+                         max_iter=COLD_ITER, full_every=3, should_stop=should_stop, on_iter=tick)
         # side by side: between full Jacobians each step is one serial simulation
         with ThreadPoolExecutor(threads) as side_by_side:
             colds = list(side_by_side.map(from_cold, contenders))
@@ -661,9 +650,8 @@ class Diagnosis:
         `progress(fraction, message)` hears each start; stopped (`should_stop`), it keeps the
         best refit so far."""
         say = progress or (lambda fraction, message: None)
-        if fresh is None:
-            fresh = get_effect(effect).stalls_from_zero
-        get_effect(effect)
+        stalls = get_effect(effect).stalls_from_zero          # an unknown effect raises here
+        fresh = stalls if fresh is None else fresh
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")
         start, states, cold_done = self.model, self.current.states, False
@@ -681,8 +669,7 @@ class Diagnosis:
             nonlocal best
             say(lo, f"{effect}: {what}")
             res = refit(self.data, model, states=states, effects_to_fit=[effect],
-                        max_iter=n_iter,
-                        full_every=full_every, should_stop=should_stop,
+                        max_iter=n_iter, full_every=full_every, should_stop=should_stop,
                         on_iter=lambda k: say(lo + (hi - lo) * min(1.0, k / n_iter),
                                               f"{effect}: {what}, iteration {k}"))
             if best is None or res.rss_train < best.rss_train:
@@ -691,8 +678,7 @@ class Diagnosis:
         warm_to, cold_to = (0.25, 0.45) if fresh else (0.6, 1.0)
         if cold_done:            # the ranking's candidate is already the better of both
             warm_to = cold_to
-        start_from("from the ranking's candidate", start, max_iter, 0.0, warm_to,
-                   full_every=3)
+        start_from("from the ranking's candidate", start, max_iter, 0.0, warm_to, full_every=3)
         if not cold_done:
             start_from("from the loops' rough model", self.cold_model(effect), COLD_ITER,
                        warm_to, cold_to, full_every=3)
@@ -740,9 +726,8 @@ class Diagnosis:
 
     def to_dict(self, ranking: Ranking | None = None) -> dict:
         ranking = ranking or self.last_ranking
-        first = self.history[0]
-        out = {"base": {"rmse_N": first.rmse_N, "validation_rmse_N": first.validation_rmse_N,
-                        "bic": first.bic, "n_params": first.n_params},
+        base = self.history[0].to_dict()
+        out = {"base": {k: base[k] for k in ("rmse_N", "validation_rmse_N", "bic", "n_params")},
                "model_effects": {k: dict(v) for k, v in self.model.effects.items()},
                "history": [h.to_dict() for h in self.history]}
         if ranking is not None:

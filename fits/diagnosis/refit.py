@@ -102,17 +102,15 @@ def state_free_params(data: DiagnosisData) -> list[FreeParam]:
 def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
     """Each block's initial state with `model` held fixed, from rest: where a refit without
     given states starts them (`fits.estimation.engine.fit_initial_state`)."""
-    params = block_state_params(0, data.force_scale_N)
     out = np.zeros((len(data.blocks), 2))
     for b, (lo, hi) in enumerate(data.blocks):
         tr = data.train[lo:hi]
         if tr.any():
             measured = data.force_N[lo:hi][tr]
-            q = fit_initial_state(lambda q, b=b, tr=tr, measured=measured: block_force(
-                model, data, b, (params[0].from_q(q[0]), q[1]))[tr] - measured,
-                [[0.0, 0.0]], params)
-            if q is not None:
-                out[b] = params[0].from_q(q[0]), q[1]
+            state = fit_initial_state(lambda *s, b=b, tr=tr, measured=measured: block_force(
+                model, data, b, s)[tr] - measured, [(0.0, 0.0)], data.force_scale_N)
+            if state is not None:
+                out[b] = state
     return out
 
 
@@ -123,11 +121,8 @@ def effect_free_params(name: str, magnitude_only: bool = False) -> list[FreePara
         if p.name not in eff.fitted or (magnitude_only
                                         and p.name not in eff.magnitude_names()):
             continue
-        if p.log:
-            out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, True))
-        else:
-            out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, False,
-                                 (p.upper - p.lower) / 20.0))
+        out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, p.log,
+                             1.0 if p.log else (p.upper - p.lower) / 20.0))
     return out
 
 
@@ -141,8 +136,6 @@ class RefitResult:
     rss_train: float
     n_params: int
     jacobian: np.ndarray | None      # the last (max_iter=0: differences at the start)
-    params: list[FreeParam]
-    evaluations: int
     seconds: float
     states: np.ndarray               # the blocks' initial states (`simulate_force`)
 
@@ -197,12 +190,6 @@ class _Objective:
                 for b, rows in enumerate(self.data.train_rows()) for k in range(2)}
 
 
-def _fd_step(p: FreeParam) -> float:
-    # effect magnitudes and initial states: a step of 1 % of their scale (free play must
-    # clear the LVDT's LSB)
-    return 1e-2 if SEP in p.name else 1e-3
-
-
 def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray | None,
            full_every: int, pool: ThreadPoolExecutor, should_stop, on_iter):
     """The engine's least-squares call on the training residual in the coordinates q, with
@@ -215,15 +202,18 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     edge: long refits still travel, but no first step lands decades away, where the stiff
     integration crawls. A fit that stops on a Broyden-updated Jacobian is checked from its
     end with a fresh one (a rough Jacobian can point nowhere). Returns (q, force, rss, J) of
-    the best point evaluated, and how many simulations it took."""
+    the best point evaluated."""
     lo = np.array([p.q_bounds[0] for p in obj.params])
     hi = np.array([p.q_bounds[1] for p in obj.params])
     half = TRUST_BOX * np.array([1.0 if p.log else 3.0 for p in obj.params])
     q = np.clip(np.asarray(q0, float), lo, hi)
     evals = Evaluations(obj.residual_and_force)
-    jac = SharedJacobian(evals, [_fd_step(p) for p in obj.params], hi, frozen=frozen,
-                         full_every=full_every, max_iter=max(max_iter, 1), pool=pool,
-                         on_iter=on_iter, local=obj.local_columns())
+    # effect magnitudes and initial states: a step of 1 % of their scale (free play must
+    # clear the LVDT's LSB)
+    steps = [1e-2 if SEP in p.name else 1e-3 for p in obj.params]
+    jac = SharedJacobian(evals, steps, hi, frozen=frozen, full_every=full_every,
+                         max_iter=max(max_iter, 1), pool=pool, on_iter=on_iter,
+                         local=obj.local_columns())
     evals(q)                            # the start always counts, even when stopped at once
     if max_iter <= 0:
         jac(q)
@@ -257,7 +247,7 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
                 break
             jac.difference_next()
     cost, q, force = evals.best
-    return q, force, cost, jac.J, evals.count
+    return q, force, cost, jac.J
 
 
 def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None = None,
@@ -299,8 +289,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
             # run refits side by side set it once around them: `rank_effects`)
             pool = own.enter_context(ThreadPoolExecutor(THREADS))
             own.enter_context(single_thread_blas())
-        q, f, rss, J, n_sim = _solve(obj, q0, max_iter=max_iter, frozen=frozen,
-                                     full_every=full_every, pool=pool, should_stop=should_stop,
-                                     on_iter=on_iter)
-    return RefitResult(obj.model(q), f, rss, len(params), J, params, n_sim,
-                       time.perf_counter() - tic, obj.states(q))
+        q, f, rss, J = _solve(obj, q0, max_iter=max_iter, frozen=frozen, full_every=full_every,
+                              pool=pool, should_stop=should_stop, on_iter=on_iter)
+    return RefitResult(obj.model(q), f, rss, len(params), J, time.perf_counter() - tic,
+                       obj.states(q))

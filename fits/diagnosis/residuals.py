@@ -85,7 +85,7 @@ def binned(values: np.ndarray, residual: np.ndarray, bins: int = 40) -> Binned:
 
 def current_levels(current: np.ndarray, tol_A: float = 0.05) -> np.ndarray:
     """Level id per sample: currents rounded to groups within `tol_A`."""
-    order = np.sort(np.unique(np.round(current, 3)))
+    order = np.unique(np.round(current, 3))
     reps = []
     for c in order:
         if reps and c - reps[-1] <= tol_A:

@@ -33,8 +33,10 @@ class SparseHint:
                 "text": self.text}
 
 
-def term_library(x, v, a, heat_J=None, model_force=None) -> dict[str, tuple[np.ndarray, str]]:
-    """Candidate terms, each with the unit its coefficient carries."""
+def term_library(x, v, a, heat_J=None, model_force=None, dt_s: float = 1e-3
+                 ) -> dict[str, tuple[np.ndarray, str]]:
+    """Candidate terms, each with the unit its coefficient carries (dF/dt over the sample
+    interval `dt_s`)."""
     x = np.asarray(x, float) - np.median(x)
     v = np.asarray(v, float)
     a = np.asarray(a, float)
@@ -55,7 +57,7 @@ def term_library(x, v, a, heat_J=None, model_force=None) -> dict[str, tuple[np.n
     if model_force is not None:
         f = np.asarray(model_force, float)
         lib["|F|"] = (np.abs(f), "1")
-        lib["dF/dt"] = (np.gradient(f), "s")     # per sample; rescaled by the caller's dt
+        lib["dF/dt"] = (np.gradient(f) / dt_s, "s")
     return lib
 
 
@@ -84,10 +86,7 @@ def sparse_hint(residual, x, v, a, *, heat_J=None, model_force=None, dt_s: float
                 threshold: float = 0.05, max_points: int = 40000) -> SparseHint:
     r = np.asarray(residual, float)
     step = max(1, len(r) // max_points)
-    lib = term_library(x, v, a, heat_J, model_force)
-    if "dF/dt" in lib:
-        col, unit = lib["dF/dt"]
-        lib["dF/dt"] = (col / dt_s, unit)
+    lib = term_library(x, v, a, heat_J, model_force, dt_s)
     names = list(lib)
     cols = np.column_stack([lib[n][0][::step] for n in names])
     y = r[::step] - np.mean(r[::step])

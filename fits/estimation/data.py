@@ -348,7 +348,7 @@ def current_varies(rec: Record, tol_A: float = 0.05) -> bool:
                for pos in segment_positions(rec.seg).values())
 
 
-def decimation_step(t: np.ndarray, v: np.ndarray, n_total: int, samples_per_cycle: int = 60,
+def decimation_step(t: np.ndarray, v: np.ndarray, samples_per_cycle: int = 60,
                     max_samples: int = 3000) -> int:
     """Keep every k-th sample for the cheap multi-start stage: about `max_samples` samples,
     but never fewer than `samples_per_cycle` per stroke cycle of the shortest cycle."""
@@ -359,5 +359,5 @@ def decimation_step(t: np.ndarray, v: np.ndarray, n_total: int, samples_per_cycl
         k_cycle = int(shortest / dt / samples_per_cycle)
     else:
         k_cycle = 1
-    k_size = int(np.ceil(n_total / max_samples))
+    k_size = int(np.ceil(len(t) / max_samples))
     return max(1, min(k_cycle, k_size))

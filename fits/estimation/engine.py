@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import lmfit
 import numpy as np
 
-from fits.estimation.parameters import FreeParam
+from fits.estimation.parameters import block_state_params
 from fits.estimation.problem import Problem
 
 
@@ -85,26 +85,30 @@ def least_squares(fcn, params: lmfit.Parameters, *, max_nfev: int, tol: float, j
                          gtol=tol, x_scale="jac", **kw)
 
 
-def fit_initial_state(residual: Callable[[np.ndarray], np.ndarray],
+def fit_initial_state(residual: Callable[[float, float], np.ndarray],
                       starts: Sequence[Sequence[float]],
-                      params: Sequence[FreeParam]) -> np.ndarray | None:
-    """A block's initial state with the model held fixed: the coordinates q of `params`
-    (`block_state_params`) that minimise `residual(q)`, best of the `starts`. Two numbers on
-    one block take a few simulations of it; jointly with the model's, the optimiser walks
-    them in small steps (a record cut mid-stroke: 60 iterations to reach 3.2 N of a 1.0 N
-    floor)."""
+                      force_scale_N: float) -> tuple[float, float] | None:
+    """A block's initial state with the model held fixed: the state in `block_state_params`'
+    units (the k0 spring's force in N within ± `force_scale_N`, z(0)/z_s) that minimises
+    `residual(force, z)`, best of the `starts` (in those units), fitted in their coordinates
+    q. Two numbers on one block take a few simulations of it; jointly with the model's, the
+    optimiser walks them in small steps (a record cut mid-stroke: 60 iterations to reach
+    3.2 N of a 1.0 N floor)."""
     from scipy.optimize import least_squares as scipy_least_squares
+    params = block_state_params(0, force_scale_N)
     lo, hi = np.array([p.q_bounds for p in params]).T
+    state = lambda q: tuple(p.from_q(v) for p, v in zip(params, q))
     best, best_cost = None, math.inf
-    for q0 in starts:
+    for start in starts:
+        q0 = np.clip([p.to_q(v) for p, v in zip(params, start)], lo, hi)
         try:
-            sol = scipy_least_squares(residual, np.clip(np.asarray(q0, float), lo, hi),
-                                      bounds=(lo, hi), diff_step=1e-3, max_nfev=40)
+            sol = scipy_least_squares(lambda q: residual(*state(q)), q0, bounds=(lo, hi),
+                                      diff_step=1e-3, max_nfev=40)
         except ValueError:
             continue
         if sol.cost < best_cost:
             best, best_cost = sol.x, sol.cost
-    return best
+    return None if best is None else state(best)
 
 
 def single_thread_blas():
@@ -124,11 +128,10 @@ def fit_problem(problem: Problem, starts: list[dict], **kw) -> EngineResult:
 
 
 def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL,
-                progress: Callable[[float, str], None] | None = None,
-                should_stop: Callable[[], bool] | None = None,
-                decimate: int = 1,
-                polish_nfev: int | None = None, refine: bool = True,
-                stderr: bool = True, retry_poor: bool = True) -> EngineResult:
+                 progress: Callable[[float, str], None] | None = None,
+                 should_stop: Callable[[], bool] | None = None, decimate: int = 1,
+                 polish_nfev: int | None = None, refine: bool = True, stderr: bool = True,
+                 retry_poor: bool = True) -> EngineResult:
     t_start = time.perf_counter()
     say = progress or (lambda f, m: None)
     coarse = problem.decimated(decimate)

@@ -31,8 +31,8 @@ from fits.estimation import data as fd
 from fits.estimation import fitfile, metrics
 from fits.estimation import starts as ig
 from fits.estimation.engine import EngineResult, FitCancelled, fit_initial_state, fit_problem
-from fits.estimation.parameters import block_state_params, state_offset
-from fits.estimation.problem import Block, Problem, simulate_block
+from fits.estimation.parameters import state_offset
+from fits.estimation.problem import BAD_RESIDUAL, Block, Problem, simulate_block
 from fits.spencer import parameters as spencer
 
 __all__ = ["fit", "FitResult", "LevelFit", "FitCancelled"]
@@ -182,7 +182,7 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
         sl = slice(a, b)
         blk = Block(rec.t[sl], rec.x[sl], rec.v[sl], rec.i[sl], rec.f[sl],
                     np.ones(b - a, bool), np.arange(a, b))
-        state0 = _warm_state(model, effects, blk)
+        state0 = _warm_state(model, blk)
         if has_force and np.all(np.isfinite(blk.f)):
             state0 = _fit_state(model, effects, blk, state0)
         out[ok[a:b]] = simulate_block(model, effects, blk, state0, 1e-6)
@@ -192,24 +192,23 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
 def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[float, float]:
     """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
     f_scale = max(float(np.ptp(blk.f)), 1e-9)
-    params = block_state_params(0, f_scale)
     level = model.at(float(blk.i[0]))
 
-    def unpack(q):
-        dy, z = state_offset(level, params[0].from_q(q[0]), q[1])
+    def unpack(force, z):
+        dy, z = state_offset(level, force, z)
         return float(blk.x[0]) + dy, z
 
-    def resid(q):
-        e = (simulate_block(model, effects, blk, unpack(q), 1e-5) - blk.f) / f_scale
-        e[~np.isfinite(e)] = 10.0
+    def resid(force, z):
+        e = (simulate_block(model, effects, blk, unpack(force, z), 1e-5) - blk.f) / f_scale
+        e[~np.isfinite(e)] = BAD_RESIDUAL
         return e
 
-    warm_q = [params[0].to_q(level.k0 * (warm[0] - blk.x[0])), warm[1] / spencer.steady_z(level)]
-    q = fit_initial_state(resid, [warm_q, [0.0, 0.0]], params)
-    return warm if q is None else unpack(q)
+    warm_state = (level.k0 * (warm[0] - blk.x[0]), warm[1] / spencer.steady_z(level))
+    state = fit_initial_state(resid, [warm_state, (0.0, 0.0)], f_scale)
+    return warm if state is None else unpack(*state)
 
 
-def _warm_state(model, effects, blk: Block) -> tuple[float, float]:
+def _warm_state(model, blk: Block) -> tuple[float, float]:
     """Initial state of a block: the state after repeated passes over its first stroke period.
 
     For periodic motion the state one period after the start equals the state at the start
@@ -359,7 +358,7 @@ def _starts_for(problem: Problem, extra: dict | None) -> list[dict]:
 def _decimation(problem: Problem) -> int:
     t = np.concatenate([b.t for b in problem.blocks])
     v = np.concatenate([b.v for b in problem.blocks])
-    return fd.decimation_step(t, v, problem.n_samples, max_samples=COARSE_SAMPLES)
+    return fd.decimation_step(t, v, max_samples=COARSE_SAMPLES)
 
 
 def _run_level(problem: Problem, extra: dict | None, progress=None, should_stop=None):
@@ -404,7 +403,7 @@ def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel,
             def sub(fr, msg, k=k):
                 say((k + fr) / len(problems), f"level {k + 1}/{len(problems)}: {msg}")
             engines[k] = _run_level(p, start, sub, should_stop)
-    return _assemble(rec, levels, problems, engines, "per_level", effects)
+    return _assemble(rec, levels, problems, engines, "per_level")
 
 
 def _pool_context():
@@ -441,7 +440,7 @@ def _fit_levels_in_pool(problems, start, say, should_stop) -> list[EngineResult]
         pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _assemble(rec, levels, problems, engines, mode, effects) -> FitResult:
+def _assemble(rec, levels, problems, engines, mode) -> FitResult:
     pred = np.full(rec.n, np.nan)
     train = np.zeros(rec.n, bool)
     valid = np.zeros(rec.n, bool)
@@ -514,18 +513,16 @@ def _fit_global(rec, frac, effects, start, say, should_stop, unscored,
     starts += _starts_for(prob, None)
     if start:
         starts.insert(0, {**starts[0], **start})
-
-    def sub_progress(fr, msg):
-        say(0.35 + 0.6 * fr, msg)
     # quick (a start for the diagnosis, which refits it on every training sample): the best
     # start's local fit alone, no convergence stage, no retries of the other starts when the
     # fit is poor (a start with effects missing always is), no standard errors
     eng = fit_problem(prob, starts, n_local=1 if quick else 2, decimate=_decimation(prob),
-                      progress=sub_progress, should_stop=should_stop, refine=not quick,
+                      progress=lambda fr, msg: say(0.35 + 0.6 * fr, msg),
+                      should_stop=should_stop, refine=not quick,
                       polish_nfev=1 if quick else None, stderr=not quick,
                       retry_poor=not quick)
     result = _assemble(rec, [fd.LevelData(float(np.median(rec.i)), [], idx)], [prob], [eng],
-                       "global", effects)
+                       "global")
     glob = prob.spencer_object(eng.si)
     result.global_params = glob
     result.global_stderr = dict(eng.stderr)

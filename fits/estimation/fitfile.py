@@ -82,15 +82,15 @@ def _number(value, where: str, lo: float = -math.inf, hi: float = math.inf, *,
     return v
 
 
-def _check_level_params(params, where: str) -> dict[str, float]:
+def _check_level_params(params, where: str, names=spencer.LEVEL_PARAM_NAMES) -> dict[str, float]:
+    """Each of `names` in `params` within its physical bounds (`_level_param`)."""
     if not isinstance(params, dict):
         raise FitFileError(f"{where}: 'params' must be an object, not {_shown(params)}")
     out = {}
-    for name in spencer.LEVEL_PARAM_NAMES:
+    for name in names:
         if name not in params:
             raise FitFileError(f"{where}: parameter {name} is missing")
         out[name] = _level_param(params[name], name, where)
-    _check_combinations(out, where)
     return out
 
 
@@ -140,10 +140,6 @@ def check_fit_dict(data: dict, source) -> dict:
     fitted currents, η, the effects against the catalogue, and that no number anywhere is NaN
     or infinite (Python's json reads NaN and Infinity; JSON itself has neither)."""
     from sessions.schema import MAX_CURRENT_A
-
-    def fail(message: str) -> FitFileError:
-        return FitFileError(f"{source}: {message}")
-
     try:
         levels = data.get("levels") or []
         if not isinstance(levels, list):
@@ -156,7 +152,7 @@ def check_fit_dict(data: dict, source) -> dict:
             currents.append(_number(lv.get("current_A"), f"{where}: current_A", -MAX_CURRENT_A,
                                     MAX_CURRENT_A, unit="A"))
             if data["mode"] == "per_level" or lv.get("params"):
-                _check_level_params(lv.get("params"), where)
+                _check_combinations(_check_level_params(lv.get("params"), where), where)
             for key in ("stderr", "validation"):
                 if lv.get(key) is not None and not isinstance(lv[key], dict):
                     raise FitFileError(f"{where}: '{key}' must be an object")
@@ -171,7 +167,7 @@ def check_fit_dict(data: dict, source) -> dict:
         if data["mode"] == "per_level" and len(set(currents)) != len(currents):
             raise FitFileError("two levels have the same current_A")
         if data["mode"] == "global":
-            _check_global(data.get("global"), data.get("eta_1_s"), currents)
+            _check_global(data.get("global"), currents)
         eta = data.get("eta_1_s")
         if eta is not None:
             _number(eta, "eta_1_s", 0.0, MAX_ETA_1_S, unit="1/s", strict_lo=True)
@@ -191,11 +187,11 @@ def check_fit_dict(data: dict, source) -> dict:
         if nan:
             raise FitFileError(f"{nan} is not a finite number")
     except FitFileError as exc:
-        raise fail(str(exc)) from None
+        raise FitFileError(f"{source}: {exc}") from None
     return data
 
 
-def _check_global(g, eta_file, currents) -> None:
+def _check_global(g, currents) -> None:
     if not isinstance(g, dict):
         raise FitFileError(f"'global' must be an object, not {_shown(g)}")
     law = {}
@@ -203,14 +199,8 @@ def _check_global(g, eta_file, currents) -> None:
         if name not in g:
             raise FitFileError(f"global: parameter {name} is missing")
         law[name] = _number(g[name], f"global: {name}", -MAX_LAW_COEFFICIENT, MAX_LAW_COEFFICIENT)
-    rest = {}
-    for name in ("k0", "k1", "x0", "beta", "gamma", "A", "n"):
-        if name not in g and name == "n":
-            rest[name] = 2.0
-            continue
-        if name not in g:
-            raise FitFileError(f"global: parameter {name} is missing")
-        rest[name] = _level_param(g[name], name, "global")
+    rest = _check_level_params({"n": 2.0, **g}, "global",          # n defaults to 2
+                               ("k0", "k1", "x0", "beta", "gamma", "A", "n"))
     if g.get("eta") is not None:
         _number(g["eta"], "global: eta", 0.0, MAX_ETA_1_S, unit="1/s", strict_lo=True)
     for name in ("command_unit", "source"):

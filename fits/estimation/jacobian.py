@@ -35,7 +35,6 @@ class Evaluations:
 
     def __init__(self, residual_of_q: Callable[[np.ndarray], tuple[np.ndarray, object]]):
         self._residual_of_q = residual_of_q     # q -> (residual, anything to keep with it)
-        self.count = 0
         self.last: tuple[np.ndarray, np.ndarray] | None = None
         self.best: tuple[float, np.ndarray, object] | None = None
         self._lock = threading.Lock()          # difference columns evaluate in threads
@@ -45,7 +44,6 @@ class Evaluations:
         r, kept = self._residual_of_q(q)
         cost = float(r @ r)
         with self._lock:
-            self.count += 1
             self.last = (q, r)
             if np.isfinite(cost) and (self.best is None or cost < self.best[0]):
                 self.best = (cost, q, kept)

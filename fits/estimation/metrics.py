@@ -48,10 +48,7 @@ def rmse(measured, predicted, mask=None) -> float:
 
 
 def peak_to_peak(measured, mask=None) -> float:
-    m = np.asarray(measured, dtype=float).reshape(-1)
-    if mask is not None:
-        m = m[np.asarray(mask, dtype=bool).reshape(-1)]
-    m = m[np.isfinite(m)]
+    m, _ = _scored(measured, measured, mask)
     return float(np.ptp(m)) if m.size else float("nan")
 
 

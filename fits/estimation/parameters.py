@@ -20,7 +20,7 @@ from fits.model import SEP
 from fits.spencer.parameters import SpencerLevel, steady_z
 
 __all__ = ["KNEE", "SEP", "YIELD", "Z_S", "FreeParam", "block_state_params", "knee_of",
-           "positive", "spencer_from_knee", "state_offset", "to_lmfit", "values_of"]
+           "positive", "q_value", "spencer_from_knee", "state_offset", "to_lmfit", "values_of"]
 
 
 @dataclass(frozen=True)
@@ -144,10 +144,12 @@ def to_lmfit(free: Sequence[FreeParam], values: Mapping[str, float]) -> lmfit.Pa
     return pars
 
 
+def q_value(pars, name: str) -> float:
+    """The coordinate q of `name` in lmfit Parameters (or a plain {name: q} mapping)."""
+    q = pars[name]
+    return float(q.value if hasattr(q, "value") else q)
+
+
 def values_of(free: Sequence[FreeParam], pars) -> dict[str, float]:
     """SI values by name from lmfit Parameters (or a plain {name: q} mapping)."""
-    out = {}
-    for p in free:
-        q = pars[p.name]
-        out[p.name] = p.from_q(float(q.value if hasattr(q, "value") else q))
-    return out
+    return {p.name: p.from_q(q_value(pars, p.name)) for p in free}

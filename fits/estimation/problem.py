@@ -17,7 +17,7 @@ highest fitted current (both fitted as logs, so the law stays positive over the 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import lmfit
@@ -32,6 +32,7 @@ from fits.estimation.parameters import (
     block_state_params,
     knee_of,
     positive,
+    q_value,
     spencer_from_knee,
     state_offset,
     to_lmfit,
@@ -64,10 +65,8 @@ class Block:
     valid: np.ndarray | None = None     # held-out samples scored as validation
 
     def decimated(self, k: int) -> Block:
-        sl = slice(None, None, k)
-        return Block(self.t[sl].copy(), self.x[sl].copy(), self.v[sl].copy(), self.i[sl].copy(),
-                     self.f[sl].copy(), self.train[sl].copy(), self.index[sl].copy(),
-                     None if self.valid is None else self.valid[sl].copy())
+        return Block(*(None if a is None else a[::k].copy()
+                       for a in (getattr(self, f.name) for f in fields(self))))
 
 
 @dataclass
@@ -83,10 +82,6 @@ class Problem:
 
     def decimated(self, k: int) -> Problem:
         return self if k <= 1 else replace(self, blocks=[b.decimated(k) for b in self.blocks])
-
-    @property
-    def n_samples(self) -> int:
-        return int(sum(len(b.t) for b in self.blocks))
 
     # ---- parameters (fits.estimation.parameters) ------------------------------------------
     def make_params(self, start: dict[str, float]) -> lmfit.Parameters:
@@ -175,7 +170,7 @@ class Problem:
             out[name] = {}
             for ep in eff.params:
                 key = f"{name}{SEP}{ep.name}"
-                out[name][ep.name] = (coords[key].from_q(_value(p, key)) if key in p
+                out[name][ep.name] = (coords[key].from_q(q_value(p, key)) if key in p
                                       else float(ep.default))
         return out
 
@@ -214,7 +209,7 @@ class Problem:
         covariance of the fitted coordinates (central differences in q)."""
         if covar is None:
             return {}, {}
-        q0 = {k: _value(p, k) for k in p}
+        q0 = {k: q_value(p, k) for k in p}
 
         def numbers(name: str | None = None, step: float = 0.0) -> dict[str, float]:
             si = self.si(q0 if name is None else {**q0, name: q0[name] + step})
@@ -239,55 +234,39 @@ class Problem:
     def block_state(self, p, b: int, model) -> tuple[float, float]:
         """Block b's fitted initial state (y(0), z(0)) under `model` (`spencer_object`)."""
         blk = self.blocks[b]
-        force, z = (self.coordinate(name).from_q(_value(p, name))
+        force, z = (self.coordinate(name).from_q(q_value(p, name))
                     for name in (f"state{SEP}k0_force{b}", f"state{SEP}z{b}"))
         dy, z0 = state_offset(model.at(float(blk.i[0])), force, z)
         return float(blk.x[0]) + dy, z0
 
     # ---- simulation ---------------------------------------------------------------------------
     def simulate(self, p, rtol: float = 1e-5) -> list[np.ndarray]:
-        si = self.si(p)
-        model = self.spencer_object(si)
+        model = self.spencer_object(self.si(p))
         effects = self.effect_values(p)
-        out = []
-        for b, blk in enumerate(self.blocks):
-            state0 = self.block_state(p, b, model)
-            out.append(simulate_block(model, effects, blk, state0, rtol))
-        return out
+        return [simulate_block(model, effects, blk, self.block_state(p, b, model), rtol)
+                for b, blk in enumerate(self.blocks)]
 
     def residual(self, p, rtol: float = 1e-5) -> np.ndarray:
         parts = []
         for blk, force in zip(self.blocks, self.simulate(p, rtol)):
             e = (force[blk.train] - blk.f[blk.train]) / self.force_scale
-            bad = ~np.isfinite(e)
-            if bad.any():
-                e[bad] = BAD_RESIDUAL
+            e[~np.isfinite(e)] = BAD_RESIDUAL
             parts.append(e)
         return np.concatenate(parts) if parts else np.zeros(1)
 
 
 def simulate_block(model, effects: dict, blk: Block, state0, rtol: float) -> np.ndarray:
-    """Force over one block from state0 = (y0, z0); with effects, fits.model.damper.DamperModel."""
+    """Force over one block from state0 = (y0, z0); with effects, fits.model.damper.DamperModel
+    (its initial state y0 taken as an offset from rest)."""
     try:
         if effects:
-            force = _simulate_composite(model, effects, blk, state0, rtol)
+            from fits.model.damper import DamperModel
+            force = DamperModel(model, effects=effects, rtol=rtol).simulate(
+                blk.t, blk.x, blk.v, blk.i, components=False,
+                initial_state=(float(state0[0]) - float(blk.x[0]), float(state0[1])))[0].force_N
         else:
             force = spencer.simulate(blk.t, blk.x, blk.v, blk.i, model, state0=state0,
                                      field0=float(blk.i[0]), rtol=rtol).force_N
     except SIMULATION_FAILURES:
         force = np.full(len(blk.t), np.nan)
     return np.asarray(force, dtype=float)
-
-
-def _simulate_composite(model, effects: dict, blk: Block, state0, rtol: float) -> np.ndarray:
-    """DamperModel from the block's initial state (y0, z0), y0 taken as an offset from rest."""
-    from fits.model.damper import DamperModel
-    dm = DamperModel(model, effects=effects, rtol=rtol)
-    out, _ = dm.simulate(blk.t, blk.x, blk.v, blk.i, components=False,
-                         initial_state=(float(state0[0]) - float(blk.x[0]), float(state0[1])))
-    return out.force_N
-
-
-def _value(p, key: str) -> float:
-    v = p[key]
-    return float(v.value if hasattr(v, "value") else v)
