@@ -313,6 +313,27 @@ def test_a_per_level_models_field_lag_survives_its_fit_file(tmp_path):
     assert FitResult.from_json(path).damper_model().eta == pytest.approx(150.0)
 
 
+def test_a_per_level_fits_prediction_carries_its_field_lag(tmp_path):
+    """`FitResult.predict` (evaluate, plot, the Fit tab) runs a per-level table with the field
+    lag its fit file carries: a slow field behind the 0 → 1 A step inside the record."""
+    from fits.estimation import metrics
+    from fits.estimation.fit import FitResult, LevelFit, predict_force
+    from fits.model.damper import DamperModel
+    from fits.spencer.parameters import CurrentTable
+    s = session_table(seconds=1.0, freqs=(2.0,), currents=(0.0, 1.0))
+    sp = sim_rig_damper()
+    table = CurrentTable.from_levels({0.0: sp.at(0.0), 1.0: sp.at(1.0)})
+    lagged = DamperModel(table, eta=20.0)
+    s["force_N"] = lagged.simulate(s.time_s.to_numpy(), s.displacement_m.to_numpy(),
+                                   s.velocity_m_s.to_numpy(), s.current_A.to_numpy())[0].force_N
+    path = tmp_path / "table.json"
+    FitResult("per_level", [LevelFit(c, table.at(c).to_dict()) for c in table.levels],
+              eta_1_s=20.0).to_json(path)
+    with_lag = metrics.rmse(s.force_N, FitResult.from_json(path).predict(s))
+    without = metrics.rmse(s.force_N, predict_force(table, {}, s))
+    assert with_lag < 0.2 * without
+
+
 def test_two_significant_candidates_are_both_refitted_from_the_cold_start():
     """The cold check: when two effects are significant, both are refitted from the cold start
     before the verdict, and a cold refit that fits better replaces the warm one (a worse one

@@ -117,7 +117,8 @@ class FitResult:
         block's first stroke period ("warmup", for records without force). No block starts from
         an arbitrary state. Rows with non-finite inputs get NaN.
         """
-        return predict_force(self.spencer_model(), self.effects, samples, initial_state)
+        return predict_force(self.spencer_model(), self.effects, samples, initial_state,
+                             eta=None if self.global_params is not None else self.eta_1_s)
 
     # ---- files -------------------------------------------------------------------------------
     def to_json(self, path) -> None:
@@ -163,7 +164,7 @@ class FitResult:
 
 # ---- prediction ----------------------------------------------------------------------------------
 def predict_force(model, effects: dict, samples: pd.DataFrame,
-                  initial_state: str = "fit") -> np.ndarray:
+                  initial_state: str = "fit", eta: float | None = None) -> np.ndarray:
     if initial_state not in ("fit", "warmup"):
         raise ValueError(f"unknown initial_state {initial_state!r}; use 'fit' or 'warmup'")
     cols = ["time_s", "displacement_m", "velocity_m_s", fd.input_current_column(samples)]
@@ -184,12 +185,13 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
                     np.ones(b - a, bool), np.arange(a, b))
         state0 = _warm_state(model, blk)
         if has_force and np.all(np.isfinite(blk.f)):
-            state0 = _fit_state(model, effects, blk, state0)
-        out[ok[a:b]] = simulate_block(model, effects, blk, state0, 1e-6)
+            state0 = _fit_state(model, effects, blk, state0, eta)
+        out[ok[a:b]] = simulate_block(model, effects, blk, state0, 1e-6, eta)
     return out
 
 
-def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[float, float]:
+def _fit_state(model, effects, blk: Block, warm: tuple[float, float],
+               eta: float | None = None) -> tuple[float, float]:
     """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
     f_scale = max(float(np.ptp(blk.f)), 1e-9)
     level = model.at(float(blk.i[0]))
@@ -199,7 +201,7 @@ def _fit_state(model, effects, blk: Block, warm: tuple[float, float]) -> tuple[f
         return float(blk.x[0]) + dy, z
 
     def resid(force, z):
-        e = (simulate_block(model, effects, blk, unpack(force, z), 1e-5) - blk.f) / f_scale
+        e = (simulate_block(model, effects, blk, unpack(force, z), 1e-5, eta) - blk.f) / f_scale
         e[~np.isfinite(e)] = BAD_RESIDUAL
         return e
 

@@ -17,6 +17,7 @@ highest fitted current (both fitted as logs, so the law stays positive over the 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
@@ -255,13 +256,15 @@ class Problem:
         return np.concatenate(parts) if parts else np.zeros(1)
 
 
-def simulate_block(model, effects: dict, blk: Block, state0, rtol: float) -> np.ndarray:
-    """Force over one block from state0 = (y0, z0); with effects, fits.model.damper.DamperModel
-    (its initial state y0 taken as an offset from rest)."""
+def simulate_block(model, effects: dict, blk: Block, state0, rtol: float,
+                   eta: float | None = None) -> np.ndarray:
+    """Force over one block from state0 = (y0, z0); with effects or a field lag `eta` (1/s) of
+    a per-level table, fits.model.damper.DamperModel (its initial state y0 taken as an offset
+    from rest)."""
     try:
-        if effects:
+        if effects or (eta is not None and math.isfinite(eta)):
             from fits.model.damper import DamperModel
-            force = DamperModel(model, effects=effects, rtol=rtol).simulate(
+            force = DamperModel(model, effects=effects, eta=eta, rtol=rtol).simulate(
                 blk.t, blk.x, blk.v, blk.i, components=False,
                 initial_state=(float(state0[0]) - float(blk.x[0]), float(state0[1])))[0].force_N
         else:
