@@ -20,11 +20,22 @@ from fits.characterise.data import Step
 from fits.characterise.settings import Settings
 
 
+def plain(result, skip=()) -> dict:
+    """A result's fields as plain data (arrays as lists), in field order, less `skip`."""
+    return {k: v.tolist() if isinstance(v, np.ndarray) else v
+            for k, v in result.__dict__.items() if k not in skip}
+
+
+class Plain:
+    """A result whose `to_dict` is its fields (`plain`)."""
+
+    to_dict = plain
+
+
 @dataclass
 class CycleValues:
     """Per evaluated cycle of one half-stroke: the window means."""
 
-    time_s: np.ndarray
     velocity_m_s: np.ndarray
     force_N: np.ndarray
     peak_force_N: np.ndarray
@@ -59,12 +70,10 @@ class Point:
         return self.force_N if self.force_net_N is None else self.force_net_N
 
     def to_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in (
+        return {k: getattr(self, k) for k in (
             "segment", "label", "test", "current_A", "frequency_Hz", "amplitude_m", "direction",
             "velocity_m_s", "force_N", "force_net_N", "peak_force_N", "n_cycles",
-            "temperature_C", "approach", "start_s")}
-        d["speed_m_s"] = self.speed_m_s
-        return d
+            "temperature_C", "approach", "start_s", "speed_m_s")}
 
 
 @dataclass
@@ -74,7 +83,17 @@ class StepCycles:
     step: Step
     cycles: cyc.Cycles
     evaluated: range
-    windows: list[tuple[cyc.Window, cyc.Window, float, float]] = field(default_factory=list)
+    windows: list[tuple[np.ndarray, np.ndarray, float, float]] = field(default_factory=list)
+
+    @property
+    def evaluated_rows(self) -> slice:
+        """The rows from the first evaluated cycle to the end of the last."""
+        return slice(self.cycles.rows(self.evaluated[0]).start,
+                     self.cycles.rows(self.evaluated[-1]).stop)
+
+    def window_rows(self, which: int) -> np.ndarray:
+        """The rows of every up (`which` 0) or down (1) window, in cycle order."""
+        return np.concatenate([w[which] for w in self.windows] + [np.zeros(0, dtype=np.int64)])
 
 
 def warmup_for(step: Step, settings: Settings, evaluation: dict) -> int:
@@ -85,72 +104,49 @@ def warmup_for(step: Step, settings: Settings, evaluation: dict) -> int:
     return int(evaluation.get("warmup_cycles", 0))
 
 
-def max_cycles_for(settings: Settings, evaluation: dict) -> int | None:
-    if settings.max_cycles is not None:
-        return int(settings.max_cycles)
-    m = evaluation.get("max_cycles")
-    return None if m is None else int(m)
-
-
-def window_fraction_for(settings: Settings, evaluation: dict, explicit: bool) -> float:
-    """The settings' fraction when given explicitly, else the protocol's, else the default."""
-    if explicit or "window_fraction" not in evaluation:
-        return settings.window_fraction
-    return float(evaluation["window_fraction"])
-
-
 def pick_cycles(step: Step, settings: Settings, evaluation: dict,
                 window_fraction: float) -> StepCycles:
     c = cyc.cut(step.time_s, step.displacement_m, step.frequency_Hz)
     ev = cyc.evaluated(c, warmup_for(step, settings, evaluation),
-                       max_cycles_for(settings, evaluation))
-    sc = StepCycles(step, c, ev)
-    for k in ev:
-        sc.windows.append(cyc.windows(step.displacement_m, step.velocity_m_s, c, k,
-                                      window_fraction))
-    return sc
+                       settings.max_cycles if settings.max_cycles is not None
+                       else evaluation.get("max_cycles"))
+    return StepCycles(step, c, ev, [cyc.windows(step.displacement_m, step.velocity_m_s, c, k,
+                                                window_fraction) for k in ev])
 
 
-def _half_peak(f: np.ndarray, v: np.ndarray, sl: slice, sign: int) -> float:
-    moving = np.sign(v[sl]) == sign
-    part = f[sl][moving]
-    if part.size == 0:
-        return float("nan")
-    return float(part[int(np.argmax(np.abs(part)))])
+def _largest(values: np.ndarray) -> float:
+    """The value of the largest magnitude, signed (nan when there is none)."""
+    return float(values[int(np.argmax(np.abs(values)))]) if values.size else float("nan")
 
 
 def points_of(sc: StepCycles, settings: Settings) -> list[Point]:
-    """The step's two characteristic points (fewer when a half-stroke has no window)."""
+    """The two characteristic points of a step with evaluated cycles (fewer when a
+    half-stroke has no window)."""
     s = sc.step
-    if not sc.windows:
-        return []
-    t, v, f, temp = s.time_s, s.velocity_m_s, s.force_N, s.temperature_C
+    v, f, temp = s.velocity_m_s, s.force_N, s.temperature_C
     periods = np.array([sc.cycles.period_s(k) for k in sc.evaluated])
     strokes = np.array([w[2] for w in sc.windows])
     out = []
     for which, sign in ((0, 1), (1, -1)):
-        rows = [w[which].rows for w in sc.windows]
-        ok = [k for k, r in enumerate(rows) if r.size]
+        ok = [k for k, w in enumerate(sc.windows) if w[which].size]
         if not ok:
             continue
+        rows = [sc.windows[k][which] for k in ok]
+        cycle_rows = [sc.cycles.rows(sc.evaluated[k]) for k in ok]
         per = CycleValues(
-            time_s=np.array([t[rows[k]].mean() for k in ok]),
-            velocity_m_s=np.array([v[rows[k]].mean() for k in ok]),
-            force_N=np.array([f[rows[k]].mean() for k in ok]),
-            peak_force_N=np.array([_half_peak(f, v, sc.cycles.rows(kk), sign)
-                                   for kk in (sc.evaluated[k] for k in ok)]),
-            temperature_C=None if temp is None else np.array([temp[rows[k]].mean()
-                                                              for k in ok]))
+            velocity_m_s=np.array([v[r].mean() for r in rows]),
+            force_N=np.array([f[r].mean() for r in rows]),
+            peak_force_N=np.array([_largest(f[c][np.sign(v[c]) == sign]) for c in cycle_rows]),
+            temperature_C=None if temp is None else np.array([temp[r].mean() for r in rows]))
         pf = per.peak_force_N[np.isfinite(per.peak_force_N)]
         out.append(Point(
             segment=s.segment, label=s.label, test=s.test, current_A=s.current_A,
             frequency_Hz=float(1.0 / periods.mean()), amplitude_m=float(0.5 * strokes.mean()),
             direction=settings.direction(sign), velocity_m_s=float(per.velocity_m_s.mean()),
-            force_N=float(per.force_N.mean()),
-            peak_force_N=float(pf[np.argmax(np.abs(pf))]) if pf.size else float("nan"),
+            force_N=float(per.force_N.mean()), peak_force_N=_largest(pf),
             n_cycles=len(ok), cycles=per,
             temperature_C=None if per.temperature_C is None else float(per.temperature_C.mean()),
-            start_s=float(t[0])))
+            start_s=float(s.time_s[0])))
     return out
 
 
@@ -158,6 +154,25 @@ def same_condition(a: Point, b: Point, tol: float) -> bool:
     """Same stroke and frequency within `tol` (relative)."""
     return (abs(a.amplitude_m / b.amplitude_m - 1.0) <= tol
             and abs(a.frequency_Hz / b.frequency_Hz - 1.0) <= tol)
+
+
+def by_condition(points: list[Point], tol: float):
+    """(direction, points) of each stroke condition and direction that has points: a point
+    joins the first condition (in order of stroke and frequency) whose first point it matches
+    (`same_condition`); rebound before compression."""
+    groups: list[list[Point]] = []
+    for p in sorted(points, key=lambda q: (q.amplitude_m, q.frequency_Hz)):
+        for g in groups:
+            if same_condition(g[0], p, tol):
+                g.append(p)
+                break
+        else:
+            groups.append([p])
+    for g in groups:
+        for direction in ("rebound", "compression"):
+            ps = [p for p in g if p.direction == direction]
+            if ps:
+                yield direction, ps
 
 
 def levels(points: list[Point], tol: float) -> list[float]:
@@ -170,7 +185,7 @@ def levels(points: list[Point], tol: float) -> list[float]:
 
 
 @dataclass
-class Curve:
+class Curve(Plain):
     """Peak force against peak velocity at one current, one direction (ascending speed)."""
 
     current_A: float
@@ -182,20 +197,13 @@ class Curve:
     peak_force_N: np.ndarray
     segments: list[int]
 
-    def to_dict(self) -> dict:
-        return {"current_A": self.current_A, "direction": self.direction,
-                "speed_m_s": self.speed_m_s.tolist(), "velocity_m_s": self.velocity_m_s.tolist(),
-                "force_N": self.force_N.tolist(), "force_net_N": self.force_net_N.tolist(),
-                "peak_force_N": self.peak_force_N.tolist(), "segments": list(self.segments)}
-
 
 def curves(points: list[Point], tol_A: float, tests=("", "characteristic")) -> list[Curve]:
     """The F–v curves of the characteristic steps: per current level and direction. Points of
     steps run at the same peak velocity (several strokes) stay separate points on the curve."""
     chosen = [p for p in points if p.test in tests]
-    lv = levels(chosen, tol_A)
     out = []
-    for level in lv:
+    for level in levels(chosen, tol_A):
         for direction in ("rebound", "compression"):
             ps = sorted((p for p in chosen if p.direction == direction
                          and abs(p.current_A - level) <= tol_A), key=lambda p: p.speed_m_s)

@@ -28,7 +28,6 @@ HYSTERESIS = 0.25
 class Cycles:
     starts: np.ndarray       # first row of each cycle; len K + 1 (the last is one past the end)
     times_s: np.ndarray      # the cycles' start times t0 + k·T; len K + 1
-    period_s_: float = math.nan
     up_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     down_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     # (rows just after the upward and the downward crossings of mid-stroke)
@@ -40,8 +39,8 @@ class Cycles:
     def rows(self, k: int) -> slice:
         return slice(int(self.starts[k]), int(self.starts[k + 1]))
 
-    def period_s(self, k: int = 0) -> float:
-        return float(self.times_s[k + 1] - self.times_s[k]) if self.count else self.period_s_
+    def period_s(self, k: int) -> float:
+        return float(self.times_s[k + 1] - self.times_s[k])
 
 
 def crossings(time_s: np.ndarray, displacement_m: np.ndarray):
@@ -82,20 +81,18 @@ def cut(time_s: np.ndarray, displacement_m: np.ndarray,
     times, up, down, _ = crossings(t, displacement_m)
     if len(times) >= 2:
         period = float(np.polyfit(np.arange(len(times)), times, 1)[0])
-    elif frequency_Hz:
-        period = 1.0 / float(frequency_Hz)
     else:
-        return Cycles(np.zeros(0, dtype=np.int64), np.zeros(0))
-    if not period > 0 or len(t) < 2:
-        return Cycles(np.zeros(0, dtype=np.int64), np.zeros(0))
-    dt = float(np.median(np.diff(t)))
-    k = int(math.floor((t[-1] - t[0] + 1.5 * dt) / period))     # a cycle may lack half a sample
+        period = 1.0 / float(frequency_Hz) if frequency_Hz else math.nan
+    k = 0
+    if period > 0 and len(t) >= 2:
+        dt = float(np.median(np.diff(t)))
+        k = int(math.floor((t[-1] - t[0] + 1.5 * dt) / period))  # a cycle may lack half a sample
     if k < 1:
-        return Cycles(np.zeros(0, dtype=np.int64), np.zeros(0), period, up, down)
+        return Cycles(np.zeros(0, dtype=np.int64), np.zeros(0))
     bounds = t[0] + period * np.arange(k + 1)
     starts = np.searchsorted(t, bounds - 0.5 * dt).astype(np.int64)
     starts[-1] = min(starts[-1], len(t))
-    return Cycles(starts, bounds, period, up.astype(np.int64), down.astype(np.int64))
+    return Cycles(starts, bounds, up.astype(np.int64), down.astype(np.int64))
 
 
 def evaluated(cycles: Cycles, warmup_cycles: int = 0, max_cycles: int | None = None) -> range:
@@ -104,12 +101,6 @@ def evaluated(cycles: Cycles, warmup_cycles: int = 0, max_cycles: int | None = N
     if max_cycles is not None:
         first = max(first, cycles.count - int(max_cycles))
     return range(first, cycles.count)
-
-
-@dataclass(frozen=True)
-class Window:
-    rows: np.ndarray         # row indices of the record inside the window
-    half: str                # "up" (velocity > 0) or "down"
 
 
 def _run_around(inside: np.ndarray, i: int, reach: int) -> np.ndarray:
@@ -136,31 +127,28 @@ def _crossing_in(rows: np.ndarray, sl: slice) -> int:
 
 
 def windows(displacement_m: np.ndarray, velocity_m_s: np.ndarray, cycles: Cycles, k: int,
-            window_fraction: float) -> tuple[Window, Window, float, float]:
-    """(up window, down window, stroke, mid-position) of cycle k: the samples within
-    ±fraction·stroke of the cycle's mid-position around its upward and its downward crossing
-    of mid-stroke, moving that way (searched in the whole record, so a window cut by the
-    cycle's edge stays whole; one cut by the record's edge is no window)."""
+            window_fraction: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(up window, down window, stroke, mid-position) of cycle k, each window the rows of the
+    samples within ±fraction·stroke of the cycle's mid-position around its upward and its
+    downward crossing of mid-stroke, moving that way (searched in the whole record, so a window
+    cut by the cycle's edge stays whole; one cut by the record's edge is no window)."""
     sl = cycles.rows(k)
-    x = displacement_m
-    v = velocity_m_s
-    xc = x[sl]
-    lo, hi = float(np.min(xc)), float(np.max(xc))
+    x, v = displacement_m, velocity_m_s
+    lo, hi = float(np.min(x[sl])), float(np.max(x[sl]))
     stroke, mid = hi - lo, 0.5 * (hi + lo)
     reach = max(8, sl.stop - sl.start)
     a, b = max(0, sl.start - reach), min(len(x), sl.stop + reach)
     band = np.abs(x[a:b] - mid) <= window_fraction * stroke
     out = []
-    for rows, moving, half in ((cycles.up_rows, v[a:b] > 0, "up"),
-                               (cycles.down_rows, v[a:b] < 0, "down")):
+    for rows, moving in ((cycles.up_rows, v[a:b] > 0), (cycles.down_rows, v[a:b] < 0)):
         i = _crossing_in(rows, sl)
         if i < 0:
-            out.append(Window(np.zeros(0, dtype=np.int64), half))
+            out.append(np.zeros(0, dtype=np.int64))
             continue
         if i > 0 and abs(x[i - 1] - mid) < abs(x[i] - mid):
             i -= 1
         run = _run_around(band & moving, i - a, reach) + a
         if run.size and (run[0] == 0 or run[-1] == len(x) - 1):
             run = run[:0]           # cut by the record's edge: not a whole window
-        out.append(Window(run, half))
+        out.append(run)
     return out[0], out[1], stroke, mid

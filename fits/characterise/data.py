@@ -33,28 +33,15 @@ class Step:
     segment: int
     current_A: float                 # the segment's current (measured median if they disagree)
     frequency_Hz: float | None       # from the segment metadata (protocol or file name)
-    amplitude_m: float | None
     test: str                        # the protocol's test tag ("" when none)
     warmup_cycles: int | None        # the step's own warm-up cycles, None when not given
-    target_velocity_m_s: float | None
     time_s: np.ndarray
     displacement_m: np.ndarray
     velocity_m_s: np.ndarray
     force_N: np.ndarray
-    current: np.ndarray
     temperature_C: np.ndarray | None
-    velocity_source: str = "measured"
     label: str = ""                  # the file it came from, or "step k"
-    settle_s: float = 0.0
     notes: list[str] = field(default_factory=list)
-
-    @property
-    def n(self) -> int:
-        return len(self.time_s)
-
-    @property
-    def dt_s(self) -> float:
-        return float(np.median(np.diff(self.time_s))) if self.n > 1 else 1.0
 
 
 def _saturated(v: np.ndarray) -> bool:
@@ -73,18 +60,25 @@ def _number(seg: dict, key: str) -> float | None:
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
 
 
+def record_channels(samples: pd.DataFrame) -> list[np.ndarray]:
+    """The time, displacement, velocity, force and current columns, as float arrays."""
+    return [samples[c].to_numpy(dtype=float) for c in (schema.TIME, schema.DISPLACEMENT,
+                                                       schema.VELOCITY, schema.FORCE,
+                                                       schema.CURRENT)]
+
+
 def steps_of(samples: pd.DataFrame, metadata: dict[str, Any] | None,
-             skipped: list[str] | None = None) -> list[Step]:
+             skipped: list[str]) -> list[Step]:
     """The scored rows of every sine segment, in segment order (segments with too few rows or
     a random stroke are left out; why goes to `skipped`)."""
-    skipped = [] if skipped is None else skipped
     metadata = metadata or {}
-    t_all = samples[schema.TIME].to_numpy(dtype=float)
-    keep = ~interval_mask(t_all, unscored_intervals(metadata))
+    channels = record_channels(samples)
+    temperature = (samples[schema.TEMPERATURE].to_numpy(dtype=float)
+                   if schema.TEMPERATURE in samples.columns else None)
+    keep = ~interval_mask(channels[0], unscored_intervals(metadata))
     seg_col = samples[schema.SEGMENT].to_numpy()
     meta_by_seg = {int(s.get("segment", k)): s for k, s in enumerate(metadata.get("segments")
                                                                        or [])}
-    has_temp = schema.TEMPERATURE in samples.columns
     out = []
     for k in np.unique(seg_col):
         rows = np.flatnonzero((seg_col == k) & keep)
@@ -95,9 +89,7 @@ def steps_of(samples: pd.DataFrame, metadata: dict[str, Any] | None,
         if seg.get("excitation") == "random":
             skipped.append(f"{label}: a random stroke, not a sine: no cycles to evaluate")
             continue
-        t = t_all[rows]
-        x = samples[schema.DISPLACEMENT].to_numpy(dtype=float)[rows]
-        v = samples[schema.VELOCITY].to_numpy(dtype=float)[rows]
+        t, x, v, f, cur = (c[rows] for c in channels)
         source = "measured"
         if _saturated(v):
             try:
@@ -105,7 +97,6 @@ def steps_of(samples: pd.DataFrame, metadata: dict[str, Any] | None,
                 source = "derived from the displacement (the velocity channel saturated)"
             except ValueError:
                 source = "measured (saturated; not uniformly sampled, so not derived)"
-        cur = samples[schema.CURRENT].to_numpy(dtype=float)[rows]
         warm = _number(seg, "warmup_cycles")
         measured = float(np.median(cur))
         named = _number(seg, "current_A")
@@ -113,15 +104,10 @@ def steps_of(samples: pd.DataFrame, metadata: dict[str, Any] | None,
         level = named if named is not None and abs(named - measured) <= max(
             CURRENT_AGREE_A, 0.05 * abs(named)) else measured
         step = Step(
-            segment=int(k), current_A=level,
-            frequency_Hz=_number(seg, "frequency_Hz"), amplitude_m=_number(seg, "amplitude_m"),
+            segment=int(k), current_A=level, frequency_Hz=_number(seg, "frequency_Hz"),
             test=str(seg.get("test") or ""), warmup_cycles=None if warm is None else int(warm),
-            target_velocity_m_s=_number(seg, "peak_velocity_m_s"), time_s=t,
-            displacement_m=x, velocity_m_s=v,
-            force_N=samples[schema.FORCE].to_numpy(dtype=float)[rows], current=cur,
-            temperature_C=(samples[schema.TEMPERATURE].to_numpy(dtype=float)[rows]
-                           if has_temp else None),
-            velocity_source=source, label=label, settle_s=float(_number(seg, "settle_s") or 0.0))
+            time_s=t, displacement_m=x, velocity_m_s=v, force_N=f, label=label,
+            temperature_C=None if temperature is None else temperature[rows])
         if source != "measured":
             step.notes.append(f"{label}: velocity {source}")
         out.append(step)

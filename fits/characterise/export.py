@@ -37,7 +37,6 @@ format; it has not been checked against Adams itself.
 from __future__ import annotations
 
 import csv
-import io
 import math
 import re
 from dataclasses import dataclass, field
@@ -126,7 +125,6 @@ def table_of(result, *, net: bool = True) -> tuple[DamperTable, list[str]]:
     if not curves:
         raise DamperTableError("no characteristic points to tabulate (the session has no "
                                "characteristic step with evaluated cycles)")
-    flip = result.settings.compression_sign > 0       # rig's compression is positive velocity
     use_net = net and result.gas_subtracted
     currents = sorted({c.current_A for c in curves})
     speeds = _merged(np.concatenate([c.speed_m_s for c in curves]))
@@ -136,13 +134,13 @@ def table_of(result, *, net: bool = True) -> tuple[DamperTable, list[str]]:
     for j, current in enumerate(currents):
         for c in (c for c in curves if c.current_A == current):
             f = c.force_net_N if use_net else c.force_N
-            # in the extension-positive convention: rebound > 0 velocity, tension > 0 force
+            # extension-positive whatever the rig's convention: rebound > 0 velocity, tension
+            # > 0 force (the direction says which half; the force enters as a magnitude)
             sign_v = 1.0 if c.direction == "rebound" else -1.0
-            f_ext = -f if flip else f
             rows = np.flatnonzero(np.sign(grid) == sign_v)
             sp = np.abs(grid[rows])
             xs = np.concatenate(([0.0], c.speed_m_s))
-            fs = np.concatenate(([0.0], np.abs(f_ext)))
+            fs = np.concatenate(([0.0], np.abs(f)))
             force[rows, j] = sign_v * _extrap(sp, xs, fs)
             beyond = sp[sp > c.speed_m_s[-1] * (1 + SPEED_MERGE)]
             if beyond.size:
@@ -155,11 +153,9 @@ def table_of(result, *, net: bool = True) -> tuple[DamperTable, list[str]]:
                          "is the other half mirrored")
             rows = np.flatnonzero(grid < 0 if direction == "compression" else grid > 0)
             force[rows, j] = -force[len(grid) - 1 - rows, j]
-    tau = None
-    steps = [s for s in result.steps if math.isfinite(s.response_time_s)
+    times = [s.response_time_s for s in result.steps if math.isfinite(s.response_time_s)
              and s.current_to_A > s.current_from_A]
-    if steps:
-        tau = float(np.median([s.response_time_s for s in steps]) / math.log(10.0))
+    tau = float(np.median(times) / math.log(10.0)) if times else None
     table = DamperTable(grid, np.array(currents, dtype=float), force, tau,
                         [f"source: session {result.session_id} ({result.source}), "
                          f"{len(result.points)} characteristic points",
@@ -190,12 +186,10 @@ def save_damper_table(table: DamperTable, path, notes=()) -> Path:
     if table.field_time_constant_s is not None:
         lines.append(f"# field_time_constant_s = {table.field_time_constant_s:.6g}")
     lines += [f"# {c}" for c in table.comments] + [f"# note: {n}" for n in notes]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["velocity_m_s"] + [f"force_N@{i:g}A" for i in table.currents_A])
-    for v, row in zip(table.velocity_m_s, table.force_N):
-        w.writerow([f"{v:.6g}"] + [f"{f:.6g}" for f in row])
-    path.write_text("\n".join(lines) + "\n" + buf.getvalue(), encoding="utf-8")
+    lines.append(",".join(["velocity_m_s"] + [f"force_N@{i:g}A" for i in table.currents_A]))
+    lines += [",".join([f"{v:.6g}"] + [f"{f:.6g}" for f in row])
+              for v, row in zip(table.velocity_m_s, table.force_N)]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
 
 

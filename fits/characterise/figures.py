@@ -7,12 +7,24 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fits.characterise.loops import closed  # noqa: E402  (the GUI takes it from here too)
+
 PASS_COLOUR, FAIL_COLOUR, MISSING_COLOUR = "#2ca02c", "#d62728", "#7f7f7f"
 
 
 def _colours(n: int):
     cmap = plt.get_cmap("viridis")
     return [cmap(0.1 + 0.75 * k / max(n - 1, 1)) for k in range(n)]
+
+
+def _axes(ax, xlabel: str, ylabel: str | None = None, title: str | None = None, **title_kw):
+    """Label an axes (and title it) and draw its grid."""
+    ax.set_xlabel(xlabel)
+    if ylabel:
+        ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, **title_kw)
+    ax.grid(alpha=0.3)
 
 
 def fv_figure(result, others=()):
@@ -45,10 +57,9 @@ def fv_figure(result, others=()):
                 ax.plot([r.velocity_m_s], [r.measured], "x", color=colour, ms=9, mew=2)
         ax.plot([], [], "|", color=PASS_COLOUR, ms=12, mew=2.5, label="spec band (pass)")
         ax.plot([], [], "|", color=FAIL_COLOUR, ms=12, mew=2.5, label="spec band (fail)")
-    ax.set_xlabel("peak velocity [m/s]")
-    ax.set_ylabel("force at peak velocity [N]" + (" (gas subtracted)" if net else ""))
-    ax.set_title("Characteristic: rebound (solid), compression (dashed)")
-    ax.grid(alpha=0.3)
+    _axes(ax, "peak velocity [m/s]",
+          "force at peak velocity [N]" + (" (gas subtracted)" if net else ""),
+          "Characteristic: rebound (solid), compression (dashed)")
     ax.set_xlim(left=0)
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=7, ncol=2)
@@ -67,27 +78,20 @@ def characteristic_loops(result) -> dict[float, list]:
     return levels
 
 
-def closed(x, y):
-    """A loop's arrays with the first point repeated at the end (drawn closed)."""
-    return np.concatenate((x, x[:1])), np.concatenate((y, y[:1]))
-
-
 def loops_figure(result, max_panels: int = 4):
     """Force against displacement of each characteristic step's last evaluated cycle, one
     panel per current, every speed overlaid, with each loop's energy."""
     levels = characteristic_loops(result)
     keys = list(levels)[:max_panels]
-    fig, axes = plt.subplots(1, max(len(keys), 1), figsize=(4.2 * max(len(keys), 1) + 1, 4.4),
-                             squeeze=False, sharey=True)
+    n = max(len(keys), 1)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n + 1, 4.4), squeeze=False, sharey=True)
     for ax, key in zip(axes[0], keys):
         ls = levels[key]
         for lp, c in zip(ls, _colours(len(ls))):
             x, f = closed(lp.x_m * 1e3, lp.force_N)
             ax.plot(x, f, color=c, lw=1.2,
                     label=f"{lp.peak_velocity_m_s:.3g} m/s: {lp.energy_J:.3g} J")
-        ax.set_title(f"{key:g} A", fontsize=10)
-        ax.set_xlabel("displacement [mm]")
-        ax.grid(alpha=0.3)
+        _axes(ax, "displacement [mm]", title=f"{key:g} A", fontsize=10)
         ax.legend(fontsize=6.5, loc="lower right")
     axes[0, 0].set_ylabel("force [N]")
     fig.suptitle("Force–displacement loops (last evaluated cycle; energy per cycle)", fontsize=11)
@@ -97,18 +101,14 @@ def loops_figure(result, max_panels: int = 4):
 def energy_figure(result):
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     levels = sorted({lp.current_A for lp in result.loops})
-    cols = dict(zip(levels, _colours(len(levels))))
-    for lv in levels:
+    for lv, colour in zip(levels, _colours(len(levels))):
         ls = sorted((lp for lp in result.loops if lp.current_A == lv),
                     key=lambda lp: lp.peak_velocity_m_s)
         v = [lp.peak_velocity_m_s for lp in ls]
-        ax[0].plot(v, [lp.energy_J for lp in ls], "-o", ms=4, color=cols[lv], label=f"{lv:g} A")
-        ax[1].plot(v, [lp.c_eq_Ns_m for lp in ls], "-o", ms=4, color=cols[lv])
-    ax[0].set_ylabel("energy per cycle [J]")
-    ax[1].set_ylabel("equivalent damping c_eq [N·s/m]")
-    for a in ax:
-        a.set_xlabel("peak velocity [m/s]")
-        a.grid(alpha=0.3)
+        ax[0].plot(v, [lp.energy_J for lp in ls], "-o", ms=4, color=colour, label=f"{lv:g} A")
+        ax[1].plot(v, [lp.c_eq_Ns_m for lp in ls], "-o", ms=4, color=colour)
+    _axes(ax[0], "peak velocity [m/s]", "energy per cycle [J]")
+    _axes(ax[1], "peak velocity [m/s]", "equivalent damping c_eq [N·s/m]")
     ax[0].legend(fontsize=7)
     return fig
 
@@ -119,10 +119,7 @@ def mr_figure(result):
         ds = [d for d in result.dynamic_range if d.direction == direction]
         ax[0].plot([d.speed_m_s for d in ds], [d.ratio for d in ds], style, ms=4,
                    label=direction)
-    ax[0].set_xlabel("peak velocity [m/s]")
-    ax[0].set_ylabel("dynamic range F(I_max)/F(I_min)")
-    ax[0].set_title("Dynamic range")
-    ax[0].grid(alpha=0.3)
+    _axes(ax[0], "peak velocity [m/s]", "dynamic range F(I_max)/F(I_min)", "Dynamic range")
     if result.dynamic_range:
         ax[0].legend(fontsize=7)
     for s in result.steps:
@@ -132,17 +129,14 @@ def mr_figure(result):
     if result.steps:
         ax[1].plot(result.steps[0].time_ms, result.steps[0].current_fraction, color="k", lw=0.8,
                    alpha=0.5, label="current (first step)")
-        ax[1].axhline(0.9, color="0.5", ls=":", lw=0.8)
-        ax[1].axhline(0.1, color="0.5", ls=":", lw=0.8)
+        for level in (0.9, 0.1):
+            ax[1].axhline(level, color="0.5", ls=":", lw=0.8)
         ax[1].legend(fontsize=6.5)
-    if result.steps:
         t90 = [s.response_time_s * 1e3 for s in result.steps if np.isfinite(s.response_time_s)]
         ax[1].set_xlim(-0.05 * max(t90 or [100.0]) * 5, 5 * float(np.median(t90 or [100.0])))
-    ax[1].set_xlabel("time from t10 of the current [ms]")
-    ax[1].set_ylabel("force response (0 → 1)")
-    ax[1].set_title("Current-step response")
+    _axes(ax[1], "time from t10 of the current [ms]", "force response (0 → 1)",
+          "Current-step response")
     ax[1].set_ylim(-0.2, 1.3)
-    ax[1].grid(alpha=0.3)
     return fig
 
 
@@ -156,9 +150,7 @@ def gas_friction_figure(result):
         ax[0].legend(fontsize=7)
         ax[0].set_title(f"Gas force {g.gas_force_mid_N:.1f} N at mid-stroke, "
                         f"{g.stiffness_N_m:.0f} N/m", fontsize=9)
-    ax[0].set_xlabel("displacement [mm]")
-    ax[0].set_ylabel("force [N]")
-    ax[0].grid(alpha=0.3)
+    _axes(ax[0], "displacement [mm]", "force [N]")
     f = result.friction
     if f is not None:
         sp = np.array([p.speed_m_s for p in f.points])
@@ -171,10 +163,8 @@ def gas_friction_figure(result):
         ax[1].legend(fontsize=7)
         ax[1].set_title(f"Friction {f.friction_N:.1f} N at {f.speed_m_s * 1e3:.2g} mm/s",
                         fontsize=9)
-    ax[1].set_xlabel("peak velocity [mm/s]")
-    ax[1].set_ylabel("friction (F_reb − F_comp)/2 [N]")
+    _axes(ax[1], "peak velocity [mm/s]", "friction (F_reb − F_comp)/2 [N]")
     ax[1].set_xlim(left=0)
-    ax[1].grid(alpha=0.3)
     return fig
 
 
@@ -183,10 +173,7 @@ def thermal_figure(result):
     for t in result.thermal:
         ax.plot(t.temperature_C, t.force_N, ".", ms=3,
                 label=f"{t.current_A:g} A {t.direction}: {t.fade_pct_per_K:+.2f} %/K")
-    ax.set_xlabel("temperature [°C]")
-    ax.set_ylabel("|force| at peak velocity [N]")
-    ax.set_title("Force against temperature")
-    ax.grid(alpha=0.3)
+    _axes(ax, "temperature [°C]", "|force| at peak velocity [N]", "Force against temperature")
     if result.thermal:
         ax.legend(fontsize=7)
     return fig

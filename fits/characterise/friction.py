@@ -14,19 +14,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fits.characterise.curves import Point
+from fits.characterise.curves import Plain, Point
 
 
 @dataclass
-class FrictionPoint:
+class FrictionPoint(Plain):
     segment: int
     current_A: float
     speed_m_s: float
     friction_N: float
     amplitude_m: float
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 @dataclass
@@ -39,10 +36,7 @@ class Friction:
     speed_m_s: float = float("nan")              # the lowest speed
 
     def to_dict(self) -> dict:
-        return {"points": [p.to_dict() for p in self.points], "friction_N": self.friction_N,
-                "friction_max_N": self.friction_max_N,
-                "friction_zero_speed_N": self.friction_zero_speed_N,
-                "viscous_Ns_m": self.viscous_Ns_m, "speed_m_s": self.speed_m_s}
+        return {**self.__dict__, "points": [p.to_dict() for p in self.points]}
 
 
 def friction_points(points: list[Point], low_speed_m_s: float) -> list[Point]:

@@ -55,10 +55,6 @@ class GasCurve:
         out = np.where(p < lo, self.mean_force_N[0] + self.stiffness_N_m * (p - lo), out)
         return np.where(p > hi, self.mean_force_N[-1] + self.stiffness_N_m * (p - hi), out)
 
-    def subtract(self, position_m, force_N) -> np.ndarray:
-        """The force net of the gas force (a new array; the recorded force is untouched)."""
-        return np.asarray(force_N, dtype=float) - self.mean_force_at(position_m)
-
     def to_dict(self) -> dict:
         return {"position_m": self.position_m.tolist(), "mean_force_N": self.mean_force_N.tolist(),
                 "gas_force_N": self.gas_force_N.tolist(),
@@ -80,8 +76,7 @@ def gas_steps(picked: list[StepCycles], low_speed_m_s: float) -> list[StepCycles
 
 
 def _speed(sc: StepCycles) -> float:
-    v = sc.step.velocity_m_s
-    rows = np.concatenate([w[0].rows for w in sc.windows] + [np.zeros(0, dtype=np.int64)])
+    v, rows = sc.step.velocity_m_s, sc.window_rows(0)
     return float(np.abs(v[rows]).mean()) if rows.size else float(np.max(np.abs(v)))
 
 
@@ -90,15 +85,9 @@ def gas_curve(steps: list[StepCycles], bins: int, push_out_sign: int) -> GasCurv
     both strokes)."""
     if not steps:
         return None
-    xs, fs, vs = [], [], []
-    for sc in steps:
-        s = sc.step
-        first = sc.cycles.rows(sc.evaluated[0]).start
-        last = sc.cycles.rows(sc.evaluated[-1]).stop
-        xs.append(s.displacement_m[first:last])
-        fs.append(s.force_N[first:last])
-        vs.append(s.velocity_m_s[first:last])
-    x, f, v = np.concatenate(xs), np.concatenate(fs), np.concatenate(vs)
+    x = np.concatenate([sc.step.displacement_m[sc.evaluated_rows] for sc in steps])
+    f = np.concatenate([sc.step.force_N[sc.evaluated_rows] for sc in steps])
+    v = np.concatenate([sc.step.velocity_m_s[sc.evaluated_rows] for sc in steps])
     lo, hi = np.percentile(x, [0.5, 99.5])
     mid, half = 0.5 * (lo + hi), 0.5 * STROKE_SHARE * (hi - lo)
     edges = np.linspace(mid - half, mid + half, bins + 1)

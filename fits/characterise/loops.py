@@ -14,17 +14,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fits.characterise.curves import StepCycles
+from fits.characterise.curves import StepCycles, plain
 
 LOOP_POINTS = 400          # a kept loop is thinned to at most this many samples
 
 
+def closed(x, y):
+    """A loop's arrays with the first point repeated at the end (drawn closed)."""
+    return np.concatenate((x, x[:1])), np.concatenate((y, y[:1]))
+
+
 def loop_energy(displacement_m: np.ndarray, force_N: np.ndarray) -> float:
     """∮ F dx of one closed loop (J): trapezoids between samples, closed back to the first."""
-    x = np.asarray(displacement_m, dtype=float)
-    f = np.asarray(force_N, dtype=float)
-    xc = np.concatenate((x, x[:1]))
-    fc = np.concatenate((f, f[:1]))
+    xc, fc = closed(np.asarray(displacement_m, dtype=float), np.asarray(force_N, dtype=float))
     return float(np.sum(0.5 * (fc[1:] + fc[:-1]) * np.diff(xc)))
 
 
@@ -54,37 +56,22 @@ class Loop:
     fullness: float | None = None     # set by quality: E / (stroke × force swing)
 
     def to_dict(self) -> dict:
-        return {"segment": self.segment, "label": self.label, "test": self.test,
-                "current_A": self.current_A, "frequency_Hz": self.frequency_Hz,
-                "amplitude_m": self.amplitude_m, "peak_velocity_m_s": self.peak_velocity_m_s,
-                "energy_J": self.energy_J, "energy_per_cycle_J": self.energy_per_cycle_J.tolist(),
-                "c_eq_Ns_m": self.c_eq_Ns_m, "power_W": self.power_W,
-                "temperature_C": self.temperature_C, "fullness": self.fullness}
+        return plain(self, skip=("x_m", "force_N"))
 
 
 def loop_of(sc: StepCycles) -> Loop | None:
     s = sc.step
     if not len(sc.evaluated):
         return None
-    energies, cs, amps, omegas = [], [], [], []
-    for k in sc.evaluated:
-        sl = sc.cycles.rows(k)
-        e = loop_energy(s.displacement_m[sl], s.force_N[sl])
-        x = s.displacement_m[sl]
-        amp = 0.5 * float(np.max(x) - np.min(x))
-        omega = 2.0 * math.pi / sc.cycles.period_s(k)
-        energies.append(e)
-        cs.append(equivalent_damping(e, omega, amp))
-        amps.append(amp)
-        omegas.append(omega)
-    last = sc.cycles.rows(sc.evaluated[-1])
+    rows = [sc.cycles.rows(k) for k in sc.evaluated]
+    e = np.array([loop_energy(s.displacement_m[sl], s.force_N[sl]) for sl in rows])
+    amps = [0.5 * float(np.ptp(s.displacement_m[sl])) for sl in rows]
+    omegas = [2.0 * math.pi / sc.cycles.period_s(k) for k in sc.evaluated]
+    cs = [equivalent_damping(*c) for c in zip(e, omegas, amps)]
+    last = rows[-1]
     step = max(1, int(math.ceil((last.stop - last.start) / LOOP_POINTS)))
-    e = np.array(energies)
     f_hz = float(np.mean(omegas) / (2.0 * math.pi))
-    temp = None
-    if s.temperature_C is not None:
-        first = sc.cycles.rows(sc.evaluated[0])
-        temp = float(np.mean(s.temperature_C[first.start:last.stop]))
+    temp = None if s.temperature_C is None else float(np.mean(s.temperature_C[sc.evaluated_rows]))
     return Loop(s.segment, s.label, s.test, s.current_A, f_hz, float(np.mean(amps)),
                 float(np.mean(omegas) * np.mean(amps)), float(e.mean()), e,
                 float(np.mean(cs)), float(e.mean() * f_hz),

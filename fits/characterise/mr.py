@@ -40,7 +40,8 @@ import numpy as np
 import pandas as pd
 
 from fits.characterise import cycles as cyc
-from fits.characterise.curves import Point, same_condition
+from fits.characterise.curves import Plain, Point, by_condition, plain, same_condition
+from fits.characterise.data import record_channels
 from sessions import schema
 
 VALID_SWING = 0.30
@@ -51,7 +52,7 @@ STAY_SAMPLES = 2
 
 # --------------------------------------------------------------------------- dynamic range
 @dataclass
-class DynamicRange:
+class DynamicRange(Plain):
     frequency_Hz: float
     amplitude_m: float
     speed_m_s: float
@@ -62,42 +63,23 @@ class DynamicRange:
     force_high_N: float
     ratio: float
 
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
-def groups_by_condition(points: list[Point], tol: float) -> list[list[Point]]:
-    groups: list[list[Point]] = []
-    for p in sorted(points, key=lambda q: (q.amplitude_m, q.frequency_Hz)):
-        for g in groups:
-            if same_condition(g[0], p, tol):
-                g.append(p)
-                break
-        else:
-            groups.append([p])
-    return groups
-
 
 def dynamic_range(points: list[Point], stroke_tol: float, level_tol_A: float
                   ) -> list[DynamicRange]:
     out = []
     chosen = [p for p in points if p.test in ("", "characteristic")]
-    for g in groups_by_condition(chosen, stroke_tol):
-        for direction in ("rebound", "compression"):
-            ps = [p for p in g if p.direction == direction]
-            if len(ps) < 2:
-                continue
-            i_lo = min(p.current_A for p in ps)
-            i_hi = max(p.current_A for p in ps)
-            if i_hi - i_lo <= level_tol_A:
-                continue
-            lo, hi = (_level_force(ps, i, level_tol_A) for i in (i_lo, i_hi))
-            if lo[0] == 0:
-                continue
-            out.append(DynamicRange(float(np.mean([p.frequency_Hz for p in ps])),
-                                    float(np.mean([p.amplitude_m for p in ps])),
-                                    0.5 * (lo[1] + hi[1]), direction, i_lo, i_hi, lo[0], hi[0],
-                                    abs(hi[0]) / abs(lo[0])))
+    for direction, ps in by_condition(chosen, stroke_tol):
+        i_lo = min(p.current_A for p in ps)
+        i_hi = max(p.current_A for p in ps)
+        if i_hi - i_lo <= level_tol_A:          # (one point, or one current)
+            continue
+        lo, hi = (_level_force(ps, i, level_tol_A) for i in (i_lo, i_hi))
+        if lo[0] == 0:
+            continue
+        out.append(DynamicRange(float(np.mean([p.frequency_Hz for p in ps])),
+                                float(np.mean([p.amplitude_m for p in ps])),
+                                0.5 * (lo[1] + hi[1]), direction, i_lo, i_hi, lo[0], hi[0],
+                                abs(hi[0]) / abs(lo[0])))
     return sorted(out, key=lambda d: (d.direction, d.speed_m_s))
 
 
@@ -134,9 +116,8 @@ class StepResponse:
         return "up" if self.current_to_A > self.current_from_A else "down"
 
     def to_dict(self) -> dict:
-        d = {k: v for k, v in self.__dict__.items() if not isinstance(v, np.ndarray)}
-        d["direction"] = self.direction
-        return d
+        return {**plain(self, skip=("time_ms", "fraction", "current_fraction")),
+                "direction": self.direction}
 
 
 def _crossing(t: np.ndarray, y: np.ndarray, level: float, rising: bool) -> float:
@@ -187,8 +168,7 @@ def _response(t, x, v, f, cur, a0, b0, b1, i_from, i_to, f_hz, amp, seg_a, seg_b
     # t10 of the measured current, searched from half a period before the boundary
     lo = max(a0, int(np.searchsorted(t, t[b0] - 0.5 * period)))
     hi = min(b1, int(np.searchsorted(t, t[b0] + period)))
-    rising = step > 0
-    t10 = _crossing(t[lo:hi], cur[lo:hi], i_from + 0.1 * step, rising)
+    t10 = _crossing(t[lo:hi], cur[lo:hi], i_from + 0.1 * step, rising=step > 0)
     if not math.isfinite(t10):
         return None
     before = t10 - t[a0]
@@ -209,9 +189,9 @@ def _response(t, x, v, f, cur, a0, b0, b1, i_from, i_to, f_hz, amp, seg_a, seg_b
     p = np.where(valid, (f[rows] - f_old) / np.where(swing == 0, 1.0, swing), np.nan)
     t90, gap = _first_lasting(tt, p, valid, 0.9)
     t10f, _ = _first_lasting(tt, p, valid, 0.1)
-    note = ""
+    note, over = "", float("nan")
     reliable = math.isfinite(t90)
-    if math.isfinite(t90):
+    if reliable:
         during = (tt >= t10) & (tt <= t90)
         peak = float(np.percentile(speed, 99.0))
         if during.any() and float(speed[during].min()) < RELIABLE_SPEED * peak:
@@ -219,14 +199,12 @@ def _response(t, x, v, f, cur, a0, b0, b1, i_from, i_to, f_hz, amp, seg_a, seg_b
             note = (f"not reliable: the stroke neared a reversal before t90 (x = "
                     f"{1e3 * float(np.interp(t10, t, x)):.1f} mm at the step); time current "
                     "steps at mid-stroke")
-    if gap and not note:
-        note = ("the force's swing was too small to measure at the step (near a reversal); "
-                "t90 may be late by up to the gap")
-    over = float("nan")
-    if math.isfinite(t90):
         after90 = valid & (tt >= t90) & (tt <= t90 + 0.25 * period)
         if after90.any():
             over = max(0.0, float(np.nanmax(p[after90]) - 1.0) * 100.0)
+    if gap and not note:
+        note = ("the force's swing was too small to measure at the step (near a reversal); "
+                "t90 may be late by up to the gap")
     cf = (cur[rows] - i_from) / step
     return StepResponse(seg_a, seg_b, labels[0], labels[1], f_hz, amp, t10, t10f, t90, t90 - t10,
                         t90 - t10f, over, note, reliable, (tt - t10) * 1e3, p, cf)
@@ -245,11 +223,7 @@ def step_responses(samples: pd.DataFrame, points: list[Point], stroke_tol: float
                    ) -> list[StepResponse]:
     """Every current step between consecutive, unbroken steps of the same stroke."""
     meta = {int(s.get("segment", k)): s for k, s in enumerate(segments_meta or [])}
-    t = samples[schema.TIME].to_numpy(dtype=float)
-    x = samples[schema.DISPLACEMENT].to_numpy(dtype=float)
-    v = samples[schema.VELOCITY].to_numpy(dtype=float)
-    f = samples[schema.FORCE].to_numpy(dtype=float)
-    cur = samples[schema.CURRENT].to_numpy(dtype=float)
+    t, x, v, f, cur = record_channels(samples)
     seg = samples[schema.SEGMENT].to_numpy()
     if len(t) < 4:
         return []
@@ -257,9 +231,7 @@ def step_responses(samples: pd.DataFrame, points: list[Point], stroke_tol: float
     change = np.flatnonzero(np.diff(seg) != 0) + 1
     starts = np.concatenate(([0], change))
     stops = np.concatenate((change, [len(seg)]))
-    by_seg = {}
-    for p in points:
-        by_seg.setdefault(p.segment, p)
+    by_seg = {p.segment: p for p in reversed(points)}      # each segment's first point
     out = []
     for j in range(1, len(starts)):
         a0, b0, b1 = int(starts[j - 1]), int(starts[j]), int(stops[j])
@@ -285,7 +257,7 @@ def step_responses(samples: pd.DataFrame, points: list[Point], stroke_tol: float
 
 # ------------------------------------------------------------------------------ hysteresis
 @dataclass
-class Hysteresis:
+class Hysteresis(Plain):
     frequency_Hz: float
     amplitude_m: float
     direction: str
@@ -294,9 +266,6 @@ class Hysteresis:
     force_down_N: float            # ... stepping down to it
     difference_N: float            # |F_down| − |F_up|
     share_of_range_pct: float
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 def mark_approach(points: list[Point], tol_A: float) -> None:
@@ -324,28 +293,22 @@ def hysteresis(points: list[Point], stroke_tol: float, tol_A: float, *,
     tests = ("hysteresis", "", "characteristic") if continuous else ("hysteresis",)
     chosen = [p for p in points if p.test in tests]
     out = []
-    for g in groups_by_condition(chosen, stroke_tol):
-        for direction in ("rebound", "compression"):
-            ps = [p for p in g if p.direction == direction]
-            if not ps:
+    for direction, ps in by_condition(chosen, stroke_tol):
+        lo = min(ps, key=lambda p: p.current_A)
+        hi = max(ps, key=lambda p: p.current_A)
+        span = abs(hi.net_N) - abs(lo.net_N)
+        done = []
+        for p in ps:
+            if p.approach != "up" or any(abs(p.current_A - c) <= tol_A for c in done):
                 continue
-            lo = min(ps, key=lambda p: p.current_A)
-            hi = max(ps, key=lambda p: p.current_A)
-            span = abs(hi.net_N) - abs(lo.net_N)
-            done = []
-            for p in ps:
-                if p.approach != "up" or any(abs(p.current_A - c) <= tol_A for c in done):
-                    continue
-                downs = [q for q in ps if q.approach == "down"
-                         and abs(q.current_A - p.current_A) <= tol_A]
-                if not downs:
-                    continue
-                ups = [q for q in ps if q.approach == "up"
-                       and abs(q.current_A - p.current_A) <= tol_A]
-                fu = float(np.mean([abs(q.net_N) for q in ups]))
-                fd = float(np.mean([abs(q.net_N) for q in downs]))
-                done.append(p.current_A)
-                out.append(Hysteresis(p.frequency_Hz, p.amplitude_m, direction, p.current_A,
-                                      fu, fd, fd - fu,
-                                      100.0 * (fd - fu) / span if span else float("nan")))
+            at = [q for q in ps if abs(q.current_A - p.current_A) <= tol_A]
+            downs = [abs(q.net_N) for q in at if q.approach == "down"]
+            if not downs:
+                continue
+            fu = float(np.mean([abs(q.net_N) for q in at if q.approach == "up"]))
+            fd = float(np.mean(downs))
+            done.append(p.current_A)
+            out.append(Hysteresis(p.frequency_Hz, p.amplitude_m, direction, p.current_A,
+                                  fu, fd, fd - fu,
+                                  100.0 * (fd - fu) / span if span else float("nan")))
     return sorted(out, key=lambda h: (h.direction, h.current_A))

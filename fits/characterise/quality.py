@@ -52,9 +52,7 @@ class Quality:
         return self.empty_stroke_max_m / self.stroke_m if self.stroke_m > 0 else float("nan")
 
     def to_dict(self) -> dict:
-        d = dict(self.__dict__)
-        d["empty_stroke_fraction"] = self.empty_stroke_fraction
-        return d
+        return {**self.__dict__, "empty_stroke_fraction": self.empty_stroke_fraction}
 
 
 def fluctuation_pct(force_per_cycle_N: np.ndarray) -> float:
@@ -91,39 +89,32 @@ def empty_stroke(sc: StepCycles, band: float) -> tuple[np.ndarray, np.ndarray]:
     x, f = s.displacement_m, s.force_N
     tops, bottoms = [], []
     for (up, down, _stroke, _mid), k in zip(sc.windows, sc.evaluated):
-        if not (up.rows.size and down.rows.size):
+        if not (up.size and down.size):
             continue
-        f_up, f_down = float(f[up.rows].mean()), float(f[down.rows].mean())
+        f_up, f_down = float(f[up].mean()), float(f[down].mean())
         centre, swing = 0.5 * (f_up + f_down), 0.5 * (f_up - f_down)
         if swing == 0:
             continue
         # the top reversal lies between the up and the down window, the bottom between the
         # down window and the next up window (or, when the cycle starts on the down stroke,
         # the up window follows the bottom within the cycle)
-        mid_up, mid_down = int(up.rows[len(up.rows) // 2]), int(down.rows[len(down.rows) // 2])
+        mid_up, mid_down = int(up[len(up) // 2]), int(down[len(down) // 2])
         period = max(2, sc.cycles.rows(k).stop - sc.cycles.rows(k).start)
-        if mid_up < mid_down:
-            i_top = mid_up + int(np.argmax(x[mid_up:mid_down + 1]))
-            tops.append(_travel(x, f, i_top, mid_down + 1, centre - band * swing,
-                                downward=swing > 0))
-            nxt = min(len(x), mid_down + period // 2 + 1)
-            i_bot = mid_down + int(np.argmin(x[mid_down:nxt]))
-            bottoms.append(_travel(x, f, i_bot, nxt, centre + band * swing,
-                                   downward=swing < 0))
-        else:
-            i_bot = mid_down + int(np.argmin(x[mid_down:mid_up + 1]))
-            bottoms.append(_travel(x, f, i_bot, mid_up + 1, centre + band * swing,
-                                   downward=swing < 0))
-            nxt = min(len(x), mid_up + period // 2 + 1)
-            i_top = mid_up + int(np.argmax(x[mid_up:nxt]))
-            tops.append(_travel(x, f, i_top, nxt, centre - band * swing, downward=swing > 0))
+        top_first = mid_up < mid_down
+        first, second = (mid_up, mid_down) if top_first else (mid_down, mid_up)
+        for start, stop, top in ((first, second + 1, top_first),
+                                 (second, min(len(x), second + period // 2 + 1), not top_first)):
+            i = start + int((np.argmax if top else np.argmin)(x[start:stop]))
+            if top:
+                tops.append(_travel(x, f, i, stop, centre - band * swing, downward=swing > 0))
+            else:
+                bottoms.append(_travel(x, f, i, stop, centre + band * swing, downward=swing < 0))
     return np.array(tops), np.array(bottoms)
 
 
 def quality_of(sc: StepCycles, points: list[Point], band: float, empty_max: float,
-               fluct_max_pct: float, fullness: float) -> Quality | None:
-    if not sc.windows:
-        return None
+               fluct_max_pct: float, fullness: float) -> Quality:
+    """The loop quality of a step with evaluated cycles."""
     tops, bottoms = empty_stroke(sc, band)
     stroke = float(np.mean([w[2] for w in sc.windows]))
     flucts = {p.direction: fluctuation_pct(p.cycles.force_N) for p in points}
@@ -133,9 +124,9 @@ def quality_of(sc: StepCycles, points: list[Point], band: float, empty_max: floa
     allv = np.concatenate((tops, bottoms))
     allv = allv[np.isfinite(allv)]
     worst = float(allv.max()) if allv.size else float("nan")
-    return Quality(sc.step.segment, sc.step.label, sc.step.current_A,
-                   float(np.nanmean(tops)) if np.isfinite(tops).any() else float("nan"),
-                   float(np.nanmean(bottoms)) if np.isfinite(bottoms).any() else float("nan"),
+    top, bottom = (float(np.nanmean(e)) if np.isfinite(e).any() else float("nan")
+                   for e in (tops, bottoms))
+    return Quality(sc.step.segment, sc.step.label, sc.step.current_A, top, bottom,
                    worst, stroke, delta, reb, comp, fullness,
                    bool(np.isfinite(worst) and worst > empty_max * stroke),
                    bool(np.isfinite(delta) and delta > fluct_max_pct))

@@ -20,24 +20,23 @@ CSS = ("body{font-family:sans-serif;max-width:1100px;margin:1em auto;color:#222}
        "img{max-width:100%}")
 
 
-def _f(v, digits=4) -> str:
+def _f(v) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "–"
     if isinstance(v, float):
-        return f"{v:.{digits}g}"
+        return f"{v:.4g}"
     return html.escape(str(v))
 
 
-def _table(header: list[str], rows: list[list], left: int = 1, classes=None) -> str:
-    h = "".join(f'<th class="{"l" if k < left else ""}">{html.escape(c)}</th>'
-                for k, c in enumerate(header))
-    body = []
-    for n, r in enumerate(rows):
-        cls = f' class="{classes[n]}"' if classes else ""
-        body.append(f"<tr{cls}>" + "".join(
-            f'<td class="{"l" if k < left else ""}">{_f(c)}</td>' for k, c in enumerate(r))
-            + "</tr>")
-    return f"<table><tr>{h}</tr>{''.join(body)}</table>"
+def _cells(tag: str, texts) -> str:
+    """One row's cells: the first left-aligned (class l), the rest right-aligned."""
+    return "".join(f'<{tag} class="{"" if k else "l"}">{c}</{tag}>' for k, c in enumerate(texts))
+
+
+def _table(header: list[str], rows: list[list], classes=None) -> str:
+    body = "".join((f'<tr class="{classes[n]}">' if classes else "<tr>")
+                   + _cells("td", map(_f, r)) + "</tr>" for n, r in enumerate(rows))
+    return f"<table><tr>{_cells('th', map(html.escape, header))}</tr>{body}</table>"
 
 
 def sections(result) -> list[tuple[str, list[str], list[list], list[str] | None]]:
@@ -134,8 +133,7 @@ def write_html(result, out: Path, images: list[str]) -> Path:
         parts.append(f"<p><img src='{html.escape(name)}' alt='{html.escape(name)}'></p>")
     for title, header, rows, classes in sections(result):
         if rows:
-            parts.append(f"<h2>{html.escape(title)}</h2>" + _table(header, rows, 1 if title !=
-                         "Characteristic points" else 1, classes))
+            parts.append(f"<h2>{html.escape(title)}</h2>" + _table(header, rows, classes))
     if result.notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>"
                                                     for n in result.notes) + "</ul>")
@@ -153,10 +151,8 @@ def write_pdf(result, out: Path, figs) -> Path:
         for _, fig in figs:
             pdf.savefig(fig)
         for title, header, rows, classes in sections(result):
-            for start in range(0, max(len(rows), 1), 28):
+            for start in range(0, len(rows), 28):
                 chunk = rows[start:start + 28]
-                if not chunk:
-                    continue
                 fig, ax = plt.subplots(figsize=(11.7, 8.3))
                 ax.axis("off")
                 ax.set_title(title + (" (continued)" if start else ""), loc="left")
@@ -183,14 +179,11 @@ def write_report(result, out_dir, *, others=(), pdf: bool = False) -> list[Path]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figs = figures.all_figures(result, others)
-    written, names = [], []
-    for stem, fig in figs:
+    written = [out / f"{stem}.png" for stem, _ in figs]
+    for (_, fig), p in zip(figs, written):
         fig.tight_layout()
-        p = out / f"{stem}.png"
         fig.savefig(p, dpi=110)
-        names.append(p.name)
-        written.append(p)
-    written.append(write_html(result, out, names))
+    written.append(write_html(result, out, [p.name for p in written]))
     if pdf:
         written.append(write_pdf(result, out, figs))
     for _, fig in figs:

@@ -60,44 +60,41 @@ class CharacterisationResult:
 
     def summary_row(self) -> dict[str, Any]:
         """One flat row of the key figures (numbers, text or None), for batch tables."""
-        nan = float("nan")
+        def top(values, pick=max):
+            return pick(values) if values else None
+
         row: dict[str, Any] = {"session_id": self.session_id, "source": self.source,
                                "n_points": len(self.points), "n_steps": len(self.loops)}
         for c in self.curves:
             if len(c.speed_m_s):
-                k = len(c.speed_m_s) - 1
-                row[f"{c.direction}_force_N@{c.current_A:g}A_{c.speed_m_s[k]:.3g}m_s"] = \
-                    float(c.force_net_N[k])
+                row[f"{c.direction}_force_N@{c.current_A:g}A_{c.speed_m_s[-1]:.3g}m_s"] = \
+                    float(c.force_net_N[-1])
         if self.loops:
             row["energy_max_J"] = max(lp.energy_J for lp in self.loops)
             row["c_eq_max_Ns_m"] = max(lp.c_eq_Ns_m for lp in self.loops)
-        deltas = [q.fluctuation_pct for q in self.quality if math.isfinite(q.fluctuation_pct)]
-        row["fluctuation_max_pct"] = max(deltas) if deltas else None
-        es = [q.empty_stroke_max_m for q in self.quality if math.isfinite(q.empty_stroke_max_m)]
-        row["empty_stroke_max_m"] = max(es) if es else None
+        row["fluctuation_max_pct"] = top([q.fluctuation_pct for q in self.quality
+                                          if math.isfinite(q.fluctuation_pct)])
+        row["empty_stroke_max_m"] = top([q.empty_stroke_max_m for q in self.quality
+                                         if math.isfinite(q.empty_stroke_max_m)])
         row["gas_force_N"] = self.gas.gas_force_mid_N if self.gas else None
         row["gas_stiffness_N_m"] = self.gas.stiffness_N_m if self.gas else None
         f = self.friction
         row["friction_N"] = f.friction_N if f else None
         row["friction_zero_speed_N"] = f.friction_zero_speed_N if f else None
         ranges = [d.ratio for d in self.dynamic_range]
-        row["dynamic_range_min"] = min(ranges) if ranges else None
-        row["dynamic_range_max"] = max(ranges) if ranges else None
+        row["dynamic_range_min"], row["dynamic_range_max"] = top(ranges, min), top(ranges)
         ts = [s.response_time_s for s in self.steps
               if s.reliable and math.isfinite(s.response_time_s)]
-        row["response_time_max_s"] = max(ts) if ts else None
+        row["response_time_max_s"] = top(ts)
         row["response_time_median_s"] = sorted(ts)[len(ts) // 2] if ts else None
-        ov = [s.overshoot_pct for s in self.steps
-              if s.reliable and math.isfinite(s.overshoot_pct)]
-        row["overshoot_max_pct"] = max(ov) if ov else None
-        hy = [abs(h.share_of_range_pct) for h in self.hysteresis
-              if math.isfinite(h.share_of_range_pct)]
-        row["hysteresis_max_pct"] = max(hy) if hy else None
+        row["overshoot_max_pct"] = top([s.overshoot_pct for s in self.steps
+                                        if s.reliable and math.isfinite(s.overshoot_pct)])
+        row["hysteresis_max_pct"] = top([abs(h.share_of_range_pct) for h in self.hysteresis
+                                         if math.isfinite(h.share_of_range_pct)])
         fades = [t.fade_pct_per_K for t in self.thermal if math.isfinite(t.fade_pct_per_K)]
         row["thermal_fade_pct_per_K"] = (sum(fades) / len(fades)) if fades else None
         temps = [p.temperature_C for p in self.points if p.temperature_C is not None]
-        row["temperature_min_C"] = min(temps) if temps else None
-        row["temperature_max_C"] = max(temps) if temps else None
+        row["temperature_min_C"], row["temperature_max_C"] = top(temps, min), top(temps)
         if self.spec is not None:
             row["spec"] = self.spec.name
             row["verdict"] = self.spec.verdict
@@ -105,5 +102,4 @@ class CharacterisationResult:
         for k, v in list(row.items()):
             if isinstance(v, float) and not math.isfinite(v):
                 row[k] = None if v != v else v
-        del nan
         return row

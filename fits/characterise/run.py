@@ -50,8 +50,9 @@ def characterise(session, spec=None, settings: Settings | Mapping[str, Any] | No
     """
     from fits.characterise import spec as sp
 
-    explicit = settings is not None and "window_fraction" in (
-        settings if isinstance(settings, Mapping) else {"window_fraction": 1})
+    # the window fraction: the caller's when given, else the protocol's, else the default
+    explicit = settings is not None and (not isinstance(settings, Mapping)
+                                         or "window_fraction" in settings)
     if not isinstance(settings, Settings):
         settings = Settings.from_mapping(settings)
     loaded = sp.load_spec(spec) if isinstance(spec, (str, Path)) else spec
@@ -59,7 +60,8 @@ def characterise(session, spec=None, settings: Settings | Mapping[str, Any] | No
         settings = loaded.apply_settings(settings)
     samples, metadata, source = _session_parts(session)
     evaluation = dict((metadata.get("protocol") or {}).get("evaluation") or {})
-    fraction = cv.window_fraction_for(settings, evaluation, explicit)
+    fraction = settings.window_fraction if explicit or "window_fraction" not in evaluation \
+        else float(evaluation["window_fraction"])
     result = CharacterisationResult(str(metadata.get("session_id", "")), source, settings,
                                     has_temperature=schema.TEMPERATURE in samples.columns)
     steps = steps_of(samples, metadata, result.notes)
@@ -82,7 +84,7 @@ def characterise(session, spec=None, settings: Settings | Mapping[str, Any] | No
     if result.gas is not None and settings.subtract_gas:
         for sc in picked:
             for p in by_seg.get(sc.step.segment, []):
-                x_w = _window_positions(sc, p)
+                x_w = sc.step.displacement_m[sc.window_rows(0 if p.velocity_m_s > 0 else 1)]
                 p.force_net_N = float(p.force_N - result.gas.mean_force_at(x_w).mean())
     elif settings.subtract_gas:
         result.notes.append("no gas-force test in this session: forces are as recorded "
@@ -99,10 +101,9 @@ def characterise(session, spec=None, settings: Settings | Mapping[str, Any] | No
         f_down = next((p.force_N for p in ps if p.velocity_m_s < 0), math.nan)
         loop.fullness = ql.fullness(loop.energy_J, 2 * loop.amplitude_m, f_up, f_down)
         result.loops.append(loop)
-        q = ql.quality_of(sc, ps, settings.empty_stroke_band, settings.empty_stroke_max,
-                          settings.fluctuation_max_pct, loop.fullness)
-        if q is not None:
-            result.quality.append(q)
+        result.quality.append(ql.quality_of(sc, ps, settings.empty_stroke_band,
+                                            settings.empty_stroke_max,
+                                            settings.fluctuation_max_pct, loop.fullness))
     result.friction = fr.friction_of(points, settings.low_speed_m_s)
     result.dynamic_range = mr.dynamic_range(points, settings.stroke_tol, settings.level_tol_A)
     result.steps = mr.step_responses(samples, points, settings.stroke_tol, settings.step_min_A,
@@ -115,13 +116,6 @@ def characterise(session, spec=None, settings: Settings | Mapping[str, Any] | No
     if loaded is not None:
         result.spec = loaded.evaluate(result)
     return result
-
-
-def _window_positions(sc: cv.StepCycles, p: cv.Point):
-    import numpy as np
-    which = 0 if p.velocity_m_s > 0 else 1
-    rows = np.concatenate([w[which].rows for w in sc.windows] + [np.zeros(0, dtype=np.int64)])
-    return sc.step.displacement_m[rows]
 
 
 def characterise_path(session_path: str, settings: dict | None = None) -> dict[str, Any]:

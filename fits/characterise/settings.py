@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 COMPRESSION = ("negative_velocity", "positive_velocity")
@@ -48,20 +48,13 @@ class Settings:
     fluctuation_max_pct: float = 5.0     # δ above this is flagged (spec may set it)
 
     def __post_init__(self):
-        def positive(name, lo=0.0, hi=math.inf, above=True):
+        for name, hi in (("window_fraction", 0.25), ("low_speed_m_s", 1.0), ("level_tol_A", 5.0),
+                         ("stroke_tol", 0.5), ("step_min_A", 20.0), ("empty_stroke_band", 0.9),
+                         ("empty_stroke_max", 1.0), ("fluctuation_max_pct", 1000.0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or (v <= lo if above else v < lo) or v > hi:
-                raise SettingsError(f"setting {name} = {v!r} must be a number "
-                                    f"{'>' if above else '≥'} {lo:g} and ≤ {hi:g}")
-        positive("window_fraction", 0.0, 0.25)
-        positive("low_speed_m_s", 0.0, 1.0)
-        positive("level_tol_A", 0.0, 5.0)
-        positive("stroke_tol", 0.0, 0.5)
-        positive("step_min_A", 0.0, 20.0)
-        positive("empty_stroke_band", 0.0, 0.9)
-        positive("empty_stroke_max", 0.0, 1.0)
-        positive("fluctuation_max_pct", 0.0, 1000.0)
+                    or v <= 0 or v > hi:
+                raise SettingsError(f"setting {name} = {v!r} must be a number > 0 and ≤ {hi:g}")
         for name, lo in (("warmup_cycles", 0), ("max_cycles", 1)):
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
@@ -87,9 +80,6 @@ class Settings:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-    def with_(self, **kw) -> Settings:
-        return replace(self, **kw)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | None) -> Settings:

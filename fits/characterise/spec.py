@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -124,10 +124,11 @@ class SpecReport:
                 "counts": self.counts(), "rows": [r.to_dict() for r in self.rows]}
 
 
-def _num(v: Any, where: str, *, positive: bool = False, allow_zero: bool = True) -> float:
+def _num(v: Any, where: str, *, allow_zero: bool = True) -> float:
+    """A finite number ≥ 0 (> 0 unless `allow_zero`)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise SpecError(f"{where} = {v!r} is not a finite number")
-    if positive and (v < 0 or (v == 0 and not allow_zero)):
+    if v < 0 or (v == 0 and not allow_zero):
         raise SpecError(f"{where} = {v!r} must be {'≥' if allow_zero else '>'} 0")
     return float(v)
 
@@ -169,14 +170,10 @@ class Spec:
                                    "gas_subtracted"})
         if unknown:
             raise SpecError(f"{source}: [matching] has unknown key(s) {', '.join(unknown)}")
-        if "velocity_tolerance_pct" in m:
-            spec.velocity_tolerance_pct = _num(m["velocity_tolerance_pct"],
-                                               f"{source}: [matching] velocity_tolerance_pct",
-                                               positive=True)
-        if "current_tolerance_A" in m:
-            spec.current_tolerance_A = _num(m["current_tolerance_A"],
-                                            f"{source}: [matching] current_tolerance_A",
-                                            positive=True, allow_zero=False)
+        for key, allow_zero in (("velocity_tolerance_pct", True), ("current_tolerance_A", False)):
+            if key in m:
+                setattr(spec, key, _num(m[key], f"{source}: [matching] {key}",
+                                        allow_zero=allow_zero))
         if "gas_subtracted" in m:
             if not isinstance(m["gas_subtracted"], bool):
                 raise SpecError(f"{source}: [matching] gas_subtracted must be true or false")
@@ -196,7 +193,7 @@ class Spec:
             if unknown:
                 raise SpecError(f"{source}: [{section}] has unknown key(s) "
                                 f"{', '.join(unknown)}; known: {', '.join(sorted(keys))}")
-            spec.limits[section] = {k: _num(v, f"{source}: [{section}] {k}", positive=True)
+            spec.limits[section] = {k: _num(v, f"{source}: [{section}] {k}")
                                     for k, v in table.items()}
         if not spec.targets and not spec.limits:
             raise SpecError(f"{source}: names no target force and no limit")
@@ -207,7 +204,7 @@ class Spec:
         if not self.settings:
             return settings
         mine = Settings.from_mapping(self.settings).to_dict()
-        return settings.with_(**{k: mine[k] for k in self.settings})
+        return replace(settings, **{k: mine[k] for k in self.settings})
 
     # ---------------------------------------------------------------------------- evaluating
     def evaluate(self, result) -> SpecReport:
@@ -248,14 +245,14 @@ class Spec:
         rows = []
         lim = self.limits
 
-        def check(item, cond, value, lo, hi, unit, note="", target=None):
+        def check(item, cond, value, lo, hi, unit, note=""):
             if value is None or not math.isfinite(value):
-                rows.append(SpecRow(item, cond, target or _range(lo, hi, unit), lo, hi, None,
-                                    unit, MISSING, note or "not measured in this session"))
+                rows.append(SpecRow(item, cond, _range(lo, hi, unit), lo, hi, None, unit,
+                                    MISSING, note or "not measured in this session"))
                 return
             ok = (lo is None or value >= lo) and (hi is None or value <= hi)
-            rows.append(SpecRow(item, cond, target or _range(lo, hi, unit), lo, hi,
-                                float(value), unit, PASS if ok else FAIL, note))
+            rows.append(SpecRow(item, cond, _range(lo, hi, unit), lo, hi, float(value), unit,
+                                PASS if ok else FAIL, note))
 
         if "friction" in lim:
             f = result.friction
@@ -279,10 +276,9 @@ class Spec:
             for label, d in vals or [("every step", None)]:
                 check("fluctuation δ", label, d, None, q["fluctuation_max_pct"], "%")
         if "empty_stroke_max_mm" in q or "empty_stroke_max_pct" in q:
-            for x in judged or [None]:
-                if x is None:
-                    check("empty stroke", "every step", None, None, None, "mm")
-                    continue
+            if not judged:
+                check("empty stroke", "every step", None, None, None, "mm")
+            for x in judged:
                 label = where.get(x.segment, x.label)
                 if "empty_stroke_max_mm" in q:
                     check("empty stroke", label, x.empty_stroke_max_m * 1e3, None,
@@ -333,8 +329,8 @@ def _targets(f: Mapping[str, Any], where: str) -> list[ForceTarget]:
     for key in ("current_A", "velocity_m_s"):
         if key not in f:
             raise SpecError(f"{where}: lacks {key}")
-    current = _num(f["current_A"], f"{where}: current_A", positive=True)
-    velocity = _num(f["velocity_m_s"], f"{where}: velocity_m_s", positive=True, allow_zero=False)
+    current = _num(f["current_A"], f"{where}: current_A")
+    velocity = _num(f["velocity_m_s"], f"{where}: velocity_m_s", allow_zero=False)
     if "tolerance_pct" in f and "tolerance_N" in f:
         raise SpecError(f"{where}: give tolerance_pct or tolerance_N, not both")
     out = []
@@ -343,17 +339,16 @@ def _targets(f: Mapping[str, Any], where: str) -> list[ForceTarget]:
         lo_key, hi_key = f"{direction}_lower_N", f"{direction}_upper_N"
         if key not in f and lo_key not in f and hi_key not in f:
             continue
-        nominal = _num(f[key], f"{where}: {key}", positive=True) if key in f else None
-        lo = _num(f[lo_key], f"{where}: {lo_key}", positive=True) if lo_key in f else None
-        hi = _num(f[hi_key], f"{where}: {hi_key}", positive=True) if hi_key in f else None
+        nominal = _num(f[key], f"{where}: {key}") if key in f else None
+        lo = _num(f[lo_key], f"{where}: {lo_key}") if lo_key in f else None
+        hi = _num(f[hi_key], f"{where}: {hi_key}") if hi_key in f else None
         if lo is None or hi is None:
             if nominal is None:
                 raise SpecError(f"{where}: {direction} needs {key} or both {lo_key} and {hi_key}")
             if "tolerance_pct" in f:
-                tol = _num(f["tolerance_pct"], f"{where}: tolerance_pct", positive=True) \
-                    / 100.0 * nominal
+                tol = _num(f["tolerance_pct"], f"{where}: tolerance_pct") / 100.0 * nominal
             elif "tolerance_N" in f:
-                tol = _num(f["tolerance_N"], f"{where}: tolerance_N", positive=True)
+                tol = _num(f["tolerance_N"], f"{where}: tolerance_N")
             else:
                 raise SpecError(f"{where}: give tolerance_pct or tolerance_N (or "
                                 f"{lo_key} and {hi_key})")

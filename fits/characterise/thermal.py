@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fits.characterise.curves import Point
-from fits.characterise.mr import groups_by_condition
+from fits.characterise.curves import Point, by_condition, levels, plain
 
 MIN_SPAN_K = 1.0
 
@@ -33,35 +32,25 @@ class ThermalTrend:
     segments: list[int]
 
     def to_dict(self) -> dict:
-        return {"current_A": self.current_A, "frequency_Hz": self.frequency_Hz,
-                "amplitude_m": self.amplitude_m, "direction": self.direction,
-                "slope_N_K": self.slope_N_K, "fade_pct_per_K": self.fade_pct_per_K,
-                "t_min_C": self.t_min_C, "t_max_C": self.t_max_C, "segments": self.segments}
+        return plain(self, skip=("temperature_C", "force_N"))
 
 
 def thermal_trends(points: list[Point], stroke_tol: float, tol_A: float) -> list[ThermalTrend]:
     with_t = [p for p in points if p.cycles.temperature_C is not None]
-    tagged = [p for p in with_t if p.test == "thermal"]
-    chosen = tagged or with_t
+    chosen = [p for p in with_t if p.test == "thermal"] or with_t
     out = []
-    for g in groups_by_condition(chosen, stroke_tol):
-        for direction in ("rebound", "compression"):
-            ps = [p for p in g if p.direction == direction]
-            levels: list[float] = []
-            for p in sorted(ps, key=lambda q: q.current_A):
-                if not levels or p.current_A - levels[-1] > tol_A:
-                    levels.append(p.current_A)
-            for lv in levels:
-                same = [p for p in ps if abs(p.current_A - lv) <= tol_A]
-                temp = np.concatenate([p.cycles.temperature_C for p in same])
-                force = np.abs(np.concatenate([p.cycles.force_N for p in same]))
-                if temp.size < 3 or np.ptp(temp) < MIN_SPAN_K:
-                    continue
-                slope, intercept = np.polyfit(temp, force, 1)
-                cool = intercept + slope * temp.min()
-                out.append(ThermalTrend(lv, same[0].frequency_Hz, same[0].amplitude_m,
-                                        direction, temp, force, float(slope),
-                                        float(100.0 * slope / cool) if cool else float("nan"),
-                                        float(temp.min()), float(temp.max()),
-                                        sorted({p.segment for p in same})))
+    for direction, ps in by_condition(chosen, stroke_tol):
+        for lv in levels(ps, tol_A):
+            same = [p for p in ps if abs(p.current_A - lv) <= tol_A]
+            temp = np.concatenate([p.cycles.temperature_C for p in same])
+            force = np.abs(np.concatenate([p.cycles.force_N for p in same]))
+            if temp.size < 3 or np.ptp(temp) < MIN_SPAN_K:
+                continue
+            slope, intercept = np.polyfit(temp, force, 1)
+            cool = intercept + slope * temp.min()
+            out.append(ThermalTrend(lv, same[0].frequency_Hz, same[0].amplitude_m, direction,
+                                    temp, force, float(slope),
+                                    float(100.0 * slope / cool) if cool else float("nan"),
+                                    float(temp.min()), float(temp.max()),
+                                    sorted({p.segment for p in same})))
     return out
