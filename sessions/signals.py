@@ -79,6 +79,28 @@ def smoothed_in_blocks(time_s: np.ndarray, signal: np.ndarray, blocks, window_s:
     return out
 
 
+def quiet_near_zero(time_s: np.ndarray, velocity: np.ndarray, window_s: float,
+                    noise_multiple: float = 30.0) -> np.ndarray:
+    """A velocity record with its noise taken out where the velocity itself is small: a
+    zero-lag smoothing of degree 3 over `window_s` blended in with the weight exp(−(v/v_b)²),
+    v_b = `noise_multiple` × the channel's noise (robust sigma of the velocity less its
+    smoothing). At a reversal a seal's friction turns over within a fraction of a mm/s, so a
+    tenth of a mm/s of noise there is tens of newtons of model error; away from it the stroke
+    passes as recorded. A noiseless channel moves by no more than the smoothing's own error
+    near zero (a 4 Hz stroke: 10⁻³ of the velocity); one not uniformly sampled is left as it
+    is."""
+    v = np.asarray(velocity, dtype=float)
+    try:
+        slow = derivative(time_s, v, 0, window_s=window_s, polyorder=3)
+    except ValueError:
+        return v.copy()
+    noise = v - slow
+    sigma = 1.4826 * float(np.median(np.abs(noise - np.median(noise))))
+    if sigma <= 0.0:
+        return v.copy()
+    return v - noise * np.exp(-(slow / (noise_multiple * sigma)) ** 2)
+
+
 def velocity_and_acceleration(time_s, displacement_m, window_s: float = 0.02):
     """Velocity and acceleration from LVDT displacement, both without phase lag."""
     v = derivative(time_s, displacement_m, 1, window_s)

@@ -110,5 +110,7 @@ def test_a_fit_above_the_sample_budget_says_so_and_uses_whole_cycles(tmp_path):
         rows = np.flatnonzero(used & (seg == k))
         assert 0 < len(rows) <= 2000                       # an equal share of the budget
         assert np.all(np.diff(rows) == 1)                  # one run: the segment's last cycles
-        assert v[rows[0] - 1] < 0 <= v[rows[0]]            # from the start of a cycle
+        # from the start of a cycle (found on the conditioned velocity: within two samples
+        # of the recorded one's upward zero crossing)
+        assert any(v[j - 1] < 0 <= v[j] for j in range(rows[0] - 2, rows[0] + 3))
     assert sum(lv.n_samples for lv in res.levels) == used.sum()

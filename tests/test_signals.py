@@ -90,3 +90,24 @@ def test_smoothing_keeps_a_fast_stroke_and_takes_most_of_the_noise():
     assert np.max(np.abs(signals.smoothed(t, x) - x)[inner]) < 1e-7     # < 10 nm
     noise = np.random.default_rng(0).normal(0, 2e-6, t.size)
     assert np.std(signals.smoothed(t, noise)[inner]) < 0.5 * 2e-6
+
+
+def test_velocity_noise_is_taken_out_near_zero_and_the_stroke_kept_elsewhere():
+    """`quiet_near_zero`: at the reversals (|v| under 1 mm/s), where a seal's friction turns
+    over, the noise falls at least threefold; where the velocity is large the record passes
+    as it was; a noiseless record moves by at most the smoothing's own error (5 µm/s)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(8000) / 800.0
+    true = 0.25 * np.cos(2 * np.pi * 4.0 * t)                  # 10 mm at 4 Hz, m/s
+    noisy = true + 1e-4 * rng.standard_normal(t.size)
+    quiet = signals.quiet_near_zero(t, noisy, window_s=0.05)
+    inner = slice(100, -100)
+    near = (np.abs(true) < 1e-3)[inner]
+    fast = (np.abs(true) > 0.1)[inner]
+    err_before = (noisy - true)[inner]
+    err_after = (quiet - true)[inner]
+    assert near.sum() > 20
+    assert np.sqrt(np.mean(err_after[near] ** 2)) < np.sqrt(np.mean(err_before[near] ** 2)) / 3
+    np.testing.assert_allclose(quiet[inner][fast], noisy[inner][fast], rtol=0, atol=1e-12)
+    clean = signals.quiet_near_zero(t, true, window_s=0.05)
+    np.testing.assert_allclose(clean[inner], true[inner], rtol=0, atol=2e-5 * 0.25)

@@ -18,14 +18,17 @@ A *level* is the set of segments at one constant current.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
 from sessions import schema
-from sessions.signals import smoothed_in_blocks
+from sessions.signals import quiet_near_zero, smoothed_in_blocks
 
+#: the longest smoothing of the velocity near zero (`conditioned`)
+REVERSAL_WINDOW_S = 0.05
 #: the held-out share of every segment's whole cycles (or of its segments), for the fits and
 #: the diagnosis alike
 HOLDOUT_FRACTION = 0.25
@@ -151,10 +154,22 @@ def _finite_and_increasing(columns: list[np.ndarray], chunk: int = 1 << 20) -> b
 
 def conditioned(rec: Record) -> Record:
     """The record with its displacement through a zero-lag smoothing filter
-    (`signals.smoothed`), block by block. Raw LVDT noise would make contact decisions (free
-    play) flicker at every reversal; the filter passes the stroke itself unchanged."""
+    (`signals.smoothed`), block by block: raw LVDT noise would make contact decisions (free
+    play) flicker at every reversal; the filter passes the stroke itself unchanged. The
+    velocity has its noise taken out near zero (`signals.quiet_near_zero`, over at most a
+    quarter of the block's shortest cycle): on generator B's seal friction the samples within
+    1 mm/s of a reversal, 1 % of the held-out ones, held 44 % of its squared error."""
     blocks = blocks_of(rec, np.arange(rec.n))
     rec.x = np.ascontiguousarray(smoothed_in_blocks(rec.t, rec.x, blocks))
+    v = rec.v.copy()
+    for lo, hi in blocks:
+        if hi - lo > 50:
+            up = cycle_starts(v[lo:hi])
+            shortest = float(np.percentile(np.diff(rec.t[lo:hi][up]), 10)) if len(up) > 2 \
+                else math.inf
+            v[lo:hi] = quiet_near_zero(rec.t[lo:hi], v[lo:hi],
+                                       min(REVERSAL_WINDOW_S, shortest / 4.0))
+    rec.v = np.ascontiguousarray(v)
     return rec
 
 
