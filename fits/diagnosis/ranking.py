@@ -331,7 +331,9 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                        pool=pool).jacobian[:, :n_sp]
         say(0.02, "refitting the base (reference)")
         ref = refit(data, base.model, states=base.states, max_iter=candidate_iter,
-                    frozen_spencer=frozen, pool=pool, should_stop=should_stop)
+                    frozen_spencer=frozen, pool=pool, should_stop=should_stop,
+                    on_iter=_ticker(say, 0.02, 0.03, candidate_iter,
+                                    "refitting the base (reference)"))
 
         def stage_one(name: str, tick) -> RefitResult:
             """The magnitude alone from zero and each trial magnitude, then all the effect's
@@ -362,16 +364,18 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         say(0.7, "polishing the best candidates")
         order = sorted(results, key=lambda n: metrics.rmse(data.force_N, results[n].force_N,
                                                            data.valid))
-        # one full Jacobian each, Broyden updates after it
-        ref = refit(data, ref.model, states=ref.states, max_iter=polish_iter,
-                    full_every=polish_iter + 1, pool=pool, should_stop=should_stop)
         # effects far from linear in their magnitude (free play, current lag) often look poor
         # after stage 1: they are always polished
         polish = order[:polish_top] + [n for n in order[polish_top:]
                                        if EFFECTS[n].stalls_from_zero]
         polish_iters = {n: 3 * polish_iter if EFFECTS[n].stalls_from_zero else polish_iter
                         for n in polish}
-        tick = _ticker(say, 0.7, 0.2, sum(polish_iters.values()), "polishing the best candidates")
+        tick = _ticker(say, 0.7, 0.2, polish_iter + sum(polish_iters.values()),
+                       "polishing the best candidates")
+        # one full Jacobian each, Broyden updates after it
+        ref = refit(data, ref.model, states=ref.states, max_iter=polish_iter,
+                    full_every=polish_iter + 1, pool=pool, should_stop=should_stop,
+                    on_iter=tick)
 
         def polished(name: str) -> RefitResult:
             res = refit(data, results[name].model, states=results[name].states,
