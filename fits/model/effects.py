@@ -387,6 +387,9 @@ class ChannelSkew(Effect):
     MAX_DELAY_S = 0.02
     params = (EffectParam("delay_s", 0.0, -MAX_DELAY_S, MAX_DELAY_S, "s"),)
     magnitudes = ("delay_s",)
+    # from zero delay alone the first stage can stay there (generator B's 2.25 ms phase lead,
+    # seed 5: no gain, and fluid inertia was named); a millisecond either way puts it on slope
+    trial_magnitudes = (-0.001, 0.001)
 
     def apply(self, p, force, sig: Signals, state):
         tau = p["delay_s"]
