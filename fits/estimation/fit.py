@@ -105,8 +105,11 @@ class FitResult:
         """The whole model, `fits.model.damper.DamperModel`: Spencer, the effects, and a
         per-level table's field lag η (a global fit carries its own)."""
         from fits.model.damper import DamperModel
-        return DamperModel(self.spencer_model(), effects=self.effects,
-                           eta=None if self.global_params is not None else self.eta_1_s)
+        return DamperModel(self.spencer_model(), effects=self.effects, eta=self._table_eta())
+
+    def _table_eta(self) -> float | None:
+        """A per-level table's field lag, 1/s; None for a global fit, which carries its own."""
+        return None if self.global_params is not None else self.eta_1_s
 
     def predict(self, samples: pd.DataFrame, initial_state: str = "fit") -> np.ndarray:
         """Model force (N) over the continuous record of `samples`, one value per row.
@@ -118,7 +121,7 @@ class FitResult:
         an arbitrary state. Rows with non-finite inputs get NaN.
         """
         return predict_force(self.spencer_model(), self.effects, samples, initial_state,
-                             eta=None if self.global_params is not None else self.eta_1_s)
+                             eta=self._table_eta())
 
     # ---- files -------------------------------------------------------------------------------
     def to_json(self, path) -> None:

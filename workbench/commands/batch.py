@@ -20,7 +20,7 @@ import sys
 import threading
 
 from workbench.commands._checks import check_finite, check_output, print_json
-from workbench.commands.fit import add_transients_option
+from workbench.commands.fit import add_holdout_options, add_transients_option
 from workbench.errors import UserError
 
 
@@ -36,9 +36,7 @@ def register(subparsers) -> None:
                       help="one current-dependent parameter set")
     fit.add_argument("--with", dest="effects", action="append", default=[], metavar="EFFECT",
                      help="also fit a physical effect (repeatable)")
-    fit.add_argument("--no-holdout", action="store_true", help="fit every cycle")
-    fit.add_argument("--holdout-fraction", type=float, default=None,
-                     help="fraction of whole cycles per segment held out (default 0.25, as in the diagnosis)")
+    add_holdout_options(fit)
     fit.set_defaults(mode="per_level")
     diag = _task_parser(sub, "diagnose", "rank the missing physical effects of every session")
     diag.add_argument("--mode", choices=("global", "per_level"), default="global",

@@ -29,12 +29,17 @@ def register(subparsers) -> None:
                    help="also fit a physical effect from fits.model.effects (repeatable)")
     p.add_argument("--out", help="write the fit as JSON here")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--no-holdout", action="store_true",
-                   help="fit every cycle (no held-out validation cycles)")
-    p.add_argument("--holdout-fraction", type=float, default=None,
-                   help="fraction of whole cycles per segment held out (default 0.25, as in the diagnosis)")
+    add_holdout_options(p)
     add_transients_option(p)
     p.set_defaults(func=run, mode="per_level")
+
+
+def add_holdout_options(parser) -> None:
+    parser.add_argument("--no-holdout", action="store_true",
+                        help="fit every cycle (no held-out validation cycles)")
+    parser.add_argument("--holdout-fraction", type=float, default=None,
+                        help="fraction of whole cycles per segment held out (default 0.25, "
+                             "as in the diagnosis)")
 
 
 def add_transients_option(parser) -> None:
