@@ -19,7 +19,7 @@ A *level* is the set of segments at one constant current.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import pandas as pd
@@ -50,10 +50,8 @@ class Record:
         return len(self.t)
 
     def take(self, idx: np.ndarray) -> Record:
-        def pick(a):
-            return None if a is None else a[idx]
-        return Record(self.t[idx], self.x[idx], self.v[idx], self.f[idx], self.i[idx],
-                      self.seg[idx], pick(self.rows), pick(self.recording))
+        return Record(*(None if a is None else a[idx]
+                        for a in (getattr(self, f.name) for f in fields(self))))
 
 
 @dataclass
@@ -144,12 +142,10 @@ def _record_of(samples: pd.DataFrame) -> Record:
 
 def _finite_and_increasing(columns: list[np.ndarray], chunk: int = 1 << 20) -> bool:
     """True when every value is finite and the first column (time) strictly increases."""
-    n = len(columns[0])
-    for a in range(0, n, chunk):
-        if not all(np.isfinite(c[a:a + chunk]).all() for c in columns):
-            return False
-    t = columns[0]
-    return all(bool(np.all(np.diff(t[a:a + chunk + 1]) > 0)) for a in range(0, n - 1, chunk))
+    n, t = len(columns[0]), columns[0]
+    finite = all(np.isfinite(c[a:a + chunk]).all() for a in range(0, n, chunk) for c in columns)
+    return finite and all(bool(np.all(np.diff(t[a:a + chunk + 1]) > 0))
+                          for a in range(0, n - 1, chunk))
 
 
 def conditioned(rec: Record) -> Record:
@@ -164,11 +160,8 @@ def conditioned(rec: Record) -> Record:
     v = rec.v.copy()
     for lo, hi in blocks:
         if hi - lo > 50:
-            up = cycle_starts(v[lo:hi])
-            shortest = float(np.percentile(np.diff(rec.t[lo:hi][up]), 10)) if len(up) > 2 \
-                else math.inf
-            v[lo:hi] = quiet_near_zero(rec.t[lo:hi], v[lo:hi],
-                                       min(REVERSAL_WINDOW_S, shortest / 4.0))
+            shortest = shortest_cycle(rec.t[lo:hi], v[lo:hi], min_cycles=2)
+            v[lo:hi] = quiet_near_zero(rec.t[lo:hi], v[lo:hi], min(REVERSAL_WINDOW_S, shortest / 4.0))
     rec.v = np.ascontiguousarray(v)
     return rec
 
@@ -295,6 +288,13 @@ def cycle_starts(v: np.ndarray, hysteresis: float = 0.1) -> np.ndarray:
     return (last_neg[rises - 1] + 1).astype(np.int64)
 
 
+def shortest_cycle(t: np.ndarray, v: np.ndarray, min_cycles: int = 1) -> float:
+    """The shortest stroke cycle (its 10th percentile, s) of velocity v at times t; inf with
+    fewer than `min_cycles` whole cycles."""
+    up = cycle_starts(v)
+    return float(np.percentile(np.diff(t[up]), 10)) if len(up) > min_cycles else math.inf
+
+
 def period_of(t: np.ndarray, v: np.ndarray) -> float | None:
     up = cycle_starts(v)
     if len(up) < 2:
@@ -342,11 +342,9 @@ def held_out_mask(rec: Record, idx: np.ndarray, blocks: list[tuple[int, int]],
 def group_levels(rec: Record, tol_A: float = 0.05) -> list[LevelData]:
     """Segments grouped by median current (within `tol_A`), in increasing current."""
     where = segment_positions(rec.seg)
-    first = {s: int(pos[0]) for s, pos in where.items()}
-    seg_ids = sorted(where, key=first.get)           # in order of appearance
-    medians = {s: float(np.median(rec.i[where[s]])) for s in seg_ids}
+    medians = {s: float(np.median(rec.i[pos])) for s, pos in where.items()}
     levels: list[LevelData] = []
-    for s in sorted(seg_ids, key=lambda s: medians[s]):
+    for s in sorted(where, key=medians.get):
         if levels and abs(medians[s] - levels[-1].current_A) <= tol_A:
             levels[-1].segments.append(s)
         else:
@@ -367,12 +365,8 @@ def decimation_step(t: np.ndarray, v: np.ndarray, samples_per_cycle: int = 60,
                     max_samples: int = 3000) -> int:
     """Keep every k-th sample for the cheap multi-start stage: about `max_samples` samples,
     but never fewer than `samples_per_cycle` per stroke cycle of the shortest cycle."""
-    up = cycle_starts(v)
+    shortest = shortest_cycle(t, v)
     dt = float(np.median(np.diff(t)))
-    if len(up) >= 2:
-        shortest = float(np.percentile(np.diff(t[up]), 10))
-        k_cycle = int(shortest / dt / samples_per_cycle)
-    else:
-        k_cycle = 1
+    k_cycle = int(shortest / dt / samples_per_cycle) if math.isfinite(shortest) else 1
     k_size = int(np.ceil(len(t) / max_samples))
     return max(1, min(k_cycle, k_size))

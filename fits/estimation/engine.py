@@ -6,8 +6,6 @@ Stages (each cheap enough that no start needs hand tuning):
 3. polish the winner on all samples;
 4. if the polished fit is still poor, fit the remaining starts (the "global" stage) and keep the
    best.
-Finite-difference steps are relative (`diff_step`) and larger than the integrator's tolerance so
-the Jacobian is not solver noise.
 """
 from __future__ import annotations
 
@@ -135,7 +133,6 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     t_start = time.perf_counter()
     say = progress or (lambda f, m: None)
     coarse = problem.decimated(decimate)
-    n_par = None
     noise_floor = force_noise(problem) / problem.force_scale
 
     # 1. rank the starts by one simulation each.
@@ -148,6 +145,7 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
         say(0.09 * (k + 1) / len(starts), f"ranking start {k + 1} of {len(starts)}")
     ranked.sort(key=lambda r: r[0])
     ranked = _diversified(ranked, starts)
+    n_par = sum(1 for q in ranked[0][2].values() if q.vary)      # the same for every start
     say(0.1, f"ranked {len(starts)} starts")
     # 2. local fits of the best few on the coarse copy.
     tried = []
@@ -157,12 +155,17 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
     def within(lo: float, hi: float, message: str):
         return lambda fr: say(lo + (hi - lo) * fr, message)
 
+    def local(p, on_eval=None):          # a loose local fit on the coarse copy
+        return _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4, tol=LOCAL_TOL,
+                         should_stop=should_stop, on_eval=on_eval)
+
+    def polish(p, on_eval=None):         # a tight fit on all samples
+        return _minimize(problem, p.copy(), max_nfev=polish_nfev or POLISH_NFEV * (n_par + 1),
+                         rtol=1e-5, tol=1e-8, should_stop=should_stop, on_eval=on_eval)
+
     for j, (_, k, p) in enumerate(ranked[:n_local]):
-        n_par = sum(1 for q in p.values() if q.vary)
-        res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4, tol=LOCAL_TOL,
-                        should_stop=should_stop,
-                        on_eval=within(0.1 + 0.5 * j / n_try, 0.1 + 0.5 * (j + 1) / n_try,
-                                       f"local fit {j + 1} of {n_try}"))
+        res = local(p, within(0.1 + 0.5 * j / n_try, 0.1 + 0.5 * (j + 1) / n_try,
+                              f"local fit {j + 1} of {n_try}"))
         nfev += res.nfev
         tried.append((_mean_square(res.residual), k, res.params))
         say(0.1 + 0.5 * (j + 1) / n_try, f"local fit {j + 1} of {n_try}")
@@ -179,19 +182,17 @@ def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL
         tried[0] = (_mean_square(ref.residual), tried[0][1], ref.params)
     # 3. polish the best on all samples.
     say(0.65, "polishing on all samples")
-    best = _polish(problem, tried[0][2], polish_nfev, should_stop,
-                   within(0.65, 0.8, "polishing on all samples"))
+    best = polish(tried[0][2], within(0.65, 0.8, "polishing on all samples"))
     nfev += best.nfev
     best_cost = _mean_square(best.residual)
     # 4. global stage: remaining starts when the fit is poor.
     if retry_poor and math.sqrt(best_cost) > POOR_NRMSE and len(ranked) > n_local:
         say(0.8, "fit poor: trying the remaining starts")
         for _, _k, p in ranked[n_local:]:
-            res = _minimize(coarse, p, max_nfev=LOCAL_NFEV * (n_par + 1), rtol=1e-4,
-                            tol=LOCAL_TOL, should_stop=should_stop)
+            res = local(p)
             nfev += res.nfev
             if _mean_square(res.residual) < tried[0][0]:
-                cand = _polish(problem, res.params, polish_nfev, should_stop)
+                cand = polish(res.params)
                 nfev += cand.nfev
                 c = _mean_square(cand.residual)
                 if c < best_cost:
@@ -224,19 +225,12 @@ def _diversified(ranked, starts):
     return firsts + rest
 
 
-def _polish(problem, params, polish_nfev, should_stop, on_eval=None):
-    n_par = sum(1 for q in params.values() if q.vary)
-    return _minimize(problem, params.copy(), max_nfev=polish_nfev or POLISH_NFEV * (n_par + 1),
-                     rtol=1e-5, tol=1e-8, should_stop=should_stop, on_eval=on_eval)
-
-
 def _summarise(problem: Problem, res, nfev: int, seconds: float,
                stderr_wanted: bool = True) -> EngineResult:
     p = res.params
     if res.covar is None and stderr_wanted:
         # lmfit gives no covariance when the evaluation budget ran out: take the Jacobian here
-        res.jac = _jacobian(problem, res)
-        _covariance_from_jacobian(res)
+        _covariance_from_jacobian(res, _jacobian(problem, res))
     si = problem.si(p)
     stderr: dict[str, float] = {}
     corr: dict[str, dict[str, float]] = {}
@@ -278,11 +272,10 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
 
 def _jacobian(problem: Problem, res) -> np.ndarray | None:
     """Forward-difference Jacobian of the residual in lmfit's (internal = external) values."""
-    names = list(res.var_names)
     p = res.params.copy()
     r0 = problem.residual(p, rtol=1e-6)
     cols = []
-    for name in names:
+    for name in res.var_names:
         par = p[name]
         x = par.value
         h = 1e-3 * max(1.0, abs(x))
@@ -295,9 +288,8 @@ def _jacobian(problem: Problem, res) -> np.ndarray | None:
     return np.column_stack(cols) if cols else None
 
 
-def _covariance_from_jacobian(res) -> None:
+def _covariance_from_jacobian(res, jac: np.ndarray | None) -> None:
     """Covariance by SVD pseudo-inverse when lmfit's plain inverse failed (singular JᵀJ)."""
-    jac = getattr(res, "jac", None)
     if jac is None or not np.all(np.isfinite(jac)):
         return
     u, sv, vt = np.linalg.svd(np.asarray(jac), full_matrices=False)
@@ -313,7 +305,5 @@ def _covariance_from_jacobian(res) -> None:
     for k, name in enumerate(res.var_names):
         par = res.params[name]
         par.stderr = float(sd[k])
-        par.correl = {}
-        for j, other in enumerate(res.var_names):
-            if j != k and sd[k] > 0 and sd[j] > 0:
-                par.correl[other] = float(cov[k, j] / (sd[k] * sd[j]))
+        par.correl = {other: float(cov[k, j] / (sd[k] * sd[j]))
+                      for j, other in enumerate(res.var_names) if j != k and sd[k] > 0 and sd[j] > 0}

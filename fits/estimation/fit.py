@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 
 import numpy as np
@@ -183,9 +183,7 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
                                    np.ascontiguousarray(force[ok]),
                                    np.ascontiguousarray(data[ok, 3]), seg))
     for a, b in fd.blocks_of(rec, np.arange(rec.n)):
-        sl = slice(a, b)
-        blk = Block(rec.t[sl], rec.x[sl], rec.v[sl], rec.i[sl], rec.f[sl],
-                    np.ones(b - a, bool), np.arange(a, b))
+        blk = _block(rec, np.arange(a, b))
         state0 = _warm_state(model, blk)
         if has_force and np.all(np.isfinite(blk.f)):
             state0 = _fit_state(model, effects, blk, state0, eta)
@@ -194,7 +192,7 @@ def predict_force(model, effects: dict, samples: pd.DataFrame,
 
 
 def _fit_state(model, effects, blk: Block, warm: tuple[float, float],
-               eta: float | None = None) -> tuple[float, float]:
+               eta: float | None) -> tuple[float, float]:
     """y(0), z(0) fitted to the block's force with the model held fixed (from warm and rest)."""
     f_scale = max(float(np.ptp(blk.f)), 1e-9)
     level = model.at(float(blk.i[0]))
@@ -217,22 +215,25 @@ def _warm_state(model, blk: Block) -> tuple[float, float]:
     """Initial state of a block: the state after repeated passes over its first stroke period.
 
     For periodic motion the state one period after the start equals the state at the start
-    (steady state), so running the first period from rest until the state repeats and shifting y by the
-    displacement drift gives a consistent start. Non-periodic blocks use their first 10 %.
+    (steady state), so running the first period from rest until the state repeats and shifting
+    y by the displacement drift gives a consistent start. Non-periodic blocks use their first
+    10 %. A pass that fails (or diverges) ends at rest at its last displacement.
     """
     period = fd.period_of(blk.t, blk.v)
-    if period:
-        j = int(np.searchsorted(blk.t, blk.t[0] + period))
-    else:
-        j = len(blk.t) // 10
-    j = min(max(j, 2), len(blk.t) - 1)
-    warm = Block(blk.t[:j + 1], blk.x[:j + 1], blk.v[:j + 1], blk.i[:j + 1], blk.f[:j + 1],
-                 np.ones(j + 1, bool), np.arange(j + 1))
-    state = (float(warm.x[0]), 0.0)
+    j = int(np.searchsorted(blk.t, blk.t[0] + period)) if period else len(blk.t) // 10
+    w = slice(0, min(max(j, 2), len(blk.t) - 1) + 1)
+    t, x, v, i = blk.t[w], blk.x[w], blk.v[w], blk.i[w]
+    state = (float(x[0]), 0.0)
     tol = 1e-6 * max(float(np.ptp(blk.x)), 1e-9)
     for _ in range(WARMUP_PASSES):      # the slow y mode needs several periods to settle
-        y, z = _final_state(model, warm, state)
-        new = (y - float(warm.x[-1] - warm.x[0]), z)
+        try:
+            y, z, _ = spencer.simulate(t, x, v, i, model, state0=state, field0=float(i[0]),
+                                       rtol=1e-6).final_state
+        except ValueError:
+            y = z = math.nan
+        if not (math.isfinite(y) and math.isfinite(z)):
+            y, z = float(x[-1]), 0.0
+        new = (y - float(x[-1] - x[0]), z)
         done = abs(new[0] - state[0]) < tol
         state = new
         if done:
@@ -240,16 +241,11 @@ def _warm_state(model, blk: Block) -> tuple[float, float]:
     return state
 
 
-def _final_state(model, blk: Block, state0) -> tuple[float, float]:
-    try:
-        res = spencer.simulate(blk.t, blk.x, blk.v, blk.i, model, state0=state0,
-                               field0=float(blk.i[0]), rtol=1e-6)
-        y, z, _ = res.final_state
-        if math.isfinite(y) and math.isfinite(z):
-            return y, z
-    except ValueError:
-        pass
-    return float(blk.x[-1]), 0.0
+def _block(rec, ii: np.ndarray, train: np.ndarray | None = None,
+           valid: np.ndarray | None = None) -> Block:
+    """The samples `ii` of `rec` (a `data.Record`) as a Block; all trained unless `train`."""
+    return Block(rec.t[ii], rec.x[ii], rec.v[ii], rec.i[ii], rec.f[ii],
+                 np.ones(len(ii), bool) if train is None else train, ii, valid)
 
 
 # ---- the fit ------------------------------------------------------------------------------------
@@ -329,23 +325,19 @@ def _effect_objects(names: Sequence[str]) -> dict:
 
 
 def _level_problem(rec: fd.Record, idx: np.ndarray, frac: float, mode: str,
-                   effects: dict, unscored: np.ndarray) -> Problem:
+                   effects: dict, unscored: np.ndarray, fit_eta: bool = False) -> Problem:
     blocks = fd.blocks_of(rec, idx)
     scored = ~unscored[idx]
     valid = fd.held_out_mask(rec, idx, blocks, frac, scored)
     train = scored & ~valid
-    blks = []
-    for a, b in blocks:
-        ii = idx[a:b]
-        blks.append(Block(rec.t[ii], rec.x[ii], rec.v[ii], rec.i[ii], rec.f[ii],
-                          train[a:b].copy(), ii, valid[a:b].copy()))
+    blks = [_block(rec, idx[a:b], train[a:b].copy(), valid[a:b].copy()) for a, b in blocks]
     f_tr = np.concatenate([bk.f[bk.train] for bk in blks])
     x_all = np.concatenate([bk.x for bk in blks])
     scale_f = max(float(np.ptp(f_tr)), 1e-6)
     scale_x = max(0.5 * float(np.ptp(x_all)), 1e-6)
     cur = rec.i[idx]
     return Problem(blks, mode, scale_f, scale_x, float(np.percentile(cur, 1)),
-                   float(np.percentile(cur, 99)), False, effects)
+                   float(np.percentile(cur, 99)), fit_eta, effects)
 
 
 def _starts_for(problem: Problem, extra: dict | None) -> list[dict]:
@@ -367,9 +359,8 @@ def _decimation(problem: Problem) -> int:
 
 
 def _run_level(problem: Problem, extra: dict | None, progress=None, should_stop=None):
-    starts = _starts_for(problem, extra)
-    return fit_problem(problem, starts, decimate=_decimation(problem), progress=progress,
-                       should_stop=should_stop)
+    return fit_problem(problem, _starts_for(problem, extra), decimate=_decimation(problem),
+                       progress=progress, should_stop=should_stop)
 
 
 _LEVEL_PROGRESS = None       # a worker process's view of the parent's shared progress array
@@ -408,19 +399,18 @@ def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel,
             def sub(fr, msg, k=k):
                 say((k + fr) / len(problems), f"level {k + 1}/{len(problems)}: {msg}")
             engines[k] = _run_level(p, start, sub, should_stop)
-    return _assemble(rec, levels, problems, engines, "per_level")
+    return _assemble(rec, levels, problems, engines)
 
 
 def _pool_context():
     """fork when this process runs no other threads (fast: no re-import), else spawn (safe
     beside Qt and other threaded callers)."""
-    if sys.platform.startswith("linux") and threading.active_count() == 1:
-        return get_context("fork")
-    return get_context("spawn")
+    fork = sys.platform.startswith("linux") and threading.active_count() == 1
+    return get_context("fork" if fork else "spawn")
 
 
 def _fit_levels_in_pool(problems, start, say, should_stop) -> list[EngineResult]:
-    workers = min(len(problems), max(1, min(2, os.cpu_count() or 1)))
+    workers = min(len(problems), 2, os.cpu_count() or 1)
     context = _pool_context()
     shared = context.Array("d", len(problems), lock=False)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
@@ -445,7 +435,7 @@ def _fit_levels_in_pool(problems, start, say, should_stop) -> list[EngineResult]
         pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _assemble(rec, levels, problems, engines, mode) -> FitResult:
+def _assemble(rec, levels, problems, engines) -> FitResult:
     pred = np.full(rec.n, np.nan)
     train = np.zeros(rec.n, bool)
     valid = np.zeros(rec.n, bool)
@@ -459,12 +449,11 @@ def _assemble(rec, levels, problems, engines, mode) -> FitResult:
             train[blk.index] = blk.train
             valid[blk.index] = blk.valid
         idx = np.concatenate([b.index for b in prob.blocks])
-        tr, va = train[idx], valid[idx]
         n_vary = sum(1 for q in eng.params.values() if q.vary)
         n_par += n_vary
-        m_tr, m_va = _scores(rec.f[idx], pred[idx], n_vary, tr, va)
+        m_tr, m_va = _scores(rec.f[idx], pred[idx], n_vary, train[idx], valid[idx])
         params = ({k: float(eng.si[k]) for k in spencer.LEVEL_PARAM_NAMES}
-                  if mode == "per_level" else {})
+                  if prob.mode == "per_level" else {})
         warns = list(eng.warnings)
         if params and params["k1"] < 0:
             warns.append("k1 < 0: the fit trades static stiffness against k0 (unphysical below "
@@ -473,7 +462,7 @@ def _assemble(rec, levels, problems, engines, mode) -> FitResult:
                                    m_tr["rmse_N"], m_tr["nrmse"], m_tr["r2"], m_va,
                                    int(len(idx)), eng.seconds, int(eng.nfev)))
         fx = prob.effect_values(eng.params)
-    result = FitResult(mode, out_levels, effects=fx)
+    result = FitResult(problems[0].mode, out_levels, effects=fx)
     result.metrics, result.validation = _scores(rec.f, pred, n_par, train, valid)
     result.fitted_force, result.train_mask, result.validation_mask = pred, train, valid
     return result
@@ -488,8 +477,7 @@ def _scores(measured, predicted, n_params: int, train, valid) -> tuple[dict, dic
 def _fit_global(rec, frac, effects, start, say, should_stop, unscored,
                 quick: bool = False) -> FitResult:
     idx = np.arange(rec.n)
-    prob = _level_problem(rec, idx, frac, "global", effects, unscored)
-    prob = replace(prob, fit_eta=fd.current_varies(rec))   # before any decoding
+    prob = _level_problem(rec, idx, frac, "global", effects, unscored, fd.current_varies(rec))
     levels = fd.group_levels(rec)
     starts: list[dict] = []
     if not prob.fit_eta and len(levels) > 1:
@@ -526,20 +514,17 @@ def _fit_global(rec, frac, effects, start, say, should_stop, unscored,
                       should_stop=should_stop, refine=not quick,
                       polish_nfev=1 if quick else None, stderr=not quick,
                       retry_poor=not quick)
-    result = _assemble(rec, [fd.LevelData(float(np.median(rec.i)), [], idx)], [prob], [eng],
-                       "global")
-    glob = prob.spencer_object(eng.si)
-    result.global_params = glob
+    result = _assemble(rec, [fd.LevelData(float(np.median(rec.i)), [], idx)], [prob], [eng])
+    result.global_params = glob = prob.spencer_object(eng.si)
     result.global_stderr = dict(eng.stderr)
     # per-level view of the global law: metrics on each level's samples
-    lv_out = []
+    result.levels = []
     pred, train, valid = result.fitted_force, result.train_mask, result.validation_mask
     n_vary = sum(1 for q in eng.params.values() if q.vary)
     for lv in levels:
         i = lv.index
         m_tr, m_va = _scores(rec.f[i], pred[i], n_vary, train[i], valid[i])
-        lv_out.append(LevelFit(lv.current_A, glob.at(lv.current_A).to_dict(), {}, {}, [],
-                               m_tr["rmse_N"], m_tr["nrmse"], m_tr["r2"], m_va, int(len(i))))
-    result.levels = lv_out
+        result.levels.append(LevelFit(lv.current_A, glob.at(lv.current_A).to_dict(), {}, {}, [],
+                                      m_tr["rmse_N"], m_tr["nrmse"], m_tr["r2"], m_va, int(len(i))))
     result.warnings = list(eng.warnings)
     return result

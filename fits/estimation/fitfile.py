@@ -83,22 +83,19 @@ def _number(value, where: str, lo: float = -math.inf, hi: float = math.inf, *,
 
 
 def _check_level_params(params, where: str, names=spencer.LEVEL_PARAM_NAMES) -> dict[str, float]:
-    """Each of `names` in `params` within its physical bounds (`_level_param`)."""
+    """Each of `names` in `params` within its physical bounds (LEVEL_BOUNDS), named in the
+    error."""
     if not isinstance(params, dict):
         raise FitFileError(f"{where}: 'params' must be an object, not {_shown(params)}")
     out = {}
     for name in names:
         if name not in params:
             raise FitFileError(f"{where}: parameter {name} is missing")
-        out[name] = _level_param(params[name], name, where)
+        lo, hi = LEVEL_BOUNDS[name]
+        out[name] = _number(params[name], f"{where}: {name}", lo, hi,
+                            unit=spencer.LEVEL_PARAM_UNITS.get(name, ""),
+                            strict_lo=name in STRICTLY_POSITIVE)
     return out
-
-
-def _level_param(value, name: str, where: str) -> float:
-    """A Spencer parameter within its physical bounds (LEVEL_BOUNDS), named in the error."""
-    lo, hi = LEVEL_BOUNDS[name]
-    return _number(value, f"{where}: {name}", lo, hi, unit=spencer.LEVEL_PARAM_UNITS.get(name, ""),
-                   strict_lo=name in STRICTLY_POSITIVE)
 
 
 def _check_combinations(p: dict[str, float], where: str) -> None:
@@ -176,8 +173,7 @@ def check_fit_dict(data: dict, source) -> dict:
             if data.get(key) is not None and not isinstance(data[key], dict):
                 raise FitFileError(f"'{key}' must be an object, not {_shown(data[key])}")
         n_par = (data.get("metrics") or {}).get("n_params")
-        if n_par is not None and not (isinstance(n_par, int) and not isinstance(n_par, bool)
-                                      and n_par >= 0):
+        if n_par is not None and not (isinstance(n_par, int) and _is_number(n_par) and n_par >= 0):
             raise FitFileError(f"metrics n_params = {_shown(n_par)} is not a whole number ≥ 0")
         if not isinstance(data.get("warnings") or [], list):
             raise FitFileError("'warnings' must be a list")
@@ -267,8 +263,7 @@ def _units(mode: str) -> dict[str, str]:
 
 
 #: what the fitted data spanned, per channel: [min, max] in SI
-RANGE_CHANNELS = (("displacement_m", "m"), ("velocity_m_s", "m/s"), ("current_A", "A"),
-                  ("force_N", "N"))
+RANGE_CHANNELS = ("displacement_m", "velocity_m_s", "current_A", "force_N")
 
 
 def data_range(**channels) -> dict[str, list[float]]:
@@ -276,7 +271,7 @@ def data_range(**channels) -> dict[str, list[float]]:
     the fit file: a model driven beyond it (the ride simulator) is extrapolating."""
     import numpy as np
     out = {}
-    for name, _unit in RANGE_CHANNELS:
+    for name in RANGE_CHANNELS:
         values = np.asarray(channels.get(name, ()), dtype=float)
         values = values[np.isfinite(values)]
         if values.size:
@@ -307,14 +302,13 @@ def fit_to_dict(result) -> dict[str, Any]:
     })
 
 
-def write_fit(result, path) -> Path:
+def write_fit(result, path) -> None:
     """Write atomically (temporary file, then rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(fit_to_dict(result), indent=2, allow_nan=False), encoding="utf-8")
     os.replace(tmp, path)
-    return path
 
 
 def read_dict(path) -> dict[str, Any]:
@@ -362,8 +356,7 @@ def range_of(data: dict, path) -> dict[str, list[float]]:
         raise FitFileError(f"{path}: 'data_range' must be an object of [min, max] pairs")
     out = {}
     for name, pair in rng.items():
-        ok = (isinstance(pair, list) and len(pair) == 2
-              and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair)
+        ok = (isinstance(pair, list) and len(pair) == 2 and all(_is_number(v) for v in pair)
               and pair[0] <= pair[1])
         if not ok:
             raise FitFileError(f"{path}: data_range.{name} must be [min, max], not {pair!r}")

@@ -125,12 +125,10 @@ class Problem:
         for b in range(len(self.blocks)):
             out += [(p, 0.0) for p in block_state_params(b, self.force_scale)]
         for name, eff in self.effects.items():
-            for ep in eff.params:
-                if ep.name not in getattr(eff, "fitted", (ep.name,)):
-                    continue
+            for ep in [p for p in eff.params if p.name in eff.fitted]:
                 key = f"{name}{SEP}{ep.name}"
                 val = start.get(key, ep.default)
-                if ep.name == getattr(eff, "magnitude", None) and val == ep.lower:
+                if ep.name == eff.magnitude and val == ep.lower:
                     val = ep.lower + 0.02 * (ep.upper - ep.lower)   # a zero gradient at 0
                 if ep.log and ep.lower > 0:
                     out.append(log(key, val, lower=ep.lower, upper=ep.upper, unit=ep.unit))
@@ -155,10 +153,7 @@ class Problem:
         k1 = val["k1"]
         if abs(k1) < 1e-9:          # keep x0 finite: F depends only on k1·x0 here
             k1 = 1e-9 if k1 >= 0 else -1e-9
-        out["k1"] = k1
-        out["x0"] = -val["f0"] / k1
-        out["A"] = A_FIXED
-        out["n"] = N_FIXED
+        out.update(k1=k1, x0=-val["f0"] / k1, A=A_FIXED, n=N_FIXED)
         if self.mode == "global" and not self.i_hi > self.i_lo:
             for name in CURRENT_LAW:
                 out[f"{name}_hi"] = out[f"{name}_lo"]

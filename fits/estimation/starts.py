@@ -36,9 +36,7 @@ class LoopFeatures:
 
 
 def loop_features(x: np.ndarray, v: np.ndarray, force: np.ndarray) -> LoopFeatures:
-    x = np.asarray(x, float)
-    v = np.asarray(v, float)
-    f = np.asarray(force, float)
+    x, v, f = (np.asarray(a, float) for a in (x, v, force))
     ok = np.isfinite(x) & np.isfinite(v) & np.isfinite(f)
     x, v, f = x[ok], v[ok], f[ok]
     amp = max(0.5 * float(np.percentile(x, 99.5) - np.percentile(x, 0.5)), 1e-6)
@@ -107,6 +105,6 @@ def candidate_starts(feat: LoopFeatures, period_s: float | None = None) -> list[
             for tau in (0.3, 3.0):
                 s = spencer_from_features(feat, yield_fraction=yf, beta_share=share,
                                           tau_periods=tau, period_s=period_s)
-                s["_group"] = group      # the yield displacement picks the basin (see engine)
+                s["_group"] = group
                 starts.append(s)
     return starts
