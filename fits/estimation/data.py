@@ -160,8 +160,8 @@ def conditioned(rec: Record) -> Record:
     v = rec.v.copy()
     for lo, hi in blocks:
         if hi - lo > 50:
-            shortest = shortest_cycle(rec.t[lo:hi], v[lo:hi], min_cycles=2)
-            v[lo:hi] = quiet_near_zero(rec.t[lo:hi], v[lo:hi], min(REVERSAL_WINDOW_S, shortest / 4.0))
+            quarter = shortest_cycle(rec.t[lo:hi], v[lo:hi], min_cycles=2) / 4.0
+            v[lo:hi] = quiet_near_zero(rec.t[lo:hi], v[lo:hi], min(REVERSAL_WINDOW_S, quarter))
     rec.v = np.ascontiguousarray(v)
     return rec
 
@@ -297,9 +297,7 @@ def shortest_cycle(t: np.ndarray, v: np.ndarray, min_cycles: int = 1) -> float:
 
 def period_of(t: np.ndarray, v: np.ndarray) -> float | None:
     up = cycle_starts(v)
-    if len(up) < 2:
-        return None
-    return float(np.median(np.diff(t[up])))
+    return float(np.median(np.diff(t[up]))) if len(up) >= 2 else None
 
 
 def held_out_mask(rec: Record, idx: np.ndarray, blocks: list[tuple[int, int]],

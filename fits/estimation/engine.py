@@ -226,7 +226,7 @@ def _diversified(ranked, starts):
 
 
 def _summarise(problem: Problem, res, nfev: int, seconds: float,
-               stderr_wanted: bool = True) -> EngineResult:
+               stderr_wanted: bool) -> EngineResult:
     p = res.params
     if res.covar is None and stderr_wanted:
         # lmfit gives no covariance when the evaluation budget ran out: take the Jacobian here
@@ -259,9 +259,9 @@ def _summarise(problem: Problem, res, nfev: int, seconds: float,
     for name, par in p.items():
         if par.vary and par.min is not None and par.max is not None and np.isfinite(par.min) \
                 and (abs(par.value - par.min) < 1e-6 * max(1.0, abs(par.min)) or
-                     abs(par.value - par.max) < 1e-6 * max(1.0, abs(par.max))):
-            if not problem.coordinate(name).is_state:
-                warns.append(f"{problem.label(name)} is at a bound")
+                     abs(par.value - par.max) < 1e-6 * max(1.0, abs(par.max))) \
+                and not problem.coordinate(name).is_state:
+            warns.append(f"{problem.label(name)} is at a bound")
     # α, β, γ as well as the coordinates fitted (the warnings above are about the latter)
     derived_se, derived_corr = problem.model_errors(p, res.covar, list(res.var_names))
     stderr.update(derived_se)
@@ -298,12 +298,12 @@ def _covariance_from_jacobian(res, jac: np.ndarray | None) -> None:
     keep = sv > sv[0] * 1e-10
     inv = (vt[keep].T / sv[keep] ** 2) @ vt[keep]
     dof = max(1, len(res.residual) - len(res.var_names))
-    cov = inv * float(np.sum(res.residual ** 2)) / dof
-    res.covar = cov
+    res.covar = cov = inv * float(np.sum(res.residual ** 2)) / dof
     res._pinv_rank_deficient = bool(not keep.all())
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     for k, name in enumerate(res.var_names):
         par = res.params[name]
         par.stderr = float(sd[k])
         par.correl = {other: float(cov[k, j] / (sd[k] * sd[j]))
-                      for j, other in enumerate(res.var_names) if j != k and sd[k] > 0 and sd[j] > 0}
+                      for j, other in enumerate(res.var_names)
+                      if j != k and sd[k] > 0 and sd[j] > 0}

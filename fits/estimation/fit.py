@@ -90,9 +90,7 @@ class FitResult:
     @property
     def scored_mask(self) -> np.ndarray | None:
         """Rows scored in the fit (training) or as validation (held out): not settle, finite."""
-        if self.train_mask is None:
-            return None
-        return self.train_mask | self.validation_mask
+        return None if self.train_mask is None else self.train_mask | self.validation_mask
 
     # ---- the model -----------------------------------------------------------------------------
     def spencer_model(self):
@@ -295,8 +293,7 @@ def fit(samples: pd.DataFrame, *, mode: str = "per_level", effects: Sequence[str
         result = _fit_per_level(rec, frac, effect_objs, start, say, should_stop, parallel,
                                 unscored)
     else:
-        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, unscored,
-                             quick)
+        result = _fit_global(rec, frac, effect_objs, start, say, should_stop, unscored, quick)
     # the fitted simulation and its masks, aligned with the rows of `samples`
     n_rows = len(samples)
     for name in ("fitted_force", "train_mask", "validation_mask"):
@@ -380,8 +377,7 @@ def _level_job(problem: Problem, extra: dict | None, slot: int):
     return _run_level(problem, extra, report)
 
 
-def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel,
-                   unscored) -> FitResult:
+def _fit_per_level(rec, frac, effects, start, say, should_stop, parallel, unscored) -> FitResult:
     levels = fd.group_levels(rec)
     problems = [_level_problem(rec, lv.index, frac, "per_level", effects, unscored)
                 for lv in levels]
@@ -443,8 +439,7 @@ def _assemble(rec, levels, problems, engines) -> FitResult:
     n_par = 0
     fx: dict = {}
     for lv, prob, eng in zip(levels, problems, engines):
-        forces = prob.simulate(eng.params, rtol=1e-6)
-        for blk, fo in zip(prob.blocks, forces):
+        for blk, fo in zip(prob.blocks, prob.simulate(eng.params, rtol=1e-6)):
             pred[blk.index] = fo
             train[blk.index] = blk.train
             valid[blk.index] = blk.valid
@@ -474,8 +469,7 @@ def _scores(measured, predicted, n_params: int, train, valid) -> tuple[dict, dic
     return metrics.score(measured, predicted, n_params, train), held_out
 
 
-def _fit_global(rec, frac, effects, start, say, should_stop, unscored,
-                quick: bool = False) -> FitResult:
+def _fit_global(rec, frac, effects, start, say, should_stop, unscored, quick: bool) -> FitResult:
     idx = np.arange(rec.n)
     prob = _level_problem(rec, idx, frac, "global", effects, unscored, fd.current_varies(rec))
     levels = fd.group_levels(rec)
