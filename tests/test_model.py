@@ -36,8 +36,8 @@ def test_no_effects_equals_plain_spencer():
     t, x, v, c, a = record()
     out, _ = DamperModel(sim_rig_damper()).simulate(t, x, v, c)
     ref = simulate(t, x, v, c, sim_rig_damper()).force_N
-    # the two integrators step differently; both are accurate to their tolerance
-    assert np.max(np.abs(out.force_N - ref)) < 2e-3 * np.ptp(ref)
+    # without effects the model's loop takes the same `advance_c` steps as `simulate`
+    np.testing.assert_array_equal(out.force_N, ref)
 
 
 @pytest.mark.parametrize("effects", [ALL_ON, {**ALL_ON, "series_compliance": {"compliance_m_N": 3e-7}},

@@ -4,14 +4,12 @@
     out, state = model.simulate(t, x, v, current)        # out.force_N, out.components
     out2, state = model.simulate(t2, x2, v2, c2, state=state)   # the next block, seamless
 
-Order of composition (see fits.model.effects): input effects → Spencer (parameter effects scale its
-parameters by the heat it has dissipated or by the stroke's direction) → + force effects →
-output effects; a series effect (compliance) wraps that chain. `components` holds each
-part's contribution, as lmfit's eval_components: "spencer" is the Spencer force on the raw
-inputs; an input or parameter effect's entry is the change it makes to that force (found by a
-second, reference run); a force effect's entry is its force; an output effect's entry is the
-change it makes; a series effect's the change it makes to all of that. The components sum to
-`force_N`.
+Effects compose in the order fits.model.effects gives (inputs → Spencer → + forces → outputs,
+all inside a series effect). `components` holds each part's contribution, as lmfit's
+eval_components, summing to `force_N`: "spencer" is the Spencer force on the raw inputs; an
+input or parameter effect's entry is the change it makes to that force (found by a second,
+reference run); a force effect's entry is its force; an output or series effect's, the change
+it makes to what it wraps.
 
 Chunking: the state carries the kernel's integration state *including its adaptive step*,
 the heat, the filters' last samples and each effect's own state, and the next chunk starts
@@ -33,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from fits.model import SEP
-from fits.model.effects import EFFECTS, KINDS, Effect, Signals, get_effect
+from fits.model.effects import EFFECTS, Effect, Signals, get_effect
 from fits.spencer import jit_cache
 from fits.spencer import kernel as _k
 from fits.spencer.parameters import (
@@ -309,23 +307,23 @@ class DamperModel:
 
         effect_states = {} if state is None else dict(state.effects)
         sig = raw
-        for eff, p in self._by_kind("input"):
+        inputs, parameters = self._by_kind("input"), self._by_kind("parameter")
+        for eff, p in inputs:
             sig, effect_states[eff.name] = eff.transform(p, sig, effect_states.get(eff.name))
 
-        scaling = [eff.scaling(p) for eff, p in self._by_kind("parameter")]
+        scaling = [eff.scaling(p) for eff, p in parameters]
         f_sp, y, z, u, heat, kstate = self._run_spencer(
             sig, scaling, None if state is None else state.kernel, initial_state)
 
         comps: dict[str, np.ndarray] = {}
         ref_state = None
-        modifies_insides = bool(self._by_kind("input") or scaling)
-        if components and modifies_insides:
+        if components and (inputs or parameters):
             f_ref, *_, ref_state = self._run_spencer(
                 raw, [], None if state is None else state.reference, initial_state)
             comps["spencer"] = f_ref
             # the whole change of the Spencer force goes to the inside effects, split evenly
             # between several (their interaction cannot be attributed uniquely)
-            inside = [e.name for e, _ in self._by_kind("input") + self._by_kind("parameter")]
+            inside = [e.name for e, _ in inputs + parameters]
             for name in inside:
                 comps[name] = (f_sp - f_ref) / len(inside)
         elif components:
@@ -380,7 +378,7 @@ class DamperModel:
         return out, ModelState(second_state.kernel, {eff.name: carried}, None, components)
 
     def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None,
-                     initial_state: tuple[float, float] = (0.0, 0.0)):
+                     initial_state: tuple[float, float]):
         t, x, v, cmd = sig.time_s, sig.displacement_m, sig.velocity_m_s, sig.current_A
         table = self._table
         # the field follows the command through Spencer's η filter
@@ -423,4 +421,4 @@ class DamperModel:
         return force, ys, zs, u, qs, ks
 
 
-__all__ = ["DamperModel", "ModelOutput", "ModelState", "KINDS", "SEP"]
+__all__ = ["DamperModel", "ModelOutput", "ModelState"]

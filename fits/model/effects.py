@@ -17,8 +17,8 @@ understands, the signature it leaves in the residual, and exactly one hook, chos
 lmfit composes outputs only (op(left, right)); effects that act on the model's insides are the
 "input" and "parameter" kinds, and `fits.model.damper.DamperModel` runs them in this order:
 inputs → Spencer (with parameter scaling) → + forces → outputs, and a series effect wraps
-that whole chain. Every effect is neutral when
-its `magnitude` parameter is zero, so the base model is the augmented one at zero magnitude.
+that whole chain. Every effect is neutral when its `magnitudes` are zero, so the base model is
+the augmented one at zero magnitude.
 """
 from __future__ import annotations
 
@@ -298,12 +298,9 @@ class FreePlay(Effect):
     signature = ("the force stays near zero for a short stretch after each reversal; the "
                  "residual sits at the loop's ends and is relatively strongest at small stroke "
                  "amplitude")
-    # Evaluated inside the compiled loop (spencer.kernel.advance_with_play): in contact the
-    # piston sits at an end of the gap and the force can only push; in the open gap the
-    # piston is massless and moves so that the damper's own force is zero.
-    # Beyond the gap the contact may give (a rubber bush): a compliance, 0 for a rigid one
-    # (spencer.kernel.advance_mount; generator B's worn mount: 0.2 mm and 5 MN/m, fitted as
-    # 0.199 mm and 0.197 mm/kN).
+    # Evaluated inside the compiled loop (spencer.kernel.advance_with_play; a contact that
+    # gives beyond the gap, a rubber bush, in advance_mount: generator B's worn mount, 0.2 mm
+    # and 5 MN/m, fits as 0.199 mm and 0.197 mm/kN).
     params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),
               EffectParam("contact_compliance_m_N", 0.0, 0.0, 2.0e-6, "m/N"))
     magnitudes = ("gap_m",)
@@ -313,10 +310,9 @@ class FreePlay(Effect):
 
     #: below these the gap is none and the contact rigid: an optimiser that keeps its points
     #: strictly inside the bounds puts 2e-14 m and 1e-17 m/N there, and a contact that stiff
-    #: makes the mount's stiff ODE crawl (0.4 s per simulation instead of 5 ms; a fresh fit
-    #: of a real session at 1e-10 m/N: 0.47 s). A contact stiffer than 2 GN/m gives under
-    #: 1 µm at 2 kN, below an LVDT's noise. The refit's first difference step (1e-9 m/N)
-    #: stays above it, so a rigid contact still sees the gradient towards a compliant one.
+    #: makes the mount's stiff ODE crawl (0.4 s per simulation instead of 5 ms). A contact
+    #: stiffer than 2 GN/m gives under 1 µm at 2 kN, below an LVDT's noise; the refit's first
+    #: difference step (1e-9 m/N) stays above it, so a rigid contact still sees the gradient.
     NO_GAP_M = 1e-9
     RIGID_M_N = 5e-10
 

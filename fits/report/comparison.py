@@ -1,12 +1,12 @@
 """Comparison plots like the source paper's Figs. 4–6: measured vs model force against time,
-displacement and velocity, each with its residual panel beneath (matplotlib, Agg backend).
+displacement and velocity, each with its residual panel beneath (matplotlib).
 
     fig = comparison_figure(samples, predicted, kind="velocity", level=0.5)
     paths = save_comparison_plots(samples, predicted, "out/", level=0.5)
 
 `samples` is a sessions.schema table; `predicted` the model force per row (e.g.
-`FitResult.predict(samples)`). The diagnosis report reuses these functions. Rendering is Agg
-(PNG) through matplotlib's Figure, without pyplot.
+`FitResult.predict(samples)`). The diagnosis report plots its residual against the same axes
+(`KINDS`).
 """
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ from matplotlib.figure import Figure
 
 from fits.estimation import metrics
 
-KINDS = {"time": ("time_s", "time [s]", 1.0), "displacement": ("displacement_m",
-                                                               "displacement [mm]", 1e3),
+KINDS = {"time": ("time_s", "time [s]", 1.0),
+         "displacement": ("displacement_m", "displacement [mm]", 1e3),
          "velocity": ("velocity_m_s", "velocity [mm/s]", 1e3)}
 
 

@@ -131,11 +131,10 @@ def _rosenbrock_step(h, y, z, xa, va, xb, vb, xc, vc, dx, dv, ca, cb, cc):
     |z| bound) with w = ẋ − ẏ; ok is False when W is singular.
     """
     # rates and the analytic 2×2 Jacobian in (y, z) at the start
-    ydot = ca[_AY] * z + ca[_CY] * va + ca[_KY] * (xa - y)
-    w = va - ydot
+    f0y = ca[_AY] * z + ca[_CY] * va + ca[_KY] * (xa - y)
+    w = va - f0y
     n = ca[_NN]
     zn1, zn = _powers(abs(z), n)
-    f0y = ydot
     f0z = -ca[_GAM] * abs(w) * z * zn1 - ca[_BET] * w * zn + ca[_AA] * w
     sgn_w = 1.0 if w > 0 else (-1.0 if w < 0 else 0.0)
     sgn_z = 1.0 if z > 0 else (-1.0 if z < 0 else 0.0)
@@ -350,24 +349,24 @@ def simulate_table(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samp
     ys = np.empty(n)
     zs = np.empty(n)
     p = np.empty(N_PARAMS)
+    z_scale = z_scale_of(rows)
+    c = coefficients_at(u[0], levels, rows, extrap, p)     # both loops go on from sample 0
+    force[0] = force_c(x[0], v[0], y0, z0, c)
+    ys[0] = y0
+    zs[0] = z0
     if max_step_samples <= 1.0:
-        _simulate_on_samples(t, x, v, u, levels, rows, extrap, y0, z0, rtol, force, ys, zs, p)
+        _simulate_on_samples(t, x, v, u, levels, rows, extrap, y0, z0, rtol, z_scale, c, force,
+                             ys, zs, p)
     else:
-        _simulate_spanning(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samples,
-                           force, ys, zs, p)
+        _simulate_spanning(t, x, v, u, levels, rows, extrap, y0, z0, rtol, z_scale, c,
+                           max_step_samples, force, ys, zs, p)
     return force, ys, zs
 
 
 @njit(cache=True, nogil=True)
-def _simulate_on_samples(t, x, v, u, levels, rows, extrap, y0, z0, rtol, force, ys, zs, p):
+def _simulate_on_samples(t, x, v, u, levels, rows, extrap, y, z, rtol, z_scale, c, force, ys,
+                         zs, p):
     n = t.shape[0]
-    z_scale = z_scale_of(rows)
-    y = y0
-    z = z0
-    c = coefficients_at(u[0], levels, rows, extrap, p)     # the coefficients at u[i − 1]
-    force[0] = force_c(x[0], v[0], y, z, c)
-    ys[0] = y
-    zs[0] = z
     h = 0.0
     many = levels.shape[0] > 1
     for i in range(1, n):
@@ -382,20 +381,13 @@ def _simulate_on_samples(t, x, v, u, levels, rows, extrap, y0, z0, rtol, force, 
 
 
 @njit(cache=True, nogil=True)
-def _simulate_spanning(t, x, v, u, levels, rows, extrap, y0, z0, rtol, max_step_samples,
-                       force, ys, zs, p):
+def _simulate_spanning(t, x, v, u, levels, rows, extrap, y, z, rtol, z_scale, c,
+                       max_step_samples, force, ys, zs, p):
     n = t.shape[0]
-    z_scale = z_scale_of(rows)
     atol_y = rtol * 1e-3
     atol_z = rtol * z_scale
     many = levels.shape[0] > 1
-    y = y0
-    z = z0
-    c = coefficients_at(u[0], levels, rows, extrap, p)
     u_c = u[0]                          # the field level `c` belongs to
-    force[0] = force_c(x[0], v[0], y, z, c)
-    ys[0] = y
-    zs[0] = z
     tau = t[0]
     h = t[1] - t[0]
     j = 0

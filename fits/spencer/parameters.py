@@ -268,16 +268,9 @@ def simulate(time_s: Sequence[float], displacement_m: Sequence[float],
         raise ValueError("time, displacement and velocity must be 1-D arrays of equal length ≥ 2")
     if not np.all(t[1:] > t[:-1]):
         raise ValueError("time must be strictly increasing")
-    constant = np.ndim(current) == 0
-    if constant:
-        cmd = np.full(t.shape, float(current))
-    else:
-        cmd = np.ascontiguousarray(np.broadcast_to(np.asarray(current, dtype=np.float64),
-                                                   t.shape))
+    cmd = np.ascontiguousarray(np.broadcast_to(np.asarray(current, dtype=np.float64), t.shape))
     table, lag = as_table(params)
-    lag = lag if eta is None else eta
-    # a constant command without lag is its own field (cmd is a fresh array, not the caller's)
-    u = cmd if constant and not np.isfinite(lag) else field_from_command(t, cmd, lag, field0)
+    u = field_from_command(t, cmd, lag if eta is None else eta, field0)
     if isinstance(state0, str):
         if state0 != "rest":
             raise ValueError(f"unknown initial state {state0!r}")
