@@ -4,27 +4,30 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from fits.diagnosis.residuals import ResidualViews
+from fits.model.effects import EFFECTS
+from fits.report.comparison import KINDS
 
-from fits.diagnosis.residuals import ResidualViews  # noqa: E402
-from fits.model.effects import EFFECTS  # noqa: E402
-from fits.report.comparison import KINDS  # noqa: E402
+
+def _subplots(figsize, *grid, **kw):
+    """A bare Figure and its axes: it renders with Agg on savefig, without pyplot, so making a
+    report never switches the backend of a GUI that also uses matplotlib."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid, **kw)
 
 
 def _save(fig, path: Path, layout: bool = True) -> str:
     if layout:
         fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path.name
 
 
 def plot_vs(views: ResidualViews, out: Path) -> str:
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    fig, axes = _subplots((11, 7), 2, 2)
     # the comparison plots' axes (time, displacement, velocity), and the acceleration
     specs = [*KINDS.values(), ("acceleration_m_s2", "acceleration [m/s²]", 1.0)]
     for ax, (key, label, k) in zip(axes.flat, specs):
@@ -42,7 +45,7 @@ def plot_vs(views: ResidualViews, out: Path) -> str:
 def plot_maps(views: ResidualViews, out: Path) -> str:
     maps = views.xv_maps
     n = max(len(maps), 1)
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1, 3.4), squeeze=False)
+    fig, axes = _subplots((3.2 * n + 1, 3.4), 1, n, squeeze=False)
     lim = max((np.nanmax(np.abs(m.mean)) for m in maps if np.isfinite(m.mean).any()),
               default=1.0)
     im = None
@@ -59,7 +62,7 @@ def plot_maps(views: ResidualViews, out: Path) -> str:
 
 def plot_cycles(views: ResidualViews, out: Path) -> str:
     c = views.cycles
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
+    fig, (a1, a2) = _subplots((10, 5.5), 2, 1, sharex=True)
     a1.plot(c.time_s, c.mean_N, ".-", label="mean per cycle")
     a1.plot(c.time_s, c.rms_N, ".-", label="RMS per cycle")
     a1.axhline(0, color="k", lw=0.6)
@@ -74,7 +77,7 @@ def plot_cycles(views: ResidualViews, out: Path) -> str:
 
 
 def plot_spectrum(views: ResidualViews, out: Path) -> str:
-    fig, ax = plt.subplots(figsize=(8, 3.8))
+    fig, ax = _subplots((8, 3.8))
     ax.semilogy(views.spectrum_freq_Hz[1:], views.spectrum_psd[1:])
     ax.set_xlim(0, min(60.0, views.spectrum_freq_Hz[-1]))
     ax.set_xlabel("frequency [Hz]")
@@ -85,7 +88,7 @@ def plot_spectrum(views: ResidualViews, out: Path) -> str:
 def plot_correlations(views: ResidualViews, out: Path) -> str:
     names = list(views.correlations)
     vals = [views.correlations[n] for n in names]
-    fig, ax = plt.subplots(figsize=(8, 3.8))
+    fig, ax = _subplots((8, 3.8))
     ax.barh(names, vals, color=["C3" if v > 0 else "C0" for v in vals])
     ax.axvline(0, color="k", lw=0.6)
     ax.set_xlabel("correlation of the residual with the effect's signature")
@@ -94,7 +97,7 @@ def plot_correlations(views: ResidualViews, out: Path) -> str:
 
 def plot_candidates(result: dict, out: Path) -> str:
     cands = result.get("candidates", [])
-    fig, ax = plt.subplots(figsize=(8, 3.8))
+    fig, ax = _subplots((8, 3.8))
     names = [c["effect"] for c in cands][::-1]
     vals = [c["validation_rmse_N"] for c in cands][::-1]
     colors = ["C2" if c["significant"] else "0.6" for c in cands][::-1]
@@ -108,7 +111,7 @@ def plot_candidates(result: dict, out: Path) -> str:
 
 
 def plot_history(history: list[dict], out: Path) -> str:
-    fig, ax = plt.subplots(figsize=(7, 3.8))
+    fig, ax = _subplots((7, 3.8))
     labels = [h["label"] for h in history]
     ax.plot(labels, [h["validation_rmse_N"] for h in history], "o-", label="validation")
     ax.plot(labels, [h["rmse_N"] for h in history], "s--", label="training")
