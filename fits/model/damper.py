@@ -71,9 +71,8 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     play of that half-width (`spencer.kernel.advance_with_play`): `xd` the piston's position,
     `side` its contact, `f_p` the previous sample's force; with a compliance cm > 0 the mount
     is a spring beyond the gap (`spencer.kernel.advance_mount`, the field at the interval's
-    start).
-    The rate coefficients are recomputed only where the field or the scaling changes (most
-    samples of a constant-current segment reuse them: 2-3× faster than per sample)."""
+    start). The rate coefficients are recomputed only where the field or the scaling changes
+    (most samples of a constant-current segment reuse them: 2-3× faster than per sample)."""
     n = t.shape[0]
     force = np.empty(n)
     ys = np.empty(n)
@@ -243,9 +242,8 @@ class DamperModel:
         s = self.spencer
         if not kw:
             return s
-        known = set(self.spencer_values()) - {"eta"} if not isinstance(s, SpencerParams) else \
-            set(_SPENCER_PARAMS_NUMERIC)
-        unknown = set(kw) - known
+        # (with_values keeps a table's or level's η out of kw: it is the model's)
+        unknown = set(kw) - set(self.spencer_values())
         if unknown:
             raise KeyError(f"unknown model parameter(s) {', '.join(sorted(unknown))}")
         if isinstance(s, (SpencerParams, SpencerLevel)):
@@ -382,11 +380,8 @@ class DamperModel:
         t, x, v, cmd = sig.time_s, sig.displacement_m, sig.velocity_m_s, sig.current_A
         table = self._table
         # the field follows the command through Spencer's η filter
-        if not math.isfinite(self.eta):
-            u = cmd.copy()
-        else:
-            u = lag_continuing(t, cmd, self.eta,
-                               None if prev is None else (prev.t, prev.command, prev.field))
+        u = lag_continuing(t, cmd, self.eta,
+                           None if prev is None else (prev.t, prev.command, prev.field))
         heat_rate, v_asym = np.zeros(_k.N_PARAMS), np.zeros(_k.N_PARAMS)
         cooling, v_smooth = math.inf, 1.0
         for sc in scaling:

@@ -398,7 +398,7 @@ class ChannelSkew(Effect):
             t_ext, f_ext = t, force
         out = force if tau == 0.0 else _resampled(t - tau, t_ext, f_ext)
         # keep enough history for the largest delay the bounds allow
-        dt = float(t[-1] - t[0]) / max(len(t) - 1, 1) if len(t) > 1 else 1e-3
+        dt = float(t[-1] - t[0]) / (len(t) - 1) if len(t) > 1 else 1e-3
         keep = int(math.ceil(self.MAX_DELAY_S / max(dt, 1e-9))) + 2
         return out, (t_ext[-keep:].copy(), f_ext[-keep:].copy())
 

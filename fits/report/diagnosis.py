@@ -96,12 +96,10 @@ def plot_correlations(views: ResidualViews, out: Path) -> str:
 
 
 def plot_candidates(result: dict, out: Path) -> str:
-    cands = result.get("candidates", [])
+    cands = result.get("candidates", [])[::-1]          # the best at the top
     fig, ax = _subplots((8, 3.8))
-    names = [c["effect"] for c in cands][::-1]
-    vals = [c["validation_rmse_N"] for c in cands][::-1]
-    colors = ["C2" if c["significant"] else "0.6" for c in cands][::-1]
-    ax.barh(names, vals, color=colors)
+    ax.barh([c["effect"] for c in cands], [c["validation_rmse_N"] for c in cands],
+            color=["C2" if c["significant"] else "0.6" for c in cands])
     ref = result.get("reference", result.get("base", {})).get("validation_rmse_N")
     if ref:
         ax.axvline(ref, color="k", ls="--", lw=1, label="base (refitted)")

@@ -586,10 +586,9 @@ def advance_with_play(t0, t1, x0, x1, v0, v1, u0, u1, levels, rows, extrap, y, z
 
 
 # A compliant contact: beyond the gap the mount is a spring of compliance `cm` (m/N), and the
-# massless piston moves so that the damper's force equals the mount's, F = a + b·ẋd (the
-# Spencer force is affine in the piston's velocity). One stiff ODE in (xd, y, z) for both the
-# open gap (mount force zero) and contact, integrated by the same ode23s pair with a 3×3
-# Jacobian taken by differences.
+# massless piston moves so that the damper's force equals the mount's (`_piston_rates`). One
+# stiff ODE in (xd, y, z) for both the open gap (mount force zero) and contact, integrated by
+# the same ode23s pair with a 3×3 Jacobian taken by differences.
 
 @njit(cache=True, nogil=True)
 def _mount_force(e, g2, cm):

@@ -232,7 +232,10 @@ def field_from_command(time_s: np.ndarray, command: np.ndarray, eta: float,
 def lag_continuing(time_s: np.ndarray, signal: np.ndarray, rate: float,
                    before: tuple[float, float, float] | None = None) -> np.ndarray:
     """u̇ = −rate·(u − signal) at `time_s`, from u = signal[0], or continuing a previous chunk
-    whose last sample `before` = (t, signal, u) is prepended: the same steps as one record."""
+    whose last sample `before` = (t, signal, u) is prepended: the same steps as one record.
+    An infinite rate is no lag: a copy of `signal`."""
+    if not np.isfinite(rate):
+        return signal.copy()
     if before is None:
         return _kernel.first_order_lag(time_s, signal, rate, float(signal[0]))
     t0, s0, u0 = before
