@@ -4,14 +4,12 @@
     out, state = model.simulate(t, x, v, current)        # out.force_N, out.components
     out2, state = model.simulate(t2, x2, v2, c2, state=state)   # the next block, seamless
 
-Order of composition (see fits.model.effects): input effects → Spencer (parameter effects scale its
-parameters by the heat it has dissipated or by the stroke's direction) → + force effects →
-output effects; a series effect (compliance) wraps that chain. `components` holds each
-part's contribution, as lmfit's eval_components: "spencer" is the Spencer force on the raw
-inputs; an input or parameter effect's entry is the change it makes to that force (found by a
-second, reference run); a force effect's entry is its force; an output effect's entry is the
-change it makes; a series effect's the change it makes to all of that. The components sum to
-`force_N`.
+Effects compose in the order fits.model.effects gives (inputs → Spencer → + forces → outputs,
+all inside a series effect). `components` holds each part's contribution, as lmfit's
+eval_components, summing to `force_N`: "spencer" is the Spencer force on the raw inputs; an
+input or parameter effect's entry is the change it makes to that force (found by a second,
+reference run); a force effect's entry is its force; an output or series effect's, the change
+it makes to what it wraps.
 
 Chunking: the state carries the kernel's integration state *including its adaptive step*,
 the heat, the filters' last samples and each effect's own state, and the next chunk starts
@@ -33,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from fits.model import SEP
-from fits.model.effects import EFFECTS, KINDS, Effect, Signals, get_effect
+from fits.model.effects import EFFECTS, Effect, Signals, get_effect
 from fits.spencer import jit_cache
 from fits.spencer import kernel as _k
 from fits.spencer.parameters import (
@@ -73,9 +71,8 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
     play of that half-width (`spencer.kernel.advance_with_play`): `xd` the piston's position,
     `side` its contact, `f_p` the previous sample's force; with a compliance cm > 0 the mount
     is a spring beyond the gap (`spencer.kernel.advance_mount`, the field at the interval's
-    start).
-    The rate coefficients are recomputed only where the field or the scaling changes (most
-    samples of a constant-current segment reuse them: 2-3× faster than per sample)."""
+    start). The rate coefficients are recomputed only where the field or the scaling changes
+    (most samples of a constant-current segment reuse them: 2-3× faster than per sample)."""
     n = t.shape[0]
     force = np.empty(n)
     ys = np.empty(n)
@@ -245,9 +242,8 @@ class DamperModel:
         s = self.spencer
         if not kw:
             return s
-        known = set(self.spencer_values()) - {"eta"} if not isinstance(s, SpencerParams) else \
-            set(_SPENCER_PARAMS_NUMERIC)
-        unknown = set(kw) - known
+        # (with_values keeps a table's or level's η out of kw: it is the model's)
+        unknown = set(kw) - set(self.spencer_values())
         if unknown:
             raise KeyError(f"unknown model parameter(s) {', '.join(sorted(unknown))}")
         if isinstance(s, (SpencerParams, SpencerLevel)):
@@ -309,23 +305,23 @@ class DamperModel:
 
         effect_states = {} if state is None else dict(state.effects)
         sig = raw
-        for eff, p in self._by_kind("input"):
+        inputs, parameters = self._by_kind("input"), self._by_kind("parameter")
+        for eff, p in inputs:
             sig, effect_states[eff.name] = eff.transform(p, sig, effect_states.get(eff.name))
 
-        scaling = [eff.scaling(p) for eff, p in self._by_kind("parameter")]
+        scaling = [eff.scaling(p) for eff, p in parameters]
         f_sp, y, z, u, heat, kstate = self._run_spencer(
             sig, scaling, None if state is None else state.kernel, initial_state)
 
         comps: dict[str, np.ndarray] = {}
         ref_state = None
-        modifies_insides = bool(self._by_kind("input") or scaling)
-        if components and modifies_insides:
+        if components and (inputs or parameters):
             f_ref, *_, ref_state = self._run_spencer(
                 raw, [], None if state is None else state.reference, initial_state)
             comps["spencer"] = f_ref
             # the whole change of the Spencer force goes to the inside effects, split evenly
             # between several (their interaction cannot be attributed uniquely)
-            inside = [e.name for e, _ in self._by_kind("input") + self._by_kind("parameter")]
+            inside = [e.name for e, _ in inputs + parameters]
             for name in inside:
                 comps[name] = (f_sp - f_ref) / len(inside)
         elif components:
@@ -380,15 +376,12 @@ class DamperModel:
         return out, ModelState(second_state.kernel, {eff.name: carried}, None, components)
 
     def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None,
-                     initial_state: tuple[float, float] = (0.0, 0.0)):
+                     initial_state: tuple[float, float]):
         t, x, v, cmd = sig.time_s, sig.displacement_m, sig.velocity_m_s, sig.current_A
         table = self._table
         # the field follows the command through Spencer's η filter
-        if not math.isfinite(self.eta):
-            u = cmd.copy()
-        else:
-            u = lag_continuing(t, cmd, self.eta,
-                               None if prev is None else (prev.t, prev.command, prev.field))
+        u = lag_continuing(t, cmd, self.eta,
+                           None if prev is None else (prev.t, prev.command, prev.field))
         heat_rate, v_asym = np.zeros(_k.N_PARAMS), np.zeros(_k.N_PARAMS)
         cooling, v_smooth = math.inf, 1.0
         for sc in scaling:
@@ -423,4 +416,4 @@ class DamperModel:
         return force, ys, zs, u, qs, ks
 
 
-__all__ = ["DamperModel", "ModelOutput", "ModelState", "KINDS", "SEP"]
+__all__ = ["DamperModel", "ModelOutput", "ModelState"]
