@@ -359,8 +359,11 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         tick = _ticker(say, 0.05, 0.6, sum((1 + len(EFFECTS[n].trial_magnitudes)) * half
                                            + candidate_iter - half for n in names),
                        "trying the candidates")
-        results: dict[str, RefitResult] = dict(zip(names, side_by_side.map(
-            lambda n: stage_one(n, tick), names)))
+        # those with more trial starts first, so that the two lanes finish together
+        longest_first = sorted(names, key=lambda n: -len(EFFECTS[n].trial_magnitudes))
+        done = dict(zip(longest_first, side_by_side.map(lambda n: stage_one(n, tick),
+                                                        longest_first)))
+        results: dict[str, RefitResult] = {n: done[n] for n in names}
         say(0.7, "polishing the best candidates")
         order = sorted(results, key=lambda n: metrics.rmse(data.force_N, results[n].force_N,
                                                            data.valid))
@@ -372,19 +375,22 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                         for n in polish}
         tick = _ticker(say, 0.7, 0.2, polish_iter + sum(polish_iters.values()),
                        "polishing the best candidates")
-        # one full Jacobian each, Broyden updates after it
-        ref = refit(data, ref.model, states=ref.states, max_iter=polish_iter,
-                    full_every=polish_iter + 1, pool=pool, should_stop=should_stop,
-                    on_iter=tick)
-
-        def polished(name: str) -> RefitResult:
-            res = refit(data, results[name].model, states=results[name].states,
-                        max_iter=polish_iters[name], full_every=polish_iter + 1, pool=pool,
-                        should_stop=should_stop, on_iter=tick)
-            res.seconds += results[name].seconds
+        # one full Jacobian each, Broyden updates after it; the reference beside the
+        # candidates (the longest, those that stall from zero, first)
+        def polished(name: str | None) -> RefitResult:
+            start = ref if name is None else results[name]
+            res = refit(data, start.model, states=start.states,
+                        max_iter=polish_iter if name is None else polish_iters[name],
+                        full_every=polish_iter + 1, pool=pool, should_stop=should_stop,
+                        on_iter=tick)
+            if name is not None:
+                res.seconds += start.seconds
             return res
 
-        results.update(zip(polish, side_by_side.map(polished, polish)))
+        jobs = sorted(polish, key=lambda n: -polish_iters[n]) + [None]
+        done = dict(zip(jobs, side_by_side.map(polished, jobs)))
+        ref = done.pop(None)
+        results.update(done)
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
     if fresh_start is not None:
         for name in fresh_start_candidates(_candidates(data, results, ref_score)):

@@ -19,7 +19,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
@@ -30,7 +30,13 @@ import pandas as pd
 from fits.estimation import data as fd
 from fits.estimation import fitfile, metrics
 from fits.estimation import starts as ig
-from fits.estimation.engine import EngineResult, FitCancelled, fit_initial_state, fit_problem
+from fits.estimation.engine import (
+    EngineResult,
+    FitCancelled,
+    fit_initial_state,
+    fit_problem,
+    single_thread_blas,
+)
 from fits.estimation.parameters import state_offset
 from fits.estimation.problem import BAD_RESIDUAL, Block, Problem, simulate_block
 from fits.spencer import parameters as spencer
@@ -477,17 +483,21 @@ def _fit_global(rec, frac, effects, start, say, should_stop, unscored, quick: bo
     if not prob.fit_eta and len(levels) > 1:
         # per-level coarse fits give the current law's ends and the shared parameters
         say(0.02, "coarse per-level fits for the global start")
-        level_si = []
-        for k, lv in enumerate(levels):
-            sub = _level_problem(rec, lv.index, frac, "per_level", {}, unscored)
-            res = fit_problem(sub, _starts_for(sub, None)[:6], n_local=1,
-                              decimate=max(2, _decimation(sub)), should_stop=should_stop,
-                              polish_nfev=1,
-                              progress=lambda fr, m, k=k: say(
-                                  0.02 + 0.3 * (k + fr) / len(levels),
-                                  f"coarse level {k + 1}/{len(levels)}: {m}"))
-            level_si.append(res.si)
-            say(0.02 + 0.3 * (k + 1) / len(levels), f"coarse level {k + 1}/{len(levels)}")
+        moved = [0.0] * len(levels)
+
+        def coarse_fit(k: int) -> dict:
+            def report(fr, message):
+                moved[k] = fr
+                say(0.02 + 0.3 * sum(moved) / len(levels),
+                    f"coarse level {k + 1}/{len(levels)}: {message}")
+            sub = _level_problem(rec, levels[k].index, frac, "per_level", {}, unscored)
+            return fit_problem(sub, _starts_for(sub, None)[:6], n_local=1,
+                               decimate=max(2, _decimation(sub)), should_stop=should_stop,
+                               polish_nfev=1, progress=report).si
+        # two levels side by side (the compiled kernel releases the GIL); BLAS limited around
+        # both, so that one level's exit cannot lift the other's limit
+        with ThreadPoolExecutor(2) as pool, single_thread_blas():
+            level_si = list(pool.map(coarse_fit, range(len(levels))))
         lo, hi = level_si[0], level_si[-1]
         shared = {k: float(np.exp(np.mean([np.log(abs(s[k]) + 1e-300) for s in level_si])))
                   for k in ("k0", "beta", "gamma")}
