@@ -198,10 +198,10 @@ class Curve(Plain):
     segments: list[int]
 
 
-def curves(points: list[Point], tol_A: float, tests=("", "characteristic")) -> list[Curve]:
+def curves(points: list[Point], tol_A: float) -> list[Curve]:
     """The F–v curves of the characteristic steps: per current level and direction. Points of
     steps run at the same peak velocity (several strokes) stay separate points on the curve."""
-    chosen = [p for p in points if p.test in tests]
+    chosen = [p for p in points if p.test in ("", "characteristic")]
     out = []
     for level in levels(chosen, tol_A):
         for direction in ("rebound", "compression"):
@@ -209,9 +209,7 @@ def curves(points: list[Point], tol_A: float, tests=("", "characteristic")) -> l
                          and abs(p.current_A - level) <= tol_A), key=lambda p: p.speed_m_s)
             if not ps:
                 continue
-            out.append(Curve(level, direction, np.array([p.speed_m_s for p in ps]),
-                             np.array([p.velocity_m_s for p in ps]),
-                             np.array([p.force_N for p in ps]),
-                             np.array([p.net_N for p in ps]),
-                             np.array([p.peak_force_N for p in ps]), [p.segment for p in ps]))
+            columns = ("speed_m_s", "velocity_m_s", "force_N", "net_N", "peak_force_N")
+            out.append(Curve(level, direction, *(np.array([getattr(p, k) for p in ps])
+                                                 for k in columns), [p.segment for p in ps]))
     return out

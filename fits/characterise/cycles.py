@@ -44,11 +44,11 @@ class Cycles:
 
 
 def crossings(time_s: np.ndarray, displacement_m: np.ndarray):
-    """(upward crossing times, rows just after them, rows just after downward crossings,
-    mid-range) of the displacement, with the hysteresis band."""
+    """(upward crossing times, rows just after them, rows just after downward crossings) of
+    the displacement, with the hysteresis band."""
     t = np.asarray(time_s, dtype=float)
     x = np.asarray(displacement_m, dtype=float)
-    none = (np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), 0.0)
+    none = (np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     if len(x) < 8:
         return none
     p1, p99 = np.percentile(x, [1.0, 99.0])
@@ -70,7 +70,19 @@ def crossings(time_s: np.ndarray, displacement_m: np.ndarray):
         out.append(passes[pick[pick >= 0]])
     j_up, j_down = out
     frac = (centre - x[j_up]) / (x[j_up + 1] - x[j_up])
-    return t[j_up] + frac * (t[j_up + 1] - t[j_up]), j_up + 1, j_down + 1, float(centre)
+    return t[j_up] + frac * (t[j_up + 1] - t[j_up]), j_up + 1, j_down + 1
+
+
+def first_passage(t: np.ndarray, y: np.ndarray, level: float, passed: np.ndarray) -> float:
+    """Where (in t) y first passes `level`, `passed` marking the samples past it; linear
+    between samples, nan if it never does."""
+    if not passed.any():
+        return float("nan")
+    j = int(np.argmax(passed))
+    if j == 0:
+        return float(t[0])
+    w = (level - y[j - 1]) / (y[j] - y[j - 1]) if y[j] != y[j - 1] else 1.0
+    return float(t[j - 1] + w * (t[j] - t[j - 1]))
 
 
 def cut(time_s: np.ndarray, displacement_m: np.ndarray,
@@ -78,7 +90,7 @@ def cut(time_s: np.ndarray, displacement_m: np.ndarray,
     """The record's whole periods from its first sample (see the module docstring).
     `frequency_Hz` is used when fewer than two crossings give the period."""
     t = np.asarray(time_s, dtype=float)
-    times, up, down, _ = crossings(t, displacement_m)
+    times, up, down = crossings(t, displacement_m)
     if len(times) >= 2:
         period = float(np.polyfit(np.arange(len(times)), times, 1)[0])
     else:

@@ -103,12 +103,10 @@ def steps_of(samples: pd.DataFrame, metadata: dict[str, Any] | None,
         # the segment's own current (protocol or file name) when the monitor agrees with it
         level = named if named is not None and abs(named - measured) <= max(
             CURRENT_AGREE_A, 0.05 * abs(named)) else measured
-        step = Step(
+        out.append(Step(
             segment=int(k), current_A=level, frequency_Hz=_number(seg, "frequency_Hz"),
             test=str(seg.get("test") or ""), warmup_cycles=None if warm is None else int(warm),
             time_s=t, displacement_m=x, velocity_m_s=v, force_N=f, label=label,
-            temperature_C=None if temperature is None else temperature[rows])
-        if source != "measured":
-            step.notes.append(f"{label}: velocity {source}")
-        out.append(step)
+            temperature_C=None if temperature is None else temperature[rows],
+            notes=[] if source == "measured" else [f"{label}: velocity {source}"]))
     return out

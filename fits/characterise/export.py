@@ -68,8 +68,7 @@ class DamperTable:
         """F(v, I): linear in v (continued along the end segments), linear in I between
         columns (held beyond the first and last)."""
         v = np.asarray(velocity_m_s, dtype=float)
-        cols = [_extrap(v, self.velocity_m_s, self.force_N[:, j])
-                for j in range(len(self.currents_A))]
+        cols = [_extrap(v, self.velocity_m_s, column) for column in self.force_N.T]
         if len(cols) == 1:
             return cols[0]
         i = float(np.clip(current_A, self.currents_A[0], self.currents_A[-1]))
@@ -132,7 +131,8 @@ def table_of(result, *, net: bool = True) -> tuple[DamperTable, list[str]]:
     force = np.zeros((len(grid), len(currents)))
     notes = []
     for j, current in enumerate(currents):
-        for c in (c for c in curves if c.current_A == current):
+        mine = [c for c in curves if c.current_A == current]
+        for c in mine:
             f = c.force_net_N if use_net else c.force_N
             # extension-positive whatever the rig's convention: rebound > 0 velocity, tension
             # > 0 force (the direction says which half; the force enters as a magnitude)
@@ -146,9 +146,7 @@ def table_of(result, *, net: bool = True) -> tuple[DamperTable, list[str]]:
             if beyond.size:
                 notes.append(f"{current:g} A {c.direction}: continued beyond its measured "
                              f"{c.speed_m_s[-1]:.3g} m/s to {beyond.max():.3g} m/s")
-        missing = {"rebound", "compression"} - {c.direction for c in curves
-                                                if c.current_A == current}
-        for direction in missing:
+        for direction in {"rebound", "compression"} - {c.direction for c in mine}:
             notes.append(f"{current:g} A: no {direction} points; that half of the column "
                          "is the other half mirrored")
             rows = np.flatnonzero(grid < 0 if direction == "compression" else grid > 0)
@@ -156,13 +154,11 @@ def table_of(result, *, net: bool = True) -> tuple[DamperTable, list[str]]:
     times = [s.response_time_s for s in result.steps if math.isfinite(s.response_time_s)
              and s.current_to_A > s.current_from_A]
     tau = float(np.median(times) / math.log(10.0)) if times else None
-    table = DamperTable(grid, np.array(currents, dtype=float), force, tau,
-                        [f"source: session {result.session_id} ({result.source}), "
-                         f"{len(result.points)} characteristic points",
-                         "force: mean at peak velocity (mid-stroke windows), "
-                         + ("gas force subtracted" if use_net else "as recorded (gas force "
-                            "included)")])
-    return table, notes
+    comments = [f"source: session {result.session_id} ({result.source}), "
+                f"{len(result.points)} characteristic points",
+                "force: mean at peak velocity (mid-stroke windows), "
+                + ("gas force subtracted" if use_net else "as recorded (gas force included)")]
+    return DamperTable(grid, np.array(currents, dtype=float), force, tau, comments), notes
 
 
 def _merged(speeds: np.ndarray) -> np.ndarray:
@@ -198,8 +194,7 @@ def read_damper_table(path) -> DamperTable:
     from sessions.textfiles import read_text
 
     path = Path(path)
-    text = read_text(path, "damper table", DamperTableError)
-    lines = text.splitlines()
+    lines = read_text(path, "damper table", DamperTableError).splitlines()
     if not lines or lines[0].strip() != FORMAT_LINE:
         raise DamperTableError(f"{path}: line 1 is not {FORMAT_LINE!r}; not a damper table "
                                "(export one with `workbench characterise SESSION --export DIR`)")

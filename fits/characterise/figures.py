@@ -42,8 +42,7 @@ def fv_figure(result, others=()):
     for label, other in others:
         for c in other.curves:
             f = np.abs(c.force_net_N if other.gas_subtracted else c.force_N)
-            ax.plot(c.speed_m_s, f, "-" if c.direction == "rebound" else "--", color="0.6",
-                    lw=1, label=None)
+            ax.plot(c.speed_m_s, f, "-" if c.direction == "rebound" else "--", color="0.6", lw=1)
         ax.plot([], [], "-", color="0.6", lw=1, label=label)
     if result.spec is not None:
         for r in result.spec.rows:
@@ -145,8 +144,7 @@ def gas_friction_figure(result):
     g = result.gas
     if g is not None:
         ax[0].plot(g.position_m * 1e3, g.gas_force_N, "-o", ms=3, label="gas force (push-out)")
-        ax[0].plot(g.position_m * 1e3, g.half_difference_N, "--", label="half difference "
-                   "(friction)")
+        ax[0].plot(g.position_m * 1e3, g.half_difference_N, "--", label="half difference (friction)")
         ax[0].legend(fontsize=7)
         ax[0].set_title(f"Gas force {g.gas_force_mid_N:.1f} N at mid-stroke, "
                         f"{g.stiffness_N_m:.0f} N/m", fontsize=9)

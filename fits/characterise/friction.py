@@ -16,6 +16,8 @@ import numpy as np
 
 from fits.characterise.curves import Plain, Point
 
+DISTINCT_SPEEDS = 0.05      # speeds further apart than this (relative) give the zero-speed line
+
 
 @dataclass
 class FrictionPoint(Plain):
@@ -47,8 +49,7 @@ def friction_points(points: list[Point], low_speed_m_s: float) -> list[Point]:
     return [p for p in points if not p.test and p.speed_m_s < low_speed_m_s]
 
 
-def friction_of(points: list[Point], low_speed_m_s: float, speed_tol: float = 0.05
-                ) -> Friction | None:
+def friction_of(points: list[Point], low_speed_m_s: float) -> Friction | None:
     chosen = friction_points(points, low_speed_m_s)
     by_seg: dict[int, dict[str, Point]] = {}
     for p in chosen:
@@ -68,7 +69,7 @@ def friction_of(points: list[Point], low_speed_m_s: float, speed_tol: float = 0.
     out.friction_N = float(forces[slowest])
     out.speed_m_s = float(speeds[slowest])
     out.friction_max_N = float(forces.max())
-    if speeds.max() > speeds.min() * (1.0 + speed_tol):
+    if speeds.max() > speeds.min() * (1.0 + DISTINCT_SPEEDS):
         slope, intercept = np.polyfit(speeds, forces, 1)
         out.friction_zero_speed_N, out.viscous_Ns_m = float(intercept), float(slope)
     return out

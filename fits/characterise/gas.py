@@ -85,21 +85,18 @@ def gas_curve(steps: list[StepCycles], bins: int, push_out_sign: int) -> GasCurv
     both strokes)."""
     if not steps:
         return None
-    x = np.concatenate([sc.step.displacement_m[sc.evaluated_rows] for sc in steps])
-    f = np.concatenate([sc.step.force_N[sc.evaluated_rows] for sc in steps])
-    v = np.concatenate([sc.step.velocity_m_s[sc.evaluated_rows] for sc in steps])
+    x, f, v = (np.concatenate([getattr(sc.step, name)[sc.evaluated_rows] for sc in steps])
+               for name in ("displacement_m", "force_N", "velocity_m_s"))
     lo, hi = np.percentile(x, [0.5, 99.5])
     mid, half = 0.5 * (lo + hi), 0.5 * STROKE_SHARE * (hi - lo)
     edges = np.linspace(mid - half, mid + half, bins + 1)
     which = np.digitize(x, edges) - 1
-    up, down = np.full(bins, np.nan), np.full(bins, np.nan)
-    for k in range(bins):
-        inb = which == k
-        u, d = inb & (v > 0), inb & (v < 0)
-        if u.sum() >= 2:
-            up[k] = f[u].mean()
-        if d.sum() >= 2:
-            down[k] = f[d].mean()
+
+    def means(moving):          # per bin: the mean force of its samples moving that way (≥ 2)
+        return np.array([f[m].mean() if (m := (which == k) & moving).sum() >= 2 else np.nan
+                         for k in range(bins)])
+
+    up, down = means(v > 0), means(v < 0)
     ok = np.isfinite(up) & np.isfinite(down)
     if ok.sum() < 2:
         return None

@@ -69,8 +69,7 @@ def dynamic_range(points: list[Point], stroke_tol: float, level_tol_A: float
     out = []
     chosen = [p for p in points if p.test in ("", "characteristic")]
     for direction, ps in by_condition(chosen, stroke_tol):
-        i_lo = min(p.current_A for p in ps)
-        i_hi = max(p.current_A for p in ps)
+        i_lo, i_hi = min(p.current_A for p in ps), max(p.current_A for p in ps)
         if i_hi - i_lo <= level_tol_A:          # (one point, or one current)
             continue
         lo, hi = (_level_force(ps, i, level_tol_A) for i in (i_lo, i_hi))
@@ -120,24 +119,10 @@ class StepResponse:
                 "direction": self.direction}
 
 
-def _crossing(t: np.ndarray, y: np.ndarray, level: float, rising: bool) -> float:
-    """First time y passes `level` (upward if rising), linear between samples; nan if never."""
-    passed = y >= level if rising else y <= level
-    if not passed.any():
-        return float("nan")
-    j = int(np.argmax(passed))
-    if j == 0:
-        return float(t[0])
-    w = (level - y[j - 1]) / (y[j] - y[j - 1]) if y[j] != y[j - 1] else 1.0
-    return float(t[j - 1] + w * (t[j] - t[j - 1]))
-
-
 def _first_lasting(t, p, valid, level) -> tuple[float, bool]:
     """(first time p reaches `level` and stays for STAY_SAMPLES more defined samples,
     whether defined samples were missing before it)."""
     idx = np.flatnonzero(valid)
-    if idx.size == 0:
-        return float("nan"), False
     pv = p[idx]
     above = pv >= level
     for j in np.flatnonzero(above):
@@ -158,7 +143,7 @@ def _response(t, x, v, f, cur, a0, b0, b1, i_from, i_to, f_hz, amp, seg_a, seg_b
     # the period from the crossings of the steady stroke around the step only (the old
     # level's settle may hold a change of frequency)
     lo_p = max(a0, int(np.searchsorted(t, t[b0] - 2.0 / f_hz)))
-    times, _, _, _ = cyc.crossings(t[lo_p:b1], x[lo_p:b1])
+    times, _, _ = cyc.crossings(t[lo_p:b1], x[lo_p:b1])
     if len(times) < 3:
         return None
     period = float(np.polyfit(np.arange(len(times)), times, 1)[0])
@@ -168,7 +153,8 @@ def _response(t, x, v, f, cur, a0, b0, b1, i_from, i_to, f_hz, amp, seg_a, seg_b
     # t10 of the measured current, searched from half a period before the boundary
     lo = max(a0, int(np.searchsorted(t, t[b0] - 0.5 * period)))
     hi = min(b1, int(np.searchsorted(t, t[b0] + period)))
-    t10 = _crossing(t[lo:hi], cur[lo:hi], i_from + 0.1 * step, rising=step > 0)
+    near, i10 = cur[lo:hi], i_from + 0.1 * step
+    t10 = cyc.first_passage(t[lo:hi], near, i10, near >= i10 if step > 0 else near <= i10)
     if not math.isfinite(t10):
         return None
     before = t10 - t[a0]
@@ -271,10 +257,8 @@ class Hysteresis(Plain):
 def mark_approach(points: list[Point], tol_A: float) -> None:
     """Set each point's `approach`: "up" when its step's current is above the previous step's
     (or the first), "down" when below; steps at the previous current keep the earlier mark."""
-    order = sorted({(p.start_s, p.segment, p.current_A) for p in points})
-    prev, mark = None, "up"
-    marks = {}
-    for _t, segment, current in order:
+    prev, mark, marks = None, "up", {}
+    for _t, segment, current in sorted({(p.start_s, p.segment, p.current_A) for p in points}):
         if prev is not None and current > prev + tol_A:
             mark = "up"
         elif prev is not None and current < prev - tol_A:

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from fits.characterise.curves import Point, StepCycles
+from fits.characterise.cycles import first_passage
+from fits.characterise.settings import Settings
 
 
 @dataclass
@@ -69,16 +71,8 @@ def _travel(x: np.ndarray, f: np.ndarray, start: int, stop: int, level: float,
     """Displacement from row `start` until f first passes `level` (below it when moving
     down, above it when moving up), interpolated between samples; nan if it never does."""
     seg = f[start:stop]
-    passed = seg < level if downward else seg > level
-    if not passed.any():
-        return float("nan")
-    j = int(np.argmax(passed))
-    if j == 0:
-        return 0.0
-    a, b = start + j - 1, start + j
-    w = (level - f[a]) / (f[b] - f[a]) if f[b] != f[a] else 1.0
-    xj = x[a] + w * (x[b] - x[a])
-    return float(abs(xj - x[start]))
+    reached = first_passage(x[start:stop], seg, level, seg < level if downward else seg > level)
+    return float(abs(reached - x[start]))
 
 
 def empty_stroke(sc: StepCycles, band: float) -> tuple[np.ndarray, np.ndarray]:
@@ -112,10 +106,10 @@ def empty_stroke(sc: StepCycles, band: float) -> tuple[np.ndarray, np.ndarray]:
     return np.array(tops), np.array(bottoms)
 
 
-def quality_of(sc: StepCycles, points: list[Point], band: float, empty_max: float,
-               fluct_max_pct: float, fullness: float) -> Quality:
+def quality_of(sc: StepCycles, points: list[Point], settings: Settings,
+               fullness: float) -> Quality:
     """The loop quality of a step with evaluated cycles."""
-    tops, bottoms = empty_stroke(sc, band)
+    tops, bottoms = empty_stroke(sc, settings.empty_stroke_band)
     stroke = float(np.mean([w[2] for w in sc.windows]))
     flucts = {p.direction: fluctuation_pct(p.cycles.force_N) for p in points}
     reb, comp = flucts.get("rebound", float("nan")), flucts.get("compression", float("nan"))
@@ -128,8 +122,8 @@ def quality_of(sc: StepCycles, points: list[Point], band: float, empty_max: floa
                    for e in (tops, bottoms))
     return Quality(sc.step.segment, sc.step.label, sc.step.current_A, top, bottom,
                    worst, stroke, delta, reb, comp, fullness,
-                   bool(np.isfinite(worst) and worst > empty_max * stroke),
-                   bool(np.isfinite(delta) and delta > fluct_max_pct))
+                   bool(np.isfinite(worst) and worst > settings.empty_stroke_max * stroke),
+                   bool(np.isfinite(delta) and delta > settings.fluctuation_max_pct))
 
 
 def fullness(energy_J: float, stroke_m: float, f_up_N: float, f_down_N: float) -> float:

@@ -18,6 +18,8 @@ CSS = ("body{font-family:sans-serif;max-width:1100px;margin:1em auto;color:#222}
        ".PASS{background:#d8f5d8}.FAIL{background:#f9d0d0}.NOT{background:#eee}"
        ".banner{font-size:20px;padding:.4em .8em;display:inline-block;border-radius:4px}"
        "img{max-width:100%}")
+VERDICT_COLOURS = {"PASS": "#d8f5d8", "FAIL": "#f9d0d0"}      # else #eee (as .NOT)
+PDF_ROWS = 28                                                   # table rows per PDF page
 
 
 def _f(v) -> str:
@@ -42,79 +44,75 @@ def _table(header: list[str], rows: list[list], classes=None) -> str:
 def sections(result) -> list[tuple[str, list[str], list[list], list[str] | None]]:
     """(title, header, rows, row classes) of every table, for HTML and PDF alike."""
     out = []
+
+    def add(title, header, rows, classes=None):
+        out.append((title, header, rows, classes))
+
     if result.spec is not None:
-        out.append((f"Spec {result.spec.name}: {result.spec.verdict}",
-                    ["item", "condition", "target", "measured", "unit", "verdict", "note"],
-                    [[r.item, r.condition, r.target, r.measured, r.unit, r.verdict, r.note]
-                     for r in result.spec.rows],
-                    [r.verdict.split()[0] for r in result.spec.rows]))
+        add(f"Spec {result.spec.name}: {result.spec.verdict}",
+            ["item", "condition", "target", "measured", "unit", "verdict", "note"],
+            [[r.item, r.condition, r.target, r.measured, r.unit, r.verdict, r.note]
+             for r in result.spec.rows],
+            [r.verdict.split()[0] for r in result.spec.rows])
     net = result.gas_subtracted
-    out.append(("Characteristic points",
-                ["step", "current [A]", "direction", "peak velocity [m/s]", "force [N]",
-                 "net force [N]" if net else "net force [N] (no gas test)", "peak force [N]",
-                 "cycles", "temperature [°C]"],
-                [[p.label, p.current_A, p.direction, p.velocity_m_s, p.force_N,
-                  p.force_net_N if net else None, p.peak_force_N, p.n_cycles, p.temperature_C]
-                 for p in result.points], None))
-    out.append(("Loops: energy per cycle and equivalent damping",
-                ["step", "current [A]", "frequency [Hz]", "amplitude [mm]",
-                 "peak velocity [m/s]", "energy [J]", "c_eq [N·s/m]", "power [W]", "fullness"],
-                [[lp.label, lp.current_A, lp.frequency_Hz, lp.amplitude_m * 1e3,
-                  lp.peak_velocity_m_s, lp.energy_J, lp.c_eq_Ns_m, lp.power_W, lp.fullness]
-                 for lp in result.loops], None))
-    out.append(("Loop quality",
-                ["step", "current [A]", "empty stroke top [mm]", "bottom [mm]",
-                 "largest [% stroke]", "δ rebound [%]", "δ compression [%]", "flags"],
-                [[q.label, q.current_A, q.empty_stroke_top_m * 1e3,
-                  q.empty_stroke_bottom_m * 1e3, 100 * q.empty_stroke_fraction,
-                  q.fluctuation_rebound_pct, q.fluctuation_compression_pct,
-                  ", ".join(n for n, on in (("empty stroke", q.empty_stroke_flag),
-                                            ("fluctuation", q.fluctuation_flag)) if on) or "–"]
-                 for q in result.quality], None))
-    if result.gas is not None:
-        g = result.gas
-        out.append(("Gas force", ["quantity", "value"],
-                    [["gas force at mid-stroke (pushing the rod out) [N]", g.gas_force_mid_N],
-                     ["gas stiffness [N/m]", g.stiffness_N_m],
-                     ["measured at peak velocity up to [m/s]", g.speed_m_s],
-                     ["steps", ", ".join(str(s + 1) for s in g.segments)]], None))
-    if result.friction is not None:
-        f = result.friction
-        out.append(("Friction", ["step", "current [A]", "peak velocity [mm/s]", "friction [N]"],
-                    [[p.segment + 1, p.current_A, p.speed_m_s * 1e3, p.friction_N]
-                     for p in f.points]
-                    + [["at zero speed (viscous share out)", None, 0.0, f.friction_zero_speed_N]],
-                    None))
+    add("Characteristic points",
+        ["step", "current [A]", "direction", "peak velocity [m/s]", "force [N]",
+         "net force [N]" if net else "net force [N] (no gas test)", "peak force [N]",
+         "cycles", "temperature [°C]"],
+        [[p.label, p.current_A, p.direction, p.velocity_m_s, p.force_N,
+          p.force_net_N if net else None, p.peak_force_N, p.n_cycles, p.temperature_C]
+         for p in result.points])
+    add("Loops: energy per cycle and equivalent damping",
+        ["step", "current [A]", "frequency [Hz]", "amplitude [mm]", "peak velocity [m/s]",
+         "energy [J]", "c_eq [N·s/m]", "power [W]", "fullness"],
+        [[lp.label, lp.current_A, lp.frequency_Hz, lp.amplitude_m * 1e3, lp.peak_velocity_m_s,
+          lp.energy_J, lp.c_eq_Ns_m, lp.power_W, lp.fullness] for lp in result.loops])
+    add("Loop quality",
+        ["step", "current [A]", "empty stroke top [mm]", "bottom [mm]", "largest [% stroke]",
+         "δ rebound [%]", "δ compression [%]", "flags"],
+        [[q.label, q.current_A, q.empty_stroke_top_m * 1e3, q.empty_stroke_bottom_m * 1e3,
+          100 * q.empty_stroke_fraction, q.fluctuation_rebound_pct,
+          q.fluctuation_compression_pct,
+          ", ".join(n for n, on in (("empty stroke", q.empty_stroke_flag),
+                                    ("fluctuation", q.fluctuation_flag)) if on) or "–"]
+         for q in result.quality])
+    if (g := result.gas) is not None:
+        add("Gas force", ["quantity", "value"],
+            [["gas force at mid-stroke (pushing the rod out) [N]", g.gas_force_mid_N],
+             ["gas stiffness [N/m]", g.stiffness_N_m],
+             ["measured at peak velocity up to [m/s]", g.speed_m_s],
+             ["steps", ", ".join(str(s + 1) for s in g.segments)]])
+    if (f := result.friction) is not None:
+        add("Friction", ["step", "current [A]", "peak velocity [mm/s]", "friction [N]"],
+            [[p.segment + 1, p.current_A, p.speed_m_s * 1e3, p.friction_N] for p in f.points]
+            + [["at zero speed (viscous share out)", None, 0.0, f.friction_zero_speed_N]])
     if result.dynamic_range:
-        out.append(("Dynamic range", ["direction", "peak velocity [m/s]", "I low [A]",
-                                      "I high [A]", "F low [N]", "F high [N]", "ratio"],
-                    [[d.direction, d.speed_m_s, d.current_low_A, d.current_high_A,
-                      d.force_low_N, d.force_high_N, d.ratio] for d in result.dynamic_range],
-                    None))
+        add("Dynamic range", ["direction", "peak velocity [m/s]", "I low [A]", "I high [A]",
+                              "F low [N]", "F high [N]", "ratio"],
+            [[d.direction, d.speed_m_s, d.current_low_A, d.current_high_A, d.force_low_N,
+              d.force_high_N, d.ratio] for d in result.dynamic_range])
     if result.steps:
-        out.append(("Current-step response", ["step", "t10 current [s]", "response t10→t90 [ms]",
-                                              "rise t10→t90 force [ms]", "overshoot [%]", "note"],
-                    [[f"{s.current_from_A:g} → {s.current_to_A:g} A", s.t10_current_s,
-                      s.response_time_s * 1e3, s.rise_time_s * 1e3, s.overshoot_pct, s.note]
-                     for s in result.steps], None))
+        add("Current-step response", ["step", "t10 current [s]", "response t10→t90 [ms]",
+                                      "rise t10→t90 force [ms]", "overshoot [%]", "note"],
+            [[f"{s.current_from_A:g} → {s.current_to_A:g} A", s.t10_current_s,
+              s.response_time_s * 1e3, s.rise_time_s * 1e3, s.overshoot_pct, s.note]
+             for s in result.steps])
     if result.hysteresis:
-        out.append(("Hysteresis (current up vs down)",
-                    ["direction", "current [A]", "F up [N]", "F down [N]", "difference [N]",
-                     "of range [%]"],
-                    [[h.direction, h.current_A, h.force_up_N, h.force_down_N, h.difference_N,
-                      h.share_of_range_pct] for h in result.hysteresis], None))
+        add("Hysteresis (current up vs down)",
+            ["direction", "current [A]", "F up [N]", "F down [N]", "difference [N]",
+             "of range [%]"],
+            [[h.direction, h.current_A, h.force_up_N, h.force_down_N, h.difference_N,
+              h.share_of_range_pct] for h in result.hysteresis])
     if result.thermal:
-        out.append(("Force against temperature",
-                    ["current [A]", "direction", "T min [°C]", "T max [°C]", "slope [N/K]",
-                     "fade [%/K]"],
-                    [[t.current_A, t.direction, t.t_min_C, t.t_max_C, t.slope_N_K,
-                      t.fade_pct_per_K] for t in result.thermal], None))
+        add("Force against temperature",
+            ["current [A]", "direction", "T min [°C]", "T max [°C]", "slope [N/K]", "fade [%/K]"],
+            [[t.current_A, t.direction, t.t_min_C, t.t_max_C, t.slope_N_K, t.fade_pct_per_K]
+             for t in result.thermal])
     return out
 
 
 def write_html(result, out: Path, images: list[str]) -> Path:
-    forces = "net of the measured gas force (raw kept)" if result.gas_subtracted else \
-        "as recorded"
+    forces = "net of the measured gas force (raw kept)" if result.gas_subtracted else "as recorded"
     parts = [f"<!doctype html><meta charset='utf-8'><title>Characterisation "
              f"{html.escape(result.session_id)}</title><style>{CSS}</style>",
              f"<h1>Damper characterisation</h1><p>session {html.escape(result.session_id)} "
@@ -124,13 +122,12 @@ def write_html(result, out: Path, images: list[str]) -> Path:
              f"forces {forces}.</p>"]
     if result.spec is not None:
         v = result.spec.verdict
-        colour = {"PASS": "#d8f5d8", "FAIL": "#f9d0d0"}.get(v, "#eee")
         c = result.spec.counts()
-        parts.append(f"<p class='banner' style='background:{colour}'>{html.escape(result.spec.name)}: "
+        parts.append(f"<p class='banner' style='background:{VERDICT_COLOURS.get(v, '#eee')}'>"
+                     f"{html.escape(result.spec.name)}: "
                      f"<b>{v}</b> ({c['PASS']} pass, {c['FAIL']} fail, {c['NOT MEASURED']} not "
                      "measured)</p>")
-    for name in images:
-        parts.append(f"<p><img src='{html.escape(name)}' alt='{html.escape(name)}'></p>")
+    parts += [f"<p><img src='{html.escape(name)}' alt='{html.escape(name)}'></p>" for name in images]
     for title, header, rows, classes in sections(result):
         if rows:
             parts.append(f"<h2>{html.escape(title)}</h2>" + _table(header, rows, classes))
@@ -151,8 +148,8 @@ def write_pdf(result, out: Path, figs) -> Path:
         for _, fig in figs:
             pdf.savefig(fig)
         for title, header, rows, classes in sections(result):
-            for start in range(0, len(rows), 28):
-                chunk = rows[start:start + 28]
+            for start in range(0, len(rows), PDF_ROWS):
+                chunk = rows[start:start + PDF_ROWS]
                 fig, ax = plt.subplots(figsize=(11.7, 8.3))
                 ax.axis("off")
                 ax.set_title(title + (" (continued)" if start else ""), loc="left")
@@ -163,10 +160,9 @@ def write_pdf(result, out: Path, figs) -> Path:
                 tab.set_fontsize(7)
                 tab.scale(1, 1.25)
                 if classes:
-                    for k, cls in enumerate(classes[start:start + 28]):
-                        colour = {"PASS": "#d8f5d8", "FAIL": "#f9d0d0"}.get(cls, "#eeeeee")
+                    for k, cls in enumerate(classes[start:start + PDF_ROWS]):
                         for j in range(len(header)):
-                            tab[k + 1, j].set_facecolor(colour)
+                            tab[k + 1, j].set_facecolor(VERDICT_COLOURS.get(cls, "#eee"))
                 pdf.savefig(fig)
                 plt.close(fig)
     return path

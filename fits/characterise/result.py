@@ -96,10 +96,6 @@ class CharacterisationResult:
         temps = [p.temperature_C for p in self.points if p.temperature_C is not None]
         row["temperature_min_C"], row["temperature_max_C"] = top(temps, min), top(temps)
         if self.spec is not None:
-            row["spec"] = self.spec.name
-            row["verdict"] = self.spec.verdict
-            row["spec_failed"] = sum(r.verdict == "FAIL" for r in self.spec.rows)
-        for k, v in list(row.items()):
-            if isinstance(v, float) and not math.isfinite(v):
-                row[k] = None if v != v else v
-        return row
+            row.update(spec=self.spec.name, verdict=self.spec.verdict,
+                       spec_failed=sum(r.verdict == "FAIL" for r in self.spec.rows))
+        return {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in row.items()}

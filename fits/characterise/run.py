@@ -66,9 +66,7 @@ def characterise(session, spec=None, settings: Settings | Mapping[str, Any] | No
                                     has_temperature=schema.TEMPERATURE in samples.columns)
     steps = steps_of(samples, metadata, result.notes)
     picked = [cv.pick_cycles(s, settings, evaluation, fraction) for s in steps]
-    for s in steps:
-        result.notes.extend(s.notes)
-    points: list[cv.Point] = []
+    result.notes.extend(n for s in steps for n in s.notes)
     by_seg: dict[int, list[cv.Point]] = {}
     for sc in picked:
         if not len(sc.evaluated):
@@ -76,9 +74,8 @@ def characterise(session, spec=None, settings: Settings | Mapping[str, Any] | No
                                 f"{cv.warmup_for(sc.step, settings, evaluation)} warm-up "
                                 f"cycle(s) ({sc.cycles.count} in the record)")
             continue
-        ps = cv.points_of(sc, settings)
-        by_seg[sc.step.segment] = ps
-        points.extend(ps)
+        by_seg[sc.step.segment] = cv.points_of(sc, settings)
+    points = [p for ps in by_seg.values() for p in ps]
     result.gas = gas or gs.gas_curve(gs.gas_steps(picked, settings.low_speed_m_s),
                                      settings.gas_bins, settings.compression_sign)
     if result.gas is not None and settings.subtract_gas:
@@ -101,9 +98,7 @@ def characterise(session, spec=None, settings: Settings | Mapping[str, Any] | No
         f_down = next((p.force_N for p in ps if p.velocity_m_s < 0), math.nan)
         loop.fullness = ql.fullness(loop.energy_J, 2 * loop.amplitude_m, f_up, f_down)
         result.loops.append(loop)
-        result.quality.append(ql.quality_of(sc, ps, settings.empty_stroke_band,
-                                            settings.empty_stroke_max,
-                                            settings.fluctuation_max_pct, loop.fullness))
+        result.quality.append(ql.quality_of(sc, ps, settings, loop.fullness))
     result.friction = fr.friction_of(points, settings.low_speed_m_s)
     result.dynamic_range = mr.dynamic_range(points, settings.stroke_tol, settings.level_tol_A)
     result.steps = mr.step_responses(samples, points, settings.stroke_tol, settings.step_min_A,
@@ -126,9 +121,7 @@ def characterise_path(session_path: str, settings: dict | None = None) -> dict[s
     settings = dict(settings or {})
     spec = settings.pop("spec", None)
     gas_from = settings.pop("gas_session", None)
-    gas = None
-    if gas_from:
-        gas = characterise(gas_from, settings=settings).gas
+    gas = characterise(gas_from, settings=settings).gas if gas_from else None
     return characterise(session_path, spec=spec, settings=settings, gas=gas).summary_row()
 
 

@@ -208,12 +208,10 @@ class Spec:
 
     # ---------------------------------------------------------------------------- evaluating
     def evaluate(self, result) -> SpecReport:
-        rep = SpecReport(self.name, self.description)
         use_net = self.gas_subtracted and result.gas_subtracted
-        for tg in self.targets:
-            rep.rows.append(self._force_row(result, tg, use_net))
-        rep.rows.extend(self._limit_rows(result))
-        return rep
+        return SpecReport(self.name, self.description,
+                          [self._force_row(result, tg, use_net) for tg in self.targets]
+                          + self._limit_rows(result))
 
     def _force_row(self, result, tg: ForceTarget, use_net: bool) -> SpecRow:
         cond = f"{tg.current_A:g} A, {tg.velocity_m_s:g} m/s"
@@ -339,9 +337,8 @@ def _targets(f: Mapping[str, Any], where: str) -> list[ForceTarget]:
         lo_key, hi_key = f"{direction}_lower_N", f"{direction}_upper_N"
         if key not in f and lo_key not in f and hi_key not in f:
             continue
-        nominal = _num(f[key], f"{where}: {key}") if key in f else None
-        lo = _num(f[lo_key], f"{where}: {lo_key}") if lo_key in f else None
-        hi = _num(f[hi_key], f"{where}: {hi_key}") if hi_key in f else None
+        nominal, lo, hi = (_num(f[k], f"{where}: {k}") if k in f else None
+                           for k in (key, lo_key, hi_key))
         if lo is None or hi is None:
             if nominal is None:
                 raise SpecError(f"{where}: {direction} needs {key} or both {lo_key} and {hi_key}")
@@ -367,5 +364,4 @@ def _targets(f: Mapping[str, Any], where: str) -> list[ForceTarget]:
 
 def load_spec(path) -> Spec:
     """A spec file; SpecError (one line naming the file and the field) when it is wrong."""
-    data = read_toml(path, "spec file", SpecError)
-    return Spec.from_mapping(data, str(path))
+    return Spec.from_mapping(read_toml(path, "spec file", SpecError), str(path))
