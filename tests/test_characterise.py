@@ -461,6 +461,7 @@ def test_spec_pass_fail_and_not_measured(tmp_path):
     ("colour = 'red'\n", "unknown key"),
     ("[settings]\ncompression = 'sideways'\n", "compression"),
     ("name = 'empty'\n", "no target"),
+    ("[friction]\n[gas]\n", "no target"),
 ])
 def test_bad_specs_name_the_file_and_field(tmp_path, text, match):
     f = tmp_path / "bad.toml"
@@ -468,6 +469,16 @@ def test_bad_specs_name_the_file_and_field(tmp_path, text, match):
     with pytest.raises(SpecError, match=match) as info:
         load_spec(f)
     assert "bad.toml" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_an_empty_limit_table_sets_no_limit(tmp_path):
+    """[friction] with no key is no friction limit (it was a KeyError on evaluation)."""
+    f = tmp_path / "s.toml"
+    f.write_text("[friction]\n[gas]\nmax_N = 200.0\n")
+    spec = load_spec(f)
+    assert spec.limits == {"gas": {"max_N": 200.0}}
+    r = characterise(record([step(2.0, 0.01, viscous(1000.0))]), spec=spec)
+    assert [row.item for row in r.spec.rows] == ["gas force"]
 
 
 # ------------------------------------------------------------------------------ export
@@ -641,3 +652,15 @@ def test_random_strokes_and_short_steps_are_left_out_with_a_note():
     assert any("random stroke" in n for n in r.notes)
     short = characterise(record([step(2.0, 0.01, viscous(1000.0), cycles=2, warmup_cycles=2)]))
     assert not short.points and any("no full cycle left" in n for n in short.notes)
+
+
+def test_the_report_lists_only_files_it_wrote(tmp_path):
+    """No figure and no table row: no PDF (matplotlib writes none), so none is listed, and an
+    earlier report's PDF in the folder does not pass for this one's."""
+    from fits.characterise.report import write_report
+
+    short = characterise(record([step(2.0, 0.01, viscous(1000.0), cycles=2, warmup_cycles=2)]))
+    (tmp_path / "report.pdf").write_bytes(b"%PDF- an earlier report")
+    files = write_report(short, tmp_path, pdf=True)
+    assert [p.name for p in files] == ["index.html"] and files[0].is_file()
+    assert not (tmp_path / "report.pdf").exists()

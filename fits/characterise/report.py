@@ -139,15 +139,21 @@ def write_html(result, out: Path, images: list[str]) -> Path:
     return page
 
 
-def write_pdf(result, out: Path, figs) -> Path:
+def write_pdf(result, out: Path, figs) -> Path | None:
+    """report.pdf: the figures, then the tables; None, and no file, when there is nothing to
+    put in it (no figure, no table row)."""
     import matplotlib.pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
 
     path = out / "report.pdf"
+    path.unlink(missing_ok=True)        # an earlier report's PDF is not this one's
+    tables = sections(result)
+    if not figs and not any(rows for _, _, rows, _ in tables):
+        return None
     with PdfPages(path) as pdf:
         for _, fig in figs:
             pdf.savefig(fig)
-        for title, header, rows, classes in sections(result):
+        for title, header, rows, classes in tables:
             for start in range(0, len(rows), PDF_ROWS):
                 chunk = rows[start:start + PDF_ROWS]
                 fig, ax = plt.subplots(figsize=(11.7, 8.3))
@@ -169,7 +175,8 @@ def write_pdf(result, out: Path, figs) -> Path:
 
 
 def write_report(result, out_dir, *, others=(), pdf: bool = False) -> list[Path]:
-    """Figures as PNG, index.html, and report.pdf with `pdf`; returns the files written."""
+    """Figures as PNG, index.html, and report.pdf with `pdf` (unless it would be empty);
+    returns the files written."""
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
@@ -180,8 +187,8 @@ def write_report(result, out_dir, *, others=(), pdf: bool = False) -> list[Path]
         fig.tight_layout()
         fig.savefig(p, dpi=110)
     written.append(write_html(result, out, [p.name for p in written]))
-    if pdf:
-        written.append(write_pdf(result, out, figs))
+    if pdf and (pdf_path := write_pdf(result, out, figs)) is not None:
+        written.append(pdf_path)
     for _, fig in figs:
         plt.close(fig)
     return written

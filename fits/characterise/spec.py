@@ -40,7 +40,8 @@ Format (TOML; forces are magnitudes in N, positive on both strokes, as labs writ
 A target's measured force is read off the measured curve of that current and direction,
 interpolated linearly in speed between measured points (or taken at the nearest end point if
 within `velocity_tolerance_pct` beyond it). The spec passes when every row passes; a row with
-nothing measured is NOT MEASURED and leaves the verdict INCOMPLETE (never PASS).
+nothing measured is NOT MEASURED and leaves the verdict INCOMPLETE (never PASS). A limit table
+left empty sets no limit, like an absent one.
 """
 from __future__ import annotations
 
@@ -62,6 +63,7 @@ LIMIT_KEYS = {"friction": {"max_N"}, "gas": {"min_N", "max_N"},
               "quality": {"fluctuation_max_pct", "empty_stroke_max_mm", "empty_stroke_max_pct"},
               "mr": {"dynamic_range_min", "response_time_max_ms", "overshoot_max_pct",
                      "hysteresis_max_pct"}}
+MATCHING_KEYS = {"velocity_tolerance_pct", "current_tolerance_A", "gas_subtracted"}
 FORCE_KEYS = {"current_A", "velocity_m_s", "rebound_N", "compression_N", "tolerance_pct",
               "tolerance_N", "rebound_lower_N", "rebound_upper_N", "compression_lower_N",
               "compression_upper_N", "label"}
@@ -124,6 +126,21 @@ class SpecReport:
                 "counts": self.counts(), "rows": [r.to_dict() for r in self.rows]}
 
 
+def _table(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
+    """The spec's [key] table, empty when absent."""
+    table = data.get(key, {})
+    if not isinstance(table, Mapping):
+        raise SpecError(f"{source}: [{key}] must be a table")
+    return table
+
+
+def _known_keys(table: Mapping[str, Any], known: set[str], where: str) -> None:
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise SpecError(f"{where}: unknown key(s) {', '.join(unknown)}; known: "
+                        f"{', '.join(sorted(known))}")
+
+
 def _num(v: Any, where: str, *, allow_zero: bool = True) -> float:
     """A finite number ≥ 0 (> 0 unless `allow_zero`)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -149,27 +166,17 @@ class Spec:
     def from_mapping(cls, data: Mapping[str, Any], source: str = "spec") -> Spec:
         if not isinstance(data, Mapping):
             raise SpecError(f"{source}: is not a table of spec settings")
-        extra = sorted(set(data) - SECTIONS)
-        if extra:
-            raise SpecError(f"{source}: unknown key(s) {', '.join(extra)}; known: "
-                            f"{', '.join(sorted(SECTIONS))}")
+        _known_keys(data, SECTIONS, source)
         spec = cls(name=str(data.get("name") or Path(source).stem),
                    description=str(data.get("description") or ""))
-        raw_settings = data.get("settings") or {}
-        if not isinstance(raw_settings, Mapping):
-            raise SpecError(f"{source}: [settings] must be a table")
+        raw_settings = _table(data, "settings", source)
         try:
             Settings.from_mapping(raw_settings)
         except SettingsError as exc:
             raise SpecError(f"{source}: [settings]: {exc}") from None
         spec.settings = dict(raw_settings)
-        m = data.get("matching") or {}
-        if not isinstance(m, Mapping):
-            raise SpecError(f"{source}: [matching] must be a table")
-        unknown = sorted(set(m) - {"velocity_tolerance_pct", "current_tolerance_A",
-                                   "gas_subtracted"})
-        if unknown:
-            raise SpecError(f"{source}: [matching] has unknown key(s) {', '.join(unknown)}")
+        m = _table(data, "matching", source)
+        _known_keys(m, MATCHING_KEYS, f"{source}: [matching]")
         for key, allow_zero in (("velocity_tolerance_pct", True), ("current_tolerance_A", False)):
             if key in m:
                 setattr(spec, key, _num(m[key], f"{source}: [matching] {key}",
@@ -184,17 +191,11 @@ class Spec:
         for k, f in enumerate(forces):
             spec.targets.extend(_targets(f, f"{source}: force {k + 1}"))
         for section, keys in LIMIT_KEYS.items():
-            table = data.get(section)
-            if table is None:
-                continue
-            if not isinstance(table, Mapping):
-                raise SpecError(f"{source}: [{section}] must be a table")
-            unknown = sorted(set(table) - keys)
-            if unknown:
-                raise SpecError(f"{source}: [{section}] has unknown key(s) "
-                                f"{', '.join(unknown)}; known: {', '.join(sorted(keys))}")
-            spec.limits[section] = {k: _num(v, f"{source}: [{section}] {k}")
-                                    for k, v in table.items()}
+            table = _table(data, section, source)
+            _known_keys(table, keys, f"{source}: [{section}]")
+            if table:                   # an empty table sets no limit, like an absent one
+                spec.limits[section] = {k: _num(v, f"{source}: [{section}] {k}")
+                                        for k, v in table.items()}
         if not spec.targets and not spec.limits:
             raise SpecError(f"{source}: names no target force and no limit")
         return spec
@@ -320,10 +321,7 @@ def _range(lo, hi, unit) -> str:
 
 
 def _targets(f: Mapping[str, Any], where: str) -> list[ForceTarget]:
-    unknown = sorted(set(f) - FORCE_KEYS)
-    if unknown:
-        raise SpecError(f"{where}: unknown key(s) {', '.join(unknown)}; known: "
-                        f"{', '.join(sorted(FORCE_KEYS))}")
+    _known_keys(f, FORCE_KEYS, where)
     for key in ("current_A", "velocity_m_s"):
         if key not in f:
             raise SpecError(f"{where}: lacks {key}")

@@ -513,7 +513,9 @@ class CharacteriseTab(QWidget):
 
     def _reported(self, files) -> None:
         page = next((Path(f) for f in files if Path(f).name == "index.html"), None)
-        self._job_over(f"report written to {page} (and report.pdf)")
+        pdf = any(Path(f).name == "report.pdf" for f in files)
+        self._job_over(f"report written to {page} "
+                       + ("(and report.pdf)" if pdf else "(no PDF: no figure or table to put in it)"))
 
     def export_dialog(self) -> None:
         path = QFileDialog.getExistingDirectory(self, "Export tables to", self._start_dir("export"))
