@@ -11,7 +11,7 @@ temperature channel exists, the mean temperature of its windows.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,11 +34,10 @@ class Plain:
 
 @dataclass
 class CycleValues:
-    """Per evaluated cycle of one half-stroke: the window means."""
+    """Per evaluated cycle of one half-stroke: the window means (for the fluctuation δ and the
+    temperature trend)."""
 
-    velocity_m_s: np.ndarray
     force_N: np.ndarray
-    peak_force_N: np.ndarray
     temperature_C: np.ndarray | None
 
 
@@ -83,7 +82,7 @@ class StepCycles:
     step: Step
     cycles: cyc.Cycles
     evaluated: range
-    windows: list[tuple[np.ndarray, np.ndarray, float, float]] = field(default_factory=list)
+    windows: list[tuple[np.ndarray, np.ndarray, float, float]]     # cycles.windows of each
 
     @property
     def evaluated_rows(self) -> slice:
@@ -132,18 +131,16 @@ def points_of(sc: StepCycles, settings: Settings) -> list[Point]:
         if not ok:
             continue
         rows = [sc.windows[k][which] for k in ok]
-        cycle_rows = [sc.cycles.rows(sc.evaluated[k]) for k in ok]
-        per = CycleValues(
-            velocity_m_s=np.array([v[r].mean() for r in rows]),
-            force_N=np.array([f[r].mean() for r in rows]),
-            peak_force_N=np.array([_largest(f[c][np.sign(v[c]) == sign]) for c in cycle_rows]),
-            temperature_C=None if temp is None else np.array([temp[r].mean() for r in rows]))
-        pf = per.peak_force_N[np.isfinite(per.peak_force_N)]
+        peaks = np.array([_largest(f[c][np.sign(v[c]) == sign])
+                          for c in (sc.cycles.rows(sc.evaluated[k]) for k in ok)])
+        per = CycleValues(np.array([f[r].mean() for r in rows]),
+                          None if temp is None else np.array([temp[r].mean() for r in rows]))
         out.append(Point(
             segment=s.segment, label=s.label, test=s.test, current_A=s.current_A,
             frequency_Hz=float(1.0 / periods.mean()), amplitude_m=float(0.5 * strokes.mean()),
-            direction=settings.direction(sign), velocity_m_s=float(per.velocity_m_s.mean()),
-            force_N=float(per.force_N.mean()), peak_force_N=_largest(pf),
+            direction=settings.direction(sign),
+            velocity_m_s=float(np.mean([v[r].mean() for r in rows])),
+            force_N=float(per.force_N.mean()), peak_force_N=_largest(peaks[np.isfinite(peaks)]),
             n_cycles=len(ok), cycles=per,
             temperature_C=None if per.temperature_C is None else float(per.temperature_C.mean()),
             start_s=float(s.time_s[0])))

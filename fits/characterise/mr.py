@@ -157,9 +157,8 @@ def _response(t, x, v, f, cur, a0, b0, b1, i_from, i_to, f_hz, amp, seg_a, seg_b
     t10 = cyc.first_passage(t[lo:hi], near, i10, near >= i10 if step > 0 else near <= i10)
     if not math.isfinite(t10):
         return None
-    before = t10 - t[a0]
     after = t[b1 - 1] - t10
-    if before < 1.1 * period or after < 1.6 * period:
+    if t10 - t[a0] < 1.1 * period or after < 1.6 * period:
         return None
     span = min(after - 1.1 * period, 2.0 * period)
     rows = np.flatnonzero((t >= t10) & (t <= t10 + span))
@@ -170,8 +169,8 @@ def _response(t, x, v, f, cur, a0, b0, b1, i_from, i_to, f_hz, amp, seg_a, seg_b
     f_new = np.interp(tt + n * period, t, f)
     swing = f_new - f_old
     speed = np.abs(v[rows])
-    valid = (np.abs(swing) >= VALID_SWING * np.max(np.abs(swing))) \
-        & (speed >= VALID_SPEED * np.percentile(speed, 99.0))
+    peak = float(np.percentile(speed, 99.0))
+    valid = (np.abs(swing) >= VALID_SWING * np.max(np.abs(swing))) & (speed >= VALID_SPEED * peak)
     p = np.where(valid, (f[rows] - f_old) / np.where(swing == 0, 1.0, swing), np.nan)
     t90, gap = _first_lasting(tt, p, valid, 0.9)
     t10f, _ = _first_lasting(tt, p, valid, 0.1)
@@ -179,7 +178,6 @@ def _response(t, x, v, f, cur, a0, b0, b1, i_from, i_to, f_hz, amp, seg_a, seg_b
     reliable = math.isfinite(t90)
     if reliable:
         during = (tt >= t10) & (tt <= t90)
-        peak = float(np.percentile(speed, 99.0))
         if during.any() and float(speed[during].min()) < RELIABLE_SPEED * peak:
             reliable = False
             note = (f"not reliable: the stroke neared a reversal before t90 (x = "

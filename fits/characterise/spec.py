@@ -234,9 +234,8 @@ class Spec:
             row.note = (f"measured speeds at {tg.current_A:g} A run "
                         f"{speeds[0]:.3g}–{speeds[-1]:.3g} m/s")
             return row
-        measured = float(np.interp(v, speeds, forces)) if len(speeds) > 1 else float(forces[0])
-        row.measured = measured
-        row.verdict = PASS if tg.lower_N <= measured <= tg.upper_N else FAIL
+        row.measured = float(np.interp(v, speeds, forces))     # (one point: its force)
+        row.verdict = PASS if tg.lower_N <= row.measured <= tg.upper_N else FAIL
         row.note = "gas force subtracted" if use_net else "force as recorded"
         return row
 
