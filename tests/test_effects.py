@@ -315,6 +315,19 @@ def test_free_play_with_a_compliant_contact_tends_to_the_rigid_one_and_chunks_se
     assert np.array_equal(np.r_[first.force_N, second.force_N], whole)
 
 
+def test_a_compliant_contact_at_800_Hz_is_the_same_physics_as_at_40_kHz():
+    """Through a 5 MN/m mount the chord between samples misses the stroke by A·ω²·Δt²/8 at its
+    ends (1.2 µm at 4 Hz, 10 mm, 800 Hz): 2.4 N RMS of force; the rod's bent path 0.22 N."""
+    model = DamperModel(sim_rig_damper(), {"free_play": {"gap_m": 2e-4,
+                                                          "contact_compliance_m_N": 2e-7}})
+    t = np.arange(0, 2.0, 1 / 40000.0)
+    w = 2 * np.pi * 4.0
+    x, v, c = 0.01 * np.sin(w * t + 0.37), 0.01 * w * np.cos(w * t + 0.37), np.ones(t.size)
+    fine = model.simulate(t, x, v, c, components=False)[0].force_N[::50]
+    coarse = model.simulate(t[::50], x[::50], v[::50], c[::50], components=False)[0].force_N
+    assert np.sqrt(np.mean((coarse - fine)[800:] ** 2)) < 0.5
+
+
 def test_free_play_without_a_gap_is_neutral_whatever_its_contact():
     rec = stroke(2.0)
     assert np.array_equal(run({"free_play": {"contact_compliance_m_N": 2e-7}}, rec).force_N,

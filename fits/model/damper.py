@@ -112,7 +112,7 @@ def _spencer_loop(t, x, v, u, levels, rows, extrap, y, z, h, rtol, z_scale, heat
         if stepping:
             varying = many and u[i] != u_before
             if cm > 0.0:
-                xd, y, z, h, f_p = _k.advance_mount(t0, t[i], x0, x[i], xd, y, z, h,
+                xd, y, z, h, f_p = _k.advance_mount(t0, t[i], x0, x[i], v0, v[i], xd, y, z, h,
                                                     MOUNT_RTOL_FACTOR * rtol, z_scale,
                                                     c_start, g2, cm)
             elif g2 > 0.0:

@@ -621,17 +621,28 @@ def _solve3(a11, a12, a13, a21, a22, a23, a31, a32, a33, r1, r2, r3):
     return True, s1, s2, s3
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _rod_at(theta, span, x0, x1, v0, v1):
+    """(x, ẋ) at fraction theta of an interval: the chord bent by the curvature the velocity's
+    change gives. Through a stiff mount the chord's miss, A·ω²·Δt²/8 at the stroke's ends,
+    is a force error of k times that (generator B's 5 MN/m at 800 Hz: 2.4 N RMS). Only the
+    change v1 − v0 enters, not v itself: rounded time stamps leave it, and the chord, right."""
+    bend = 0.5 * (v1 - v0) * span
+    return (x0 + theta * (x1 - x0) - theta * (1.0 - theta) * bend,
+            ((x1 - x0) - (1.0 - 2.0 * theta) * bend) / span)
+
+
 @njit(cache=True, nogil=True)
-def advance_mount(t0, t1, x0, x1, xd, y, z, h, rtol, z_scale, c, g2, cm):
-    """Advance (xd, y, z) from t0 to t1 behind a compliant mount, the rod's position linear in
-    between; returns (xd, y, z, h, mount force at t1). Adaptive ode23s substeps."""
+def advance_mount(t0, t1, x0, x1, v0, v1, xd, y, z, h, rtol, z_scale, c, g2, cm):
+    """Advance (xd, y, z) from t0 to t1 behind a compliant mount (`_rod_at`: the rod's
+    position with its curvature); returns (xd, y, z, h, mount force at t1). Adaptive ode23s
+    substeps."""
     span = t1 - t0
     if h <= 0.0 or h > span:
         h = span
     h_floor = span / MAX_SUBSTEPS
     atol_x = rtol * 1e-3
     atol_z = rtol * z_scale
-    dxdt = (x1 - x0) / span
     bound = c[_BOUND]
     tau = t0
     guard = 0
@@ -640,7 +651,9 @@ def advance_mount(t0, t1, x0, x1, xd, y, z, h, rtol, z_scale, c, g2, cm):
         last = tau + h >= t1 - 1e-12 * span
         if last:
             h = t1 - tau
-        xa = x0 + (tau - t0) * dxdt
+        xa, dxdt = _rod_at((tau - t0) / span, span, x0, x1, v0, v1)
+        xm, _ = _rod_at((tau + 0.5 * h - t0) / span, span, x0, x1, v0, v1)
+        xe, _ = _rod_at((tau + h - t0) / span, span, x0, x1, v0, v1)
         f0a, f0b, f0c = _mount_rates(xa, xd, y, z, c, g2, cm)
         # the Jacobian in (xd, y, z) and ∂f/∂t (through the rod) by differences
         dx_ = 1e-7 * max(abs(xd), 1e-6)
@@ -661,13 +674,13 @@ def advance_mount(t0, t1, x0, x1, xd, y, z, h, rtol, z_scale, c, g2, cm):
         ok, k1a, k1b, k1c = _solve3(w11, w12, w13, w21, w22, w23, w31, w32, w33,
                                     f0a + hd * ta_, f0b + hd * tb_, f0c + hd * tc_)
         if ok:
-            f1a, f1b, f1c = _mount_rates(xa + 0.5 * h * dxdt, xd + 0.5 * h * k1a, y + 0.5 * h * k1b,
+            f1a, f1b, f1c = _mount_rates(xm, xd + 0.5 * h * k1a, y + 0.5 * h * k1b,
                                          _clip(z + 0.5 * h * k1c, bound), c, g2, cm)
             ok, s1, s2, s3 = _solve3(w11, w12, w13, w21, w22, w23, w31, w32, w33,
                                      f1a - k1a, f1b - k1b, f1c - k1c)
             k2a, k2b, k2c = s1 + k1a, s2 + k1b, s3 + k1c
             nx, ny, nz = xd + h * k2a, y + h * k2b, z + h * k2c
-            f2a, f2b, f2c = _mount_rates(xa + h * dxdt, nx, ny, _clip(nz, bound), c, g2, cm)
+            f2a, f2b, f2c = _mount_rates(xe, nx, ny, _clip(nz, bound), c, g2, cm)
             ok3, k3a, k3b, k3c = _solve3(
                 w11, w12, w13, w21, w22, w23, w31, w32, w33,
                 f2a - _E32 * (k2a - f1a) - 2.0 * (k1a - f0a) + hd * ta_,

@@ -506,7 +506,7 @@ def simulate_mr(phi, g0, g1, a_c, b_c, x0, q, qd, sub, dt, levels, rows, extrap,
                 c_start = coefficients_at(u, levels, scaled, extrap, p)
                 if cm > 0.0:
                     xp_new, y_new, z_new, h_new, fa_new = advance_mount(
-                        0.0, dt, xd0, xd1, xp, y, z, h, _MOUNT_RTOL_FACTOR * rtol, z_scale,
+                        0.0, dt, xd0, xd1, vd0, vd1, xp, y, z, h, _MOUNT_RTOL_FACTOR * rtol, z_scale,
                         c_start, g2, cm)
                     contact = abs(xd1 - xp_new) > g2
                 else:
