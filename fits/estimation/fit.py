@@ -28,15 +28,9 @@ import numpy as np
 import pandas as pd
 
 from fits.estimation import data as fd
-from fits.estimation import fitfile, metrics
+from fits.estimation import engine, fitfile, metrics
 from fits.estimation import starts as ig
-from fits.estimation.engine import (
-    EngineResult,
-    FitCancelled,
-    fit_initial_state,
-    fit_problem,
-    single_thread_blas,
-)
+from fits.estimation.engine import EngineResult, FitCancelled, fit_initial_state, fit_problem
 from fits.estimation.parameters import state_offset
 from fits.estimation.problem import BAD_RESIDUAL, Block, Problem, simulate_block
 from fits.spencer import parameters as spencer
@@ -496,7 +490,7 @@ def _fit_global(rec, frac, effects, start, say, should_stop, unscored, quick: bo
                                polish_nfev=1, progress=report).si
         # two levels side by side (the compiled kernel releases the GIL); BLAS limited around
         # both, so that one level's exit cannot lift the other's limit
-        with ThreadPoolExecutor(2) as pool, single_thread_blas():
+        with ThreadPoolExecutor(2) as pool, engine.single_thread_blas():
             level_si = list(pool.map(coarse_fit, range(len(levels))))
         lo, hi = level_si[0], level_si[-1]
         shared = {k: float(np.exp(np.mean([np.log(abs(s[k]) + 1e-300) for s in level_si])))
