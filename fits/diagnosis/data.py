@@ -21,10 +21,8 @@ MIN_VALID_SAMPLES = 20              # held-out samples the candidates are judged
 
 @dataclass
 class DiagnosisData:
-    """A session's recorded channels, prepared once by the estimation's rules
-    (`fits.estimation.data`: blocks, unscored samples, held-out cycles, the model input). Each
-    block starts from a fitted state, as in the fit
-    (`fits.diagnosis.refit.state_free_params`)."""
+    """A session's recorded channels with its blocks, unscored samples, held-out cycles and
+    model input (`fits.estimation.data`)."""
 
     time_s: np.ndarray
     displacement_m: np.ndarray

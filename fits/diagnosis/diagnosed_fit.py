@@ -12,8 +12,7 @@ from fits.spencer.parameters import SpencerLevel, SpencerParams
 
 
 def fit_result_of(diag, session_id: str = "") -> FitResult:
-    """A fits.estimation.fit.FitResult of the diagnosis's current model (Spencer + added effects), so
-    it can be saved as a fit file (FitResult.to_json) and driven by the simulator."""
+    """The diagnosis's current model (Spencer + added effects) as a `FitResult`."""
     sp, data, last = diag.model.spencer, diag.data, diag.history[-1]
     m = data.scored
     cur = data.current_A[m]

@@ -56,17 +56,14 @@ from fits.spencer.parameters import CurrentTable, SpencerLevel, SpencerParams
 
 BIC_THRESHOLD = -10.0
 MIN_VALIDATION_GAIN = 0.05          # relative fall of the validation RMSE
-#: a candidate which the data want (ΔBIC) and whose held-out gain is above this but short of
-#: the rule may get a fresh multi-start fit (see `rank_effects`): a stalled local fit still
-#: gains a little held out, an effect that is not there gains nothing (clean sessions: 0.1 %),
-#: and the fresh fit costs more than the rest of the ranking
+#: a candidate the data want (ΔBIC) that gains more than this held out, but short of the rule,
+#: gets a fresh multi-start fit: a stalled local fit still gains a little, an absent effect nothing
 FRESH_START_GAIN = 0.01
 #: significant candidates whose held-out errors are within this fraction of the best are
 #: told apart by ΔBIC instead
 VALIDATION_TIE = 0.01
-#: scored samples the fitting engine's multi-start sees when it supplies a start (the last
-#: whole cycles of every segment): a start only has to land in the right valley, and the
-#: diagnosis's own refit on every training sample finishes it
+#: scored samples (the last whole cycles of each segment) the engine's multi-start sees for a
+#: start: it only has to land in the right valley, the diagnosis's refit finishes it
 START_SAMPLE_BUDGET = 30_000
 #: iterations of add()'s cold start (Broyden updates between full Jacobians): from the
 #: loops' rough model it has far to go, but each iteration is cheap
@@ -131,8 +128,8 @@ NO_CURRENT_STEPS = ("not ranked: no current step falls in the scored data (the c
 #: the field lag of a damper like Spencer's 1997 prototype (η = 190 1/s, REFERENCE §2): a
 #: coil and current driver in good order; a metadata "coil_time_constant_s" overrides it
 EXPECTED_FIELD_LAG_S = 1.0 / 190.0
-#: a fitted field lag this many times the expected one is reported as a lag of its own (the
-#: simulated rig's own damper has 10 ms, 1.9×: a clean session must not name a lag)
+#: a fitted field lag this many times the expected one is reported as a lag of its own (a coil
+#: and driver in good order may lag twice the expected)
 FIELD_LAG_EXCESS = 3.0
 
 
@@ -161,9 +158,7 @@ class FieldLag:
         return f"{head}, about the {1e3 * self.expected_s:.3g} ms {self.expected_from}"
 
     def to_dict(self) -> dict:
-        return {"tau_s": self.tau_s, "expected_s": self.expected_s,
-                "expected_from": self.expected_from, "excessive": self.excessive,
-                "sentence": self.sentence()}
+        return asdict(self) | {"excessive": self.excessive, "sentence": self.sentence()}
 
 
 def field_lag_of(model: DamperModel, data: DiagnosisData,
@@ -298,20 +293,17 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  cold_start: Callable[[str], DamperModel] | None = None) -> Ranking:
     """Fit base + each effect (not already in the base) and rank them on held-out data.
 
-    `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
-    effects); it is tried for a candidate whose polished fit the data want (ΔBIC below the
-    threshold) and which gains a little held out (more than FRESH_START_GAIN) but misses the
-    validation rule: the sign of a stalled local fit. Free play and current lag stall from zero
-    and are always eligible; of the others the best, when no candidate is significant (a fluid
-    inertia from a base that bent its loop towards it: 2.8 % warm, 97.7 % fresh).
-    `cold_start(effect_name)` gives the loops' rough model with the base's effects and that
-    one: when two candidates are significant, both are refitted from it before the verdict.
-
     Stage 1, every candidate: a refit with the base's Spencer Jacobian columns frozen, first the
     effect's magnitude alone, then all its fitted parameters. Stage 2, the `polish_top` best
     and the reference: refits with full Jacobians. The reference (no effect) always gets the same
     stages as the candidates. `threads`: finite-difference columns, and candidates side by
-    side (1 in a batch worker that has one core)."""
+    side (1 in a batch worker that has one core).
+
+    `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
+    effects), tried for the candidates that look like a stalled local fit
+    (`fresh_start_candidates`). `cold_start(effect_name)` gives the loops' rough model with the
+    base's effects and that one: when two candidates are significant, both are refitted from it
+    before the verdict."""
     tic = time.perf_counter()
     say = progress or (lambda f, m: None)
     names = [n for n in (effects or EFFECTS) if n not in base.model.effects]
@@ -322,7 +314,6 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     n_sp = len(spencer_free_params(base.model)) + len(state_free_params(data))
     base_score = Score.of("base", data, base.force_N, base.rss_train, base.n_params)
     half = max(1, candidate_iter // 2)
-    cold_checked: set[str] = set()
     with ThreadPoolExecutor(threads) as pool, ThreadPoolExecutor(threads) as side_by_side, \
             single_thread_blas():
         # a fresh finite-difference Jacobian at the base (the base's own may be a Broyden
@@ -339,15 +330,12 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
             """The magnitude alone from zero and each trial magnitude, then all the effect's
             parameters from the best, with the base's Spencer columns frozen."""
             eff = EFFECTS[name]
-            first = None
-            for mag in (0.0,) + tuple(eff.trial_magnitudes):
-                start = ref.model if mag == 0.0 else ref.model.with_values(
-                    {f"{name}{SEP}{eff.magnitude}": mag})
-                trial = refit(data, start, states=ref.states, effects_to_fit=[name],
-                              max_iter=half, frozen_spencer=frozen, magnitude_only=[name],
-                              pool=pool, should_stop=should_stop, on_iter=tick)
-                if first is None or trial.rss_train < first.rss_train:
-                    first = trial
+            starts = [ref.model] + [ref.model.with_values({f"{name}{SEP}{eff.magnitude}": mag})
+                                    for mag in eff.trial_magnitudes]
+            first = min((refit(data, start, states=ref.states, effects_to_fit=[name],
+                               max_iter=half, frozen_spencer=frozen, magnitude_only=[name],
+                               pool=pool, should_stop=should_stop, on_iter=tick)
+                         for start in starts), key=lambda trial: trial.rss_train)
             res = refit(data, first.model, states=first.states, max_iter=candidate_iter - half,
                         frozen_spencer=frozen, pool=pool, should_stop=should_stop,
                         on_iter=tick)
@@ -405,13 +393,10 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                     results[name] = alt
     cands = _candidates(data, results, ref_score)
     sig = [c for c in cands if c.significant]
-    if cold_start is not None and len(sig) >= 2:
-        # two effects the data want: the base may have bent its Spencer numbers towards one
-        # of them, a valley the warm refits do not leave (generator B's 2 ms skew on the
-        # standard protocol: warm −0.39 ms and 21.9 N held out, so fluid inertia won at
-        # 16.0 N; from the loops' rough model the skew reaches 1.79 N). Both contenders are
-        # refitted from the cold start before the verdict.
-        contenders = [c.effect for c in sig[:2]]
+    # two effects the data want: the base may have bent its Spencer numbers towards one of
+    # them, a valley the warm refits do not leave; both are refitted from the cold start
+    contenders = [c.effect for c in sig[:2]] if cold_start is not None and len(sig) >= 2 else []
+    if contenders:
         tick = _ticker(say, 0.92, 0.08, 2 * COLD_ITER, "checking the two best from a cold start")
 
         def from_cold(name: str) -> RefitResult:
@@ -424,16 +409,13 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
             if cold.rss_train < results[name].rss_train:
                 cold.seconds += results[name].seconds
                 results[name] = cold
-            cold_checked.add(name)
         cands = _candidates(data, results, ref_score)
         sig = [c for c in cands if c.significant]
     for c in cands:
-        c.cold_checked = c.effect in cold_checked
+        c.cold_checked = c.effect in contenders
     verdict = None
     if sig:
-        # held-out errors this close do not tell the candidates apart: the training data
-        # (ΔBIC) decide (the rig's 1 ms skew: compliance 5.131 N, skew 5.169 N held out,
-        # ΔBIC −4320 against −4580; adding the skew reaches the floor, the compliance not)
+        # held-out errors this close do not tell the candidates apart: the training data decide
         close = [c for c in sig if c.score.validation_rmse_N
                  <= (1.0 + VALIDATION_TIE) * sig[0].score.validation_rmse_N]
         verdict = min(close, key=lambda c: c.delta_bic).effect
@@ -489,9 +471,9 @@ def initial_model(data: DiagnosisData, mode: str = "global") -> DamperModel:
         features = loop_features(rec.x[k], rec.v[k], rec.f[k])
         rows[level.current_A] = SpencerLevel(**spencer_from_features(
             features, period_s=fd.period_of(rec.t[k], rec.v[k])))
-    if mode == "per_level" or len(rows) == 1:
-        if len(rows) == 1:
-            return DamperModel(next(iter(rows.values())))
+    if len(rows) == 1:
+        return DamperModel(next(iter(rows.values())))
+    if mode == "per_level":
         return DamperModel(CurrentTable.from_levels(rows))
     cur = np.array(sorted(rows))
     fitlin = lambda name: np.polyfit(cur, [getattr(rows[c], name) for c in cur], 1)
@@ -529,13 +511,13 @@ def better_start(data: DiagnosisData, models: Sequence[DamperModel]) -> DamperMo
     return min(models, key=cost)
 
 
-def with_field_lag(model: DamperModel, data: DiagnosisData, eta0: float = 200.0) -> DamperModel:
-    """Free Spencer's field lag η (start at `eta0`) when current steps fall inside scored data:
+def with_field_lag(model: DamperModel, data: DiagnosisData) -> DamperModel:
+    """Free Spencer's field lag η (start at 200 1/s) when current steps fall inside scored data:
     without it the lag after each step cannot be fitted, and a lag effect would have to stand
     in for η as well."""
     s = model.spencer
     if isinstance(s, SpencerParams) and not math.isfinite(s.eta) and _current_steps_scored(data):
-        return DamperModel(replace(s, eta=eta0), model.effects, rtol=model.rtol)
+        return DamperModel(replace(s, eta=200.0), model.effects, rtol=model.rtol)
     return model
 
 
@@ -553,13 +535,11 @@ def with_centred_loop_shape(model: DamperModel) -> DamperModel:
 
 
 def _current_steps_scored(data: DiagnosisData, window_s: float = 0.1) -> bool:
+    """True when scored samples follow, within `window_s`, a current step inside a block."""
+    t = data.time_s
     steps = np.flatnonzero(np.abs(np.diff(data.current_A)) > 0.05) + 1
-    for k in steps:
-        after = (data.time_s >= data.time_s[k]) & (data.time_s < data.time_s[k] + window_s)
-        same_block = any(lo < k < hi for lo, hi in data.blocks)
-        if same_block and np.any(data.scored & after):
-            return True
-    return False
+    return any(any(lo < k < hi for lo, hi in data.blocks)
+               and np.any(data.scored & (t >= t[k]) & (t < t[k] + window_s)) for k in steps)
 
 
 # ------------------------------------------------------------------ the diagnosis session
@@ -609,8 +589,7 @@ class Diagnosis:
             say(0.0, "base model: multi-start fit")
             fitted = base_from_fitter(samples, metadata, mode, progress=lambda f, m: say(
                 0.8 * f, f"base model: {m}"))
-            # the engine's fit can land far off (generator B's phase-lead session: 4866 N on
-            # the training cycles, the loops' rough model 124 N): one simulation each decides
+            # the engine's fit can land worse than the loops' rough model: one simulation each decides
             start = better_start(data, [m for m in (fitted, initial_model(data, mode)) if m])
         say(0.8, "base model: refit on the training cycles")
         base = refit(data, with_field_lag(start, data), max_iter=base_iter,
@@ -649,33 +628,29 @@ class Diagnosis:
     def add(self, effect: str, *, max_iter: int = 150, fresh: bool | None = None,
             should_stop=None, progress=None) -> HistoryEntry:
         """Refit with `effect` added, keeping the best of several starts on the training
-        samples: the ranking's candidate (warm, full Jacobians); a cold start, the loops' own
-        rough model (`initial_model`) with the model's effects and this one; and — `fresh` —
-        the candidate with its loop shape centred, and the fitting engine's multi-start fit
-        with all the model's effects. The base may have bent its Spencer numbers to mimic the
-        missing effect, a valley a local refit does not leave (generator B's fluid inertia:
-        warm 51.6 N on the training cycles, cold 2.6 N). By default `fresh` is on for effects
-        that stall from zero (free play, current lag), where that happens most. The cold start
-        is skipped when the ranking has already refitted this candidate from it.
-        `progress(fraction, message)` hears each start; stopped (`should_stop`), it keeps the
-        best refit so far."""
+        samples: the ranking's candidate (warm, full Jacobians); a cold start, the loops' rough
+        model (`initial_model`) with the model's effects and this one, unless the ranking has
+        refitted the candidate from it already; and — `fresh` — the candidate with its loop
+        shape centred and the fitting engine's multi-start fit with all the model's effects.
+        The base may have bent its Spencer numbers to mimic the missing effect, a valley a local
+        refit does not leave; `fresh` is on by default for the effects that stall from zero
+        (free play, current lag), where that happens most. `progress(fraction, message)` hears
+        each start; stopped (`should_stop`), it keeps the best refit so far."""
         say = progress or (lambda fraction, message: None)
         stalls = get_effect(effect).stalls_from_zero          # an unknown effect raises here
         fresh = stalls if fresh is None else fresh
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")
         start, states, cold_done = self.model, self.current.states, False
-        if self.last_ranking is not None:
-            for c in self.last_ranking.candidates:
-                if c.effect == effect and c.model is not None:
-                    start, states, cold_done = c.model, c.states, c.cold_checked
+        for c in self.last_ranking.candidates if self.last_ranking else []:
+            if c.effect == effect and c.model is not None:
+                start, states, cold_done = c.model, c.states, c.cold_checked
         samples, metadata, mode = self._source
         best = None
 
         def start_from(what: str, model: DamperModel, n_iter: int, lo: float, hi: float,
                        full_every: int = 1) -> None:
-            """Refit from `model` (and the start's initial states), filling [lo, hi] of the
-            bar; keep it if it is the best."""
+            """Refit from `model` and the start's states, filling [lo, hi] of the bar; keep the best."""
             nonlocal best
             say(lo, f"{effect}: {what}")
             res = refit(self.data, model, states=states, effects_to_fit=[effect],
@@ -742,7 +717,6 @@ class Diagnosis:
                "history": [h.to_dict() for h in self.history]}
         if ranking is not None:
             r = ranking.to_dict()
-            out.update(candidates=r["candidates"], verdict=r["verdict"], rule=r["rule"],
-                       finding=r["finding"], field_lag=r["field_lag"],
-                       reference=r["reference"], ranking_seconds=r["seconds"])
+            out.update({k: r[k] for k in ("candidates", "verdict", "rule", "finding", "field_lag",
+                                          "reference")}, ranking_seconds=r["seconds"])
         return out

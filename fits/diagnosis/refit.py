@@ -39,8 +39,7 @@ MAX_RECENTRES = 8
 
 
 def _pos(name, value, lo=1e-3, hi=1e20):
-    # wide: the fit's c0, c1, k0 can sit decades from the loop's scale (clipping them to a
-    # narrower box ruined generator B's phase-lead base)
+    # wide: the fit's c0, c1, k0 can sit decades from the loop's scale
     return positive(name, value, lower=lo, upper=hi)
 
 
@@ -116,14 +115,10 @@ def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
 
 def effect_free_params(name: str, magnitude_only: bool = False) -> list[FreeParam]:
     eff = get_effect(name)
-    out = []
-    for p in eff.params:
-        if p.name not in eff.fitted or (magnitude_only
-                                        and p.name not in eff.magnitude_names()):
-            continue
-        out.append(FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, p.log,
-                             1.0 if p.log else (p.upper - p.lower) / 20.0))
-    return out
+    freed = eff.magnitude_names() if magnitude_only else eff.fitted
+    return [FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, p.log,
+                      1.0 if p.log else (p.upper - p.lower) / 20.0)
+            for p in eff.params if p.name in eff.fitted and p.name in freed]
 
 
 # ------------------------------------------------------------------------------ optimiser
@@ -196,13 +191,12 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     the shared Jacobian (`fits.estimation.jacobian`): frozen columns, Broyden updates between
     full differences every `full_every` iterates, at most `max_iter` iterates.
 
-    Each call is confined to a box around its start, ±TRUST_BOX steps of the former
-    Levenberg–Marquardt's step caps (a factor e^TRUST_BOX of a log parameter, 3·TRUST_BOX
-    scale units of a linear one), and called again around its end when it ended on the box's
-    edge: long refits still travel, but no first step lands decades away, where the stiff
-    integration crawls. A fit that stops on a Broyden-updated Jacobian is checked from its
-    end with a fresh one (a rough Jacobian can point nowhere). Returns (q, force, rss, J) of
-    the best point evaluated."""
+    Each call is confined to a box around its start (a factor e^TRUST_BOX of a log parameter,
+    3·TRUST_BOX scale units of a linear one), and called again around its end when it ended
+    on the box's edge: long refits still travel, but no first step lands decades away, where
+    the stiff integration crawls. A fit that stops on a Broyden-updated Jacobian is checked
+    from its end with a fresh one (a rough Jacobian can point nowhere). Returns (q, force,
+    rss, J) of the best point evaluated."""
     lo = np.array([p.q_bounds[0] for p in obj.params])
     hi = np.array([p.q_bounds[1] for p in obj.params])
     half = TRUST_BOX * np.array([1.0 if p.log else 3.0 for p in obj.params])

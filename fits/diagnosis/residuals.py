@@ -83,14 +83,12 @@ def binned(values: np.ndarray, residual: np.ndarray, bins: int = 40) -> Binned:
     return Binned(0.5 * (edges[:-1] + edges[1:]), mean, std, count)
 
 
-def current_levels(current: np.ndarray, tol_A: float = 0.05) -> np.ndarray:
-    """Level id per sample: currents rounded to groups within `tol_A`."""
-    order = np.unique(np.round(current, 3))
+def current_levels(current: np.ndarray, tol_A: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Level id per sample and the levels: currents rounded to groups within `tol_A`."""
     reps = []
-    for c in order:
-        if reps and c - reps[-1] <= tol_A:
-            continue
-        reps.append(c)
+    for c in np.unique(np.round(current, 3)):
+        if not reps or c - reps[-1] > tol_A:
+            reps.append(c)
     reps = np.array(reps)
     return np.abs(current[:, None] - reps[None, :]).argmin(axis=1), reps
 
@@ -119,9 +117,8 @@ def cycle_bounds(v: np.ndarray) -> np.ndarray:
     if up.size < 2:
         return up
     # drop crossings made by noise: keep those at least a fifth of the median period apart
-    gaps = np.diff(up)
     keep = [up[0]]
-    min_gap = 0.2 * np.median(gaps)
+    min_gap = 0.2 * np.median(np.diff(up))
     for i in up[1:]:
         if i - keep[-1] >= min_gap:
             keep.append(i)
@@ -131,21 +128,12 @@ def cycle_bounds(v: np.ndarray) -> np.ndarray:
 def cycle_trend(t, v, current, force, model_force) -> CycleTrend:
     b = cycle_bounds(v)
     r = force - model_force
-    mids, means, rms, amp, mamp, cur = [], [], [], [], [], []
-    for lo, hi in zip(b[:-1], b[1:]):
-        if hi - lo < 8:
-            continue
-        sl = slice(lo, hi)
-        mids.append(0.5 * (t[lo] + t[hi - 1]))
-        means.append(np.mean(r[sl]))
-        rms.append(np.sqrt(np.mean(r[sl] ** 2)))
-        amp.append(0.5 * np.ptp(force[sl]))
-        mamp.append(0.5 * np.ptp(model_force[sl]))
-        cur.append(np.median(current[sl]))
-    arr = lambda z: np.asarray(z, float)
-    mids, means = arr(mids), arr(means)
+    rows = [(0.5 * (t[lo] + t[hi - 1]), np.mean(r[lo:hi]), np.sqrt(np.mean(r[lo:hi] ** 2)),
+             0.5 * np.ptp(force[lo:hi]), 0.5 * np.ptp(model_force[lo:hi]), np.median(current[lo:hi]))
+            for lo, hi in zip(b[:-1], b[1:]) if hi - lo >= 8]
+    mids, means, rms, amp, mamp, cur = np.array(rows, float).reshape(-1, 6).T
     slope = float(np.polyfit(mids, means, 1)[0]) if mids.size > 2 else 0.0
-    return CycleTrend(mids, means, arr(rms), arr(amp), arr(mamp), arr(cur), slope)
+    return CycleTrend(mids, means, rms, amp, mamp, cur, slope)
 
 
 def _corr(a: np.ndarray, b: np.ndarray) -> float:
@@ -200,10 +188,9 @@ def where_it_fails(x, v, current, residual) -> dict:
     total = rms(np.ones_like(residual, bool))
     levels = [{"current_A": float(c), "rmse_N": rms(ids == k)} for k, c in enumerate(reps)]
     loop = {name: rms(m) for name, m in parts.items()}
-    worst_level = max(levels, key=lambda d: d["rmse_N"]) if levels else None
-    worst_part = max(loop, key=lambda k: loop[k]) if loop else None
+    worst_part = max(loop, key=loop.get)
     return {"rmse_N": total, "levels": levels, "loop_parts": loop,
-            "worst_level_A": None if worst_level is None else worst_level["current_A"],
+            "worst_level_A": max(levels, key=lambda d: d["rmse_N"])["current_A"] if levels else None,
             "worst_part": worst_part,
             "summary": _where_sentence(total, levels, loop, worst_part)}
 

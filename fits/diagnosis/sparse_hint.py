@@ -9,7 +9,7 @@ quadratic (orifice-like) damping term is missing.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -29,8 +29,7 @@ class SparseHint:
     text: str
 
     def to_dict(self) -> dict:
-        return {"terms": [t.__dict__ for t in self.terms], "explained": self.explained,
-                "text": self.text}
+        return asdict(self)
 
 
 def term_library(x, v, a, heat_J=None, model_force=None, dt_s: float = 1e-3
@@ -100,12 +99,9 @@ def sparse_hint(residual, x, v, a, *, heat_J=None, model_force=None, dt_s: float
     fitted = theta @ coef_std
     total = float(y @ y) or 1.0
     explained = 1.0 - float((y - fitted) @ (y - fitted)) / total
-    terms = []
-    for j in np.flatnonzero(coef_std):
-        contrib = theta[:, j] * coef_std[j]
-        share = float(np.dot(contrib, y)) / total
-        terms.append(Term(names[j], float(coef_std[j] / std[j]), lib[names[j]][1], share))
-    terms.sort(key=lambda t: -abs(t.share))
+    terms = sorted((Term(names[j], float(coef_std[j] / std[j]), lib[names[j]][1],
+                         float(np.dot(theta[:, j] * coef_std[j], y)) / total)
+                    for j in np.flatnonzero(coef_std)), key=lambda t: -abs(t.share))
     if not terms or explained < 0.05:
         text = "no simple term explains the residual (it looks like noise)"
     else:
