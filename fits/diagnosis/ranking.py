@@ -363,16 +363,14 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                         for n in polish}
         tick = _ticker(say, 0.7, 0.2, polish_iter + sum(polish_iters.values()),
                        "polishing the best candidates")
-        # one full Jacobian each, Broyden updates after it; the reference beside the
-        # candidates (the longest, those that stall from zero, first)
+        # one full Jacobian each, Broyden updates after it; the reference (None) beside the
+        # candidates, the longest (those that stall from zero) first
         def polished(name: str | None) -> RefitResult:
             start = ref if name is None else results[name]
             res = refit(data, start.model, states=start.states,
-                        max_iter=polish_iter if name is None else polish_iters[name],
-                        full_every=polish_iter + 1, pool=pool, should_stop=should_stop,
-                        on_iter=tick)
-            if name is not None:
-                res.seconds += start.seconds
+                        max_iter=polish_iters.get(name, polish_iter), full_every=polish_iter + 1,
+                        pool=pool, should_stop=should_stop, on_iter=tick)
+            res.seconds += start.seconds
             return res
 
         jobs = sorted(polish, key=lambda n: -polish_iters[n]) + [None]
@@ -592,8 +590,7 @@ class Diagnosis:
             # the engine's fit can land worse than the loops' rough model: one simulation each decides
             start = better_start(data, [m for m in (fitted, initial_model(data, mode)) if m])
         say(0.8, "base model: refit on the training cycles")
-        base = refit(data, with_field_lag(start, data), max_iter=base_iter,
-                     should_stop=should_stop,
+        base = refit(data, with_field_lag(start, data), max_iter=base_iter, should_stop=should_stop,
                      on_iter=lambda k: say(0.8 + 0.2 * min(1.0, k / base_iter),
                                            f"base model: refit, iteration {k}"))
         say(1.0, "base model ready")

@@ -155,8 +155,7 @@ class _Objective:
     def states(self, q: np.ndarray) -> np.ndarray:
         if self.state_start is None:
             return self.states0
-        j = self.state_start
-        n = self.states0.size
+        j, n = self.state_start, self.states0.size
         return np.array([p.from_q(float(v)) for p, v in zip(self.params[j:j + n], q[j:j + n])]
                         ).reshape(self.states0.shape)
 
@@ -262,8 +261,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
             template = template.with_values({f"{name}{SEP}{p.name}": p.default
                                              for p in get_effect(name).params})
     if states is None:
-        states = fitted_states(data, template) if fit_spencer else \
-            np.zeros((len(data.blocks), 2))
+        states = fitted_states(data, template) if fit_spencer else np.zeros((len(data.blocks), 2))
     states = np.asarray(states, dtype=float)
     params = spencer_free_params(template) + state_free_params(data) if fit_spencer else []
     n_sp = len(params)

@@ -1,1 +1,1 @@
-"""Figures: the paper-style comparison plots and the diagnosis report (matplotlib, Agg)."""
+"""Figures: the paper-style comparison plots and the diagnosis report (matplotlib)."""

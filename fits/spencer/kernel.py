@@ -623,10 +623,9 @@ def _solve3(a11, a12, a13, a21, a22, a23, a31, a32, a33, r1, r2, r3):
 
 @njit(cache=True, nogil=True, inline="always")
 def _rod_at(theta, span, x0, x1, v0, v1):
-    """(x, ẋ) at fraction theta of an interval: the chord bent by the curvature the velocity's
-    change gives. Through a stiff mount the chord's miss, A·ω²·Δt²/8 at the stroke's ends,
-    is a force error of k times that (generator B's 5 MN/m at 800 Hz: 2.4 N RMS). Only the
-    change v1 − v0 enters, not v itself: rounded time stamps leave it, and the chord, right."""
+    """(x, ẋ) at fraction theta of an interval: the chord bent by the curvature v1 − v0 gives
+    (a stiff mount passes the chord's miss, A·ω²·Δt²/8, as k times that in force). Only the
+    change of v enters, not v itself: rounded time stamps leave it right, as the chord."""
     bend = 0.5 * (v1 - v0) * span
     return (x0 + theta * (x1 - x0) - theta * (1.0 - theta) * bend,
             ((x1 - x0) - (1.0 - 2.0 * theta) * bend) / span)
