@@ -26,6 +26,7 @@ Jacobians, so the error reported in the history is that of a proper fit.
 """
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -274,13 +275,12 @@ def ranked_for_display(ranking: Ranking) -> list[Candidate]:
 
 
 def _ticker(say, start: float, span: float, iterations: int, message: str):
-    """A refit's `on_iter` hook that moves the bar over [start, start + span] as `iterations`
-    iterations (counted over several refits) pass."""
-    done = [0]
+    """A refit's `on_iter` hook moving the bar over [start, start + span] as `iterations`
+    iterations pass (counted over refits in two threads: `next` on a count is atomic)."""
+    done = itertools.count(1)
 
     def tick(_k: int) -> None:
-        done[0] += 1
-        say(start + span * min(1.0, done[0] / max(iterations, 1)), message)
+        say(start + span * min(1.0, next(done) / max(iterations, 1)), message)
     return tick
 
 
