@@ -127,3 +127,58 @@ def test_copies_keep_an_eta_that_overrides_the_spencer_objects_own():
     assert m.with_values({"eta": 300.0}).eta == 300.0          # the Spencer's own, set, holds
     plain = DamperModel(sp)
     assert plain.without().eta == sp.eta and plain.with_values({"eta": 250.0}).eta == 250.0
+
+
+@pytest.mark.parametrize("effects, same_spencer, changed", [
+    ({"coulomb_friction": {"force_N": 30.0}}, True, {"coulomb_friction__force_N": 45.0}),
+    ({"channel_skew": {"delay_s": 0.001}}, True, {"channel_skew__delay_s": 0.002}),
+    ({"series_compliance": {"compliance_m_N": 3e-7}}, True,
+     {"series_compliance__compliance_m_N": 5e-7}),
+    ({"current_lag": {"tau_s": 0.02}}, False, {"current_lag__tau_s": 0.03}),
+    ({"thermal_fade": {"fade_per_kJ": 0.03}}, False, {"thermal_fade__fade_per_kJ": 0.05}),
+    ({}, False, {"c0a": 2000.0}),
+], ids=["force", "output", "series", "input", "parameter", "spencer"])
+def test_a_memo_of_spencer_runs_gives_the_same_numbers_and_is_used_only_where_they_are(
+        effects, same_spencer, changed):
+    """`reuse` (fits.model.reuse): a model whose change leaves the Spencer run as it was (a
+    force or output effect, a series effect's first pass) takes that run from the memo; any
+    change of what Spencer sees (its numbers, an input or parameter effect) runs anew; either
+    way the force is the one a plain simulation gives, to the bit."""
+    from fits.model.reuse import SpencerRuns
+    t, x, v, c, a = record()
+    memo = SpencerRuns()
+    model = DamperModel(sim_rig_damper(), effects)
+    other = model.with_values(changed)
+    for m in (model, other):
+        plain, _ = m.simulate(t, x, v, c, acceleration_m_s2=a, components=False)
+        kept, _ = m.simulate(t, x, v, c, acceleration_m_s2=a, components=False, reuse=memo)
+        np.testing.assert_array_equal(kept.force_N, plain.force_N)
+    assert memo.hits == (1 if same_spencer else 0)
+    assert not np.array_equal(plain.force_N, DamperModel(sim_rig_damper(), effects).simulate(
+        t, x, v, c, acceleration_m_s2=a, components=False)[0].force_N)
+    # a kept run cannot be changed behind the memo's back
+    assert memo._runs and not any(part.flags.writeable for run in memo._runs.values()
+                                  for part in run if isinstance(part, np.ndarray))
+    # a chunk that continues a record is never taken from (or given to) the memo
+    first, state = model.simulate(t[:100], x[:100], v[:100], c[:100], acceleration_m_s2=a[:100],
+                                  components=False)
+    before = (memo.hits, memo.misses)
+    model.simulate(t[100:], x[100:], v[100:], c[100:], acceleration_m_s2=a[100:],
+                   components=False, state=state, reuse=memo)
+    assert (memo.hits, memo.misses) == before
+
+
+def test_a_memo_of_spencer_runs_keeps_to_its_bounds():
+    from fits.model.reuse import SpencerRuns
+    t, x, v, c, a = record(seconds=2.0)
+    memo = SpencerRuns(max_runs=3)
+    for k in range(5):
+        DamperModel(sim_rig_damper()).with_values({"c0a": 1000.0 + k}).simulate(
+            t, x, v, c, components=False, reuse=memo)
+    assert len(memo._runs) == 3 and memo.misses == 5
+    run_bytes = memo._bytes / 3
+    small = SpencerRuns(max_bytes=int(1.5 * run_bytes))
+    for k in range(3):
+        DamperModel(sim_rig_damper()).with_values({"c0a": 1000.0 + k}).simulate(
+            t, x, v, c, components=False, reuse=small)
+    assert len(small._runs) == 1

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -13,6 +13,7 @@ from fits.estimation import data as fd
 from fits.estimation.parameters import state_offset
 from fits.estimation.problem import SIMULATION_FAILURES
 from fits.model.damper import DamperModel
+from fits.model.reuse import SpencerRuns
 from sessions.signals import derivative
 
 MIN_TRAIN_SAMPLES = 200             # scored training samples: ~10× the model's parameters
@@ -35,6 +36,12 @@ class DiagnosisData:
     scored: np.ndarray               # bool: used at all
     train: np.ndarray                # bool: scored and fitted
     valid: np.ndarray                # bool: scored and held out
+    #: each block's memo of Spencer runs (`fits.model.reuse`): the arrays above never change
+    _runs: dict[int, SpencerRuns] = field(default_factory=dict, init=False, repr=False,
+                                          compare=False)
+
+    def spencer_runs(self, block: int) -> SpencerRuns:
+        return self._runs.setdefault(block, SpencerRuns())
 
     @property
     def n_train(self) -> int:
@@ -127,7 +134,8 @@ def block_output(model: DamperModel, data: DiagnosisData, block: int,
         out, _ = model.simulate(data.time_s[sl], data.displacement_m[sl],
                                 data.velocity_m_s[sl], data.current_A[sl],
                                 acceleration_m_s2=data.acceleration_m_s2[sl],
-                                initial_state=initial, components=False)
+                                initial_state=initial, components=False,
+                                reuse=data.spencer_runs(block))
     except SIMULATION_FAILURES:
         return None
     return out

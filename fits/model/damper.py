@@ -32,6 +32,7 @@ from numba import njit
 
 from fits.model import SEP
 from fits.model.effects import EFFECTS, Effect, Signals, get_effect
+from fits.model.reuse import SpencerRuns
 from fits.spencer import jit_cache
 from fits.spencer import kernel as _k
 from fits.spencer.parameters import (
@@ -274,13 +275,15 @@ class DamperModel:
     def simulate(self, time_s, displacement_m, velocity_m_s, current_A, *,
                  acceleration_m_s2=None, state: ModelState | None = None,
                  initial_state: tuple[float, float] = (0.0, 0.0),
-                 components: bool = True) -> tuple[ModelOutput, ModelState]:
+                 components: bool = True, reuse: SpencerRuns | None = None
+                 ) -> tuple[ModelOutput, ModelState]:
         """Simulate one record or the next chunk of one. Returns (output, state for next chunk).
 
         With no `state` the damper starts at rest (y = x(0), z = 0, no heat) with its field at
         the first command, or `initial_state` = (dy_m, z) away from it: y(0) = rest + dy_m,
         z(0) = z (a record that starts mid-motion). `components=False` skips the reference run
-        (faster, for fitting)."""
+        (faster, for fitting). `reuse`: a memo of this record's Spencer runs
+        (`fits.model.reuse`), used for a whole record (no `state`)."""
         t = np.ascontiguousarray(time_s, dtype=np.float64)
         x = np.ascontiguousarray(displacement_m, dtype=np.float64)
         v = np.ascontiguousarray(velocity_m_s, dtype=np.float64)
@@ -301,7 +304,8 @@ class DamperModel:
         raw = Signals(t, x, v, c, acc)
         series = self._by_kind("series")
         if series:
-            return self._simulate_in_series(*series[0], raw, state, initial_state, components)
+            return self._simulate_in_series(*series[0], raw, state, initial_state, components,
+                                            reuse)
 
         effect_states = {} if state is None else dict(state.effects)
         sig = raw
@@ -310,8 +314,13 @@ class DamperModel:
             sig, effect_states[eff.name] = eff.transform(p, sig, effect_states.get(eff.name))
 
         scaling = [eff.scaling(p) for eff, p in parameters]
+        if state is not None:
+            reuse = None
+        # what the inputs make of the record: the rest of the run's key is the kernel's
+        inputs_key = tuple((eff.name, tuple(sorted(p.items()))) for eff, p in inputs)
         f_sp, y, z, u, heat, kstate = self._run_spencer(
-            sig, scaling, None if state is None else state.kernel, initial_state)
+            sig, scaling, None if state is None else state.kernel, initial_state,
+            reuse, inputs_key)
 
         comps: dict[str, np.ndarray] = {}
         ref_state = None
@@ -343,19 +352,20 @@ class DamperModel:
 
     def _simulate_in_series(self, eff: Effect, p: dict[str, float], raw: Signals,
                             state: ModelState | None, initial_state: tuple[float, float],
-                            components: bool):
+                            components: bool, reuse: SpencerRuns | None):
         """The damper behind a compliant load path: it strokes x − δ(F). One fixed-point pass
         (the force on the rod's own motion gives δ; the damper runs again on x − δ): the
         error is of order (damper stiffness × compliance)², under 1 % for mounts ten times
         stiffer than the damper. Components: those of the first pass, plus this effect's
-        change. The first pass and the last force sample carry to the next chunk."""
+        change. The first pass and the last force sample carry to the next chunk. The first
+        pass strokes the raw record (`reuse` may know it), the second does not."""
         inner = self.without(eff.name)
         first_state, second_state, last = (None, None, None) if state is None else \
             state.effects[eff.name]
         first, first_state = inner.simulate(
             raw.time_s, raw.displacement_m, raw.velocity_m_s, raw.current_A,
             acceleration_m_s2=raw.acceleration_m_s2, state=first_state,
-            initial_state=initial_state, components=components)
+            initial_state=initial_state, components=components, reuse=reuse)
         t, f = raw.time_s, first.force_N
         # backward differences, the previous chunk's last sample in front: chunks take the
         # same differences as the whole record (a record's first sample: the forward one)
@@ -376,12 +386,10 @@ class DamperModel:
         return out, ModelState(second_state.kernel, {eff.name: carried}, None, components)
 
     def _run_spencer(self, sig: Signals, scaling, prev: _KernelState | None,
-                     initial_state: tuple[float, float]):
+                     initial_state: tuple[float, float], reuse: SpencerRuns | None = None,
+                     inputs_key: tuple = ()):
         t, x, v, cmd = sig.time_s, sig.displacement_m, sig.velocity_m_s, sig.current_A
         table = self._table
-        # the field follows the command through Spencer's η filter
-        u = lag_continuing(t, cmd, self.eta,
-                           None if prev is None else (prev.t, prev.command, prev.field))
         heat_rate, v_asym = np.zeros(_k.N_PARAMS), np.zeros(_k.N_PARAMS)
         cooling, v_smooth = math.inf, 1.0
         for sc in scaling:
@@ -394,6 +402,17 @@ class DamperModel:
             cooling = min(cooling, sc.cooling_time_s)
         g2 = max([sc.play_half_gap_m for sc in scaling], default=0.0)
         cm = max([sc.play_compliance_m_N for sc in scaling], default=0.0)
+        key = None
+        if reuse is not None and prev is None:
+            key = (inputs_key, table.levels.tobytes(), table.rows.tobytes(),
+                   bool(table.extrapolate), self.eta, self.rtol, heat_rate.tobytes(), cooling,
+                   v_asym.tobytes(), v_smooth, g2, cm, tuple(initial_state))
+            run = reuse.get(key)
+            if run is not None:
+                return run
+        # the field follows the command through Spencer's η filter
+        u = lag_continuing(t, cmd, self.eta,
+                           None if prev is None else (prev.t, prev.command, prev.field))
         # at rest, the piston is pressed against the end of the gap its gas force pushes it to
         side0 = 0 if g2 <= 0.0 else (1 if table.rows[0][_K1] * (
             float(x[0]) - table.rows[0][_X0]) >= 0.0 else -1)
@@ -413,6 +432,8 @@ class DamperModel:
             vp, upv, g2, cm, xd0, side0, f0)
         ks = _KernelState(float(t[-1]), float(x[-1]), float(v[-1]), float(cmd[-1]),
                           float(u[-1]), y, z, h, q, pw, xd, int(side), f_last)
+        if key is not None:
+            return reuse.put(key, (force, ys, zs, u, qs, ks))
         return force, ys, zs, u, qs, ks
 
 
