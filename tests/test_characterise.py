@@ -664,3 +664,24 @@ def test_the_report_lists_only_files_it_wrote(tmp_path):
     files = write_report(short, tmp_path, pdf=True)
     assert [p.name for p in files] == ["index.html"] and files[0].is_file()
     assert not (tmp_path / "report.pdf").exists()
+
+
+def test_a_friction_limit_not_measured_names_the_sessions_own_low_speed(tmp_path):
+    """The condition of a friction row with no friction stroke is the low speed the session
+    was characterised with, not a fixed 5 mm/s."""
+    f = tmp_path / "s.toml"
+    f.write_text("[settings]\nlow_speed_m_s = 0.008\n[friction]\nmax_N = 50.0\n")
+    r = characterise(record([step(2.0, 0.01, viscous(1000.0))]), spec=load_spec(f))
+    (row,) = [row for row in r.spec.rows if row.item == "friction"]
+    assert row.condition == "below 8 mm/s" and row.verdict == "NOT MEASURED"
+
+
+def test_report_cells_are_escaped_for_html_only():
+    """The PDF's tables are drawn text: an apostrophe in a note stays one (it showed as
+    &#x27;)."""
+    from fits.characterise.report import _f, cell_text
+
+    note = "fluctuation > 15 % on the operator's step"
+    assert cell_text(note) == note
+    assert _f(note) == "fluctuation &gt; 15 % on the operator&#x27;s step"
+    assert cell_text(None) == cell_text(math.nan) == "–" and cell_text(1234.5678) == "1235"

@@ -1,19 +1,19 @@
-"""Matplotlib figures of a characterisation (Agg, for the HTML and PDF reports)."""
+"""Matplotlib figures of a characterisation, for the HTML and PDF reports: bare `Figure`s,
+not pyplot's, so that importing this module (the GUI does) leaves matplotlib's backend alone
+and no figure outlives its report."""
 from __future__ import annotations
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from fits.characterise.loops import closed  # noqa: E402  (the GUI takes it from here too)
+from fits.characterise.loops import closed  # (the GUI takes it from here too)
 
 PASS_COLOUR, FAIL_COLOUR, MISSING_COLOUR = "#2ca02c", "#d62728", "#7f7f7f"
 
 
 def _colours(n: int):
-    cmap = plt.get_cmap("viridis")
+    cmap = matplotlib.colormaps["viridis"]
     return [cmap(0.1 + 0.75 * k / max(n - 1, 1)) for k in range(n)]
 
 
@@ -31,7 +31,8 @@ def fv_figure(result, others=()):
     """Peak force against peak velocity per current, rebound solid, compression dashed (as
     magnitudes on one side, the way dyno software plots them), with the spec's targets and
     the curves of other runs (`others`: (label, result) pairs) in grey."""
-    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    fig = Figure(figsize=(7.5, 5.0))
+    ax = fig.subplots()
     levels = sorted({c.current_A for c in result.curves})
     cols = dict(zip(levels, _colours(len(levels))))
     net = result.gas_subtracted
@@ -83,7 +84,8 @@ def loops_figure(result, max_panels: int = 4):
     levels = characteristic_loops(result)
     keys = list(levels)[:max_panels]
     n = max(len(keys), 1)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n + 1, 4.4), squeeze=False, sharey=True)
+    fig = Figure(figsize=(4.2 * n + 1, 4.4))
+    axes = fig.subplots(1, n, squeeze=False, sharey=True)
     for ax, key in zip(axes[0], keys):
         ls = levels[key]
         for lp, c in zip(ls, _colours(len(ls))):
@@ -98,7 +100,8 @@ def loops_figure(result, max_panels: int = 4):
 
 
 def energy_figure(result):
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    ax = fig.subplots(1, 2)
     levels = sorted({lp.current_A for lp in result.loops})
     for lv, colour in zip(levels, _colours(len(levels))):
         ls = sorted((lp for lp in result.loops if lp.current_A == lv),
@@ -113,7 +116,8 @@ def energy_figure(result):
 
 
 def mr_figure(result):
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    ax = fig.subplots(1, 2)
     for direction, style in (("rebound", "-o"), ("compression", "--s")):
         ds = [d for d in result.dynamic_range if d.direction == direction]
         ax[0].plot([d.speed_m_s for d in ds], [d.ratio for d in ds], style, ms=4,
@@ -132,7 +136,8 @@ def mr_figure(result):
             ax[1].axhline(level, color="0.5", ls=":", lw=0.8)
         ax[1].legend(fontsize=6.5)
         t90 = [s.response_time_s * 1e3 for s in result.steps if np.isfinite(s.response_time_s)]
-        ax[1].set_xlim(-0.05 * max(t90 or [100.0]) * 5, 5 * float(np.median(t90 or [100.0])))
+        right = 5 * float(np.median(t90 or [100.0]))
+        ax[1].set_xlim(-0.05 * right, right)
     _axes(ax[1], "time from t10 of the current [ms]", "force response (0 → 1)",
           "Current-step response")
     ax[1].set_ylim(-0.2, 1.3)
@@ -140,7 +145,8 @@ def mr_figure(result):
 
 
 def gas_friction_figure(result):
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    ax = fig.subplots(1, 2)
     g = result.gas
     if g is not None:
         ax[0].plot(g.position_m * 1e3, g.gas_force_N, "-o", ms=3, label="gas force (push-out)")
@@ -167,7 +173,8 @@ def gas_friction_figure(result):
 
 
 def thermal_figure(result):
-    fig, ax = plt.subplots(figsize=(7.5, 4))
+    fig = Figure(figsize=(7.5, 4))
+    ax = fig.subplots()
     for t in result.thermal:
         ax.plot(t.temperature_C, t.force_N, ".", ms=3,
                 label=f"{t.current_A:g} A {t.direction}: {t.fade_pct_per_K:+.2f} %/K")

@@ -22,12 +22,17 @@ VERDICT_COLOURS = {"PASS": "#d8f5d8", "FAIL": "#f9d0d0"}      # else #eee (as .N
 PDF_ROWS = 28                                                   # table rows per PDF page
 
 
-def _f(v) -> str:
+def cell_text(v) -> str:
+    """A table cell as text: numbers to 4 digits, nothing (or not finite) as a dash."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "–"
     if isinstance(v, float):
         return f"{v:.4g}"
-    return html.escape(str(v))
+    return str(v)
+
+
+def _f(v) -> str:
+    return html.escape(cell_text(v))
 
 
 def _cells(tag: str, texts) -> str:
@@ -142,8 +147,8 @@ def write_html(result, out: Path, images: list[str]) -> Path:
 def write_pdf(result, out: Path, figs) -> Path | None:
     """report.pdf: the figures, then the tables; None, and no file, when there is nothing to
     put in it (no figure, no table row)."""
-    import matplotlib.pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
+    from matplotlib.figure import Figure
 
     path = out / "report.pdf"
     path.unlink(missing_ok=True)        # an earlier report's PDF is not this one's
@@ -156,10 +161,11 @@ def write_pdf(result, out: Path, figs) -> Path | None:
         for title, header, rows, classes in tables:
             for start in range(0, len(rows), PDF_ROWS):
                 chunk = rows[start:start + PDF_ROWS]
-                fig, ax = plt.subplots(figsize=(11.7, 8.3))
+                fig = Figure(figsize=(11.7, 8.3))
+                ax = fig.subplots()
                 ax.axis("off")
                 ax.set_title(title + (" (continued)" if start else ""), loc="left")
-                cells = [[_f(c).replace("&gt;", ">") for c in r] for r in chunk]
+                cells = [[cell_text(c) for c in r] for r in chunk]
                 tab = ax.table(cellText=cells, colLabels=header, loc="upper left",
                                cellLoc="right")
                 tab.auto_set_font_size(False)
@@ -170,15 +176,12 @@ def write_pdf(result, out: Path, figs) -> Path | None:
                         for j in range(len(header)):
                             tab[k + 1, j].set_facecolor(VERDICT_COLOURS.get(cls, "#eee"))
                 pdf.savefig(fig)
-                plt.close(fig)
     return path
 
 
 def write_report(result, out_dir, *, others=(), pdf: bool = False) -> list[Path]:
     """Figures as PNG, index.html, and report.pdf with `pdf` (unless it would be empty);
     returns the files written."""
-    import matplotlib.pyplot as plt
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figs = figures.all_figures(result, others)
@@ -189,6 +192,4 @@ def write_report(result, out_dir, *, others=(), pdf: bool = False) -> list[Path]
     written.append(write_html(result, out, [p.name for p in written]))
     if pdf and (pdf_path := write_pdf(result, out, figs)) is not None:
         written.append(pdf_path)
-    for _, fig in figs:
-        plt.close(fig)
     return written

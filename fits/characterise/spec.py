@@ -255,8 +255,8 @@ class Spec:
         if "friction" in lim:
             f = result.friction
             check("friction", f"lowest speed {f.speed_m_s * 1e3:.3g} mm/s" if f else
-                  "below 5 mm/s", f.friction_N if f else None, None, lim["friction"]["max_N"],
-                  "N")
+                  f"below {result.settings.low_speed_m_s * 1e3:.3g} mm/s",
+                  f.friction_N if f else None, None, lim["friction"]["max_N"], "N")
         if "gas" in lim:
             g = result.gas
             check("gas force", "mid-stroke, pushing the rod out", g.gas_force_mid_N if g else None,

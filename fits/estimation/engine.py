@@ -85,13 +85,14 @@ def least_squares(fcn, params: lmfit.Parameters, *, max_nfev: int, tol: float, j
 
 def fit_initial_state(residual: Callable[[float, float], np.ndarray],
                       starts: Sequence[Sequence[float]],
-                      force_scale_N: float) -> tuple[float, float] | None:
+                      force_scale_N: float, workers=None) -> tuple[float, float] | None:
     """A block's initial state with the model held fixed: the state in `block_state_params`'
     units (the k0 spring's force in N within ± `force_scale_N`, z(0)/z_s) that minimises
     `residual(force, z)`, best of the `starts` (in those units), fitted in their coordinates
     q. Two numbers on one block take a few simulations of it; jointly with the model's, the
     optimiser walks them in small steps (a record cut mid-stroke: 60 iterations to reach
-    3.2 N of a 1.0 N floor)."""
+    3.2 N of a 1.0 N floor). `workers`: a map (a thread pool's) for the two difference
+    columns, the same numbers in half the time."""
     from scipy.optimize import least_squares as scipy_least_squares
     params = block_state_params(0, force_scale_N)
     lo, hi = np.array([p.q_bounds for p in params]).T
@@ -101,7 +102,7 @@ def fit_initial_state(residual: Callable[[float, float], np.ndarray],
         q0 = np.clip([p.to_q(v) for p, v in zip(params, start)], lo, hi)
         try:
             sol = scipy_least_squares(lambda q: residual(*state(q)), q0, bounds=(lo, hi),
-                                      diff_step=1e-3, max_nfev=40)
+                                      diff_step=1e-3, max_nfev=40, workers=workers)
         except ValueError:
             continue
         if sol.cost < best_cost:
@@ -125,13 +126,14 @@ def fit_problem(problem: Problem, starts: list[dict], **kw) -> EngineResult:
         return _fit_problem(problem, starts, **kw)
 
 
-def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int = N_LOCAL,
+def _fit_problem(problem: Problem, starts: list[dict], *, n_local: int | None = None,
                  progress: Callable[[float, str], None] | None = None,
                  should_stop: Callable[[], bool] | None = None, decimate: int = 1,
                  polish_nfev: int | None = None, refine: bool = True, stderr: bool = True,
                  retry_poor: bool = True) -> EngineResult:
     t_start = time.perf_counter()
     say = progress or (lambda f, m: None)
+    n_local = N_LOCAL if n_local is None else n_local      # read here: a benchmark patches it
     coarse = problem.decimated(decimate)
     noise_floor = force_noise(problem) / problem.force_scale
 
