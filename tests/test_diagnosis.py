@@ -59,6 +59,22 @@ def test_separate_files_keep_their_own_holdout_and_split_files_one_block():
     assert sorted({int(k) for k in seg[d.valid]}) == [3]   # short steps: a whole one held out
 
 
+def test_the_blocks_share_one_budget_of_kept_spencer_runs():
+    """Each block's memo of Spencer runs (fits.model.reuse) gets its length's share of the
+    bytes: a session of many files keeps no more than one of a single block."""
+    from fits.model.reuse import MAX_BYTES
+    s = session_table(seconds=1.0, freqs=(1.0, 2.0, 3.0), currents=(0.0, 0.5))
+    d = D.DiagnosisData.from_samples(s, metadata={"source": "import", "segments": [
+        {"segment": k, "source_path": f"/lab/file{k}.csv"} for k in range(6)]})
+    shares = [d.spencer_runs(b).max_bytes for b in range(len(d.blocks))]
+    assert len(shares) == 6 and MAX_BYTES * 0.99 < sum(shares) <= MAX_BYTES
+    assert d.spencer_runs(2) is d.spencer_runs(2)
+    model = D.initial_model(d)
+    first = D.simulate_force(model, d)
+    np.testing.assert_array_equal(D.simulate_force(model, d), first)
+    assert [d.spencer_runs(b).hits for b in range(6)] == [1] * 6
+
+
 def test_the_fit_and_the_diagnosis_hold_out_the_same_samples():
     from fits.estimation.fit import fit
     s = session_table(seconds=3.0, freqs=(1.0, 2.0), currents=(0.0, 1.0))   # 4 × 3 s, one block

@@ -182,3 +182,6 @@ def test_a_memo_of_spencer_runs_keeps_to_its_bounds():
         DamperModel(sim_rig_damper()).with_values({"c0a": 1000.0 + k}).simulate(
             t, x, v, c, components=False, reuse=small)
     assert len(small._runs) == 1
+    tiny = SpencerRuns(max_bytes=int(0.5 * run_bytes))
+    DamperModel(sim_rig_damper()).simulate(t, x, v, c, components=False, reuse=tiny)
+    assert not tiny._runs and tiny._bytes == 0         # larger than the bounds: not kept

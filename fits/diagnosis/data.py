@@ -13,7 +13,7 @@ from fits.estimation import data as fd
 from fits.estimation.parameters import state_offset
 from fits.estimation.problem import SIMULATION_FAILURES
 from fits.model.damper import DamperModel
-from fits.model.reuse import SpencerRuns
+from fits.model.reuse import MAX_BYTES, SpencerRuns
 from sessions.signals import derivative
 
 MIN_TRAIN_SAMPLES = 200             # scored training samples: ~10× the model's parameters
@@ -41,7 +41,12 @@ class DiagnosisData:
                                           compare=False)
 
     def spencer_runs(self, block: int) -> SpencerRuns:
-        return self._runs.setdefault(block, SpencerRuns())
+        """Block `block`'s memo, its share of the bytes by its length."""
+        if block not in self._runs:
+            lo, hi = self.blocks[block]
+            self._runs[block] = SpencerRuns(max_bytes=int(MAX_BYTES * (hi - lo)
+                                                          / max(len(self.time_s), 1)))
+        return self._runs[block]
 
     @property
     def n_train(self) -> int:

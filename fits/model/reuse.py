@@ -17,7 +17,8 @@ from collections import OrderedDict
 
 import numpy as np
 
-#: bytes of kept runs per record: 32 runs of the standard session's 105,000 samples
+#: bytes of kept runs per record (a diagnosis shares them out among its blocks by length):
+#: 32 runs of the standard session's 105,000 samples
 MAX_BYTES = 160 * 2**20
 MAX_RUNS = 32
 
@@ -42,7 +43,7 @@ class SpencerRuns:
 
     def put(self, key: tuple, run: tuple) -> tuple:
         """Keep `run` (its arrays made read-only) under `key`, dropping the least recently
-        used beyond the bounds; returns it."""
+        used beyond the bounds (a run larger than them all is not kept); returns it."""
         size = 0
         for part in run:
             if isinstance(part, np.ndarray):
@@ -52,8 +53,8 @@ class SpencerRuns:
             if key not in self._runs:
                 self._runs[key] = run
                 self._bytes += size
-            while len(self._runs) > 1 and (len(self._runs) > self.max_runs
-                                           or self._bytes > self.max_bytes):
+            while self._runs and (len(self._runs) > self.max_runs
+                                  or self._bytes > self.max_bytes):
                 _, old = self._runs.popitem(last=False)
                 self._bytes -= sum(p.nbytes for p in old if isinstance(p, np.ndarray))
         return run
