@@ -100,18 +100,19 @@ def state_free_params(data: DiagnosisData) -> list[FreeParam]:
 
 def fitted_states(data: DiagnosisData, model: DamperModel, pool=None) -> np.ndarray:
     """Each block's initial state with `model` held fixed, from rest: where a refit without
-    given states starts them (`fits.estimation.engine.fit_initial_state`, its differences
-    in `pool`'s threads)."""
+    given states starts them (`fits.estimation.engine.fit_initial_state`, its two difference
+    columns side by side in `pool`'s threads or its own)."""
     out = np.zeros((len(data.blocks), 2))
-    for b, (lo, hi) in enumerate(data.blocks):
-        tr = data.train[lo:hi]
-        if tr.any():
-            measured = data.force_N[lo:hi][tr]
-            state = fit_initial_state(lambda *s, b=b, tr=tr, measured=measured: block_force(
-                model, data, b, s)[tr] - measured, [(0.0, 0.0)], data.force_scale_N,
-                None if pool is None else pool.map)
-            if state is not None:
-                out[b] = state
+    with contextlib.nullcontext(pool) if pool else ThreadPoolExecutor(THREADS) as threads:
+        for b, (lo, hi) in enumerate(data.blocks):
+            tr = data.train[lo:hi]
+            if tr.any():
+                measured = data.force_N[lo:hi][tr]
+                state = fit_initial_state(lambda *s, b=b, tr=tr, measured=measured: block_force(
+                    model, data, b, s)[tr] - measured, [(0.0, 0.0)], data.force_scale_N,
+                    threads.map)
+                if state is not None:
+                    out[b] = state
     return out
 
 
@@ -262,31 +263,27 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
         if name not in template.effects:
             template = template.with_values({f"{name}{SEP}{p.name}": p.default
                                              for p in get_effect(name).params})
+    if states is None:
+        states = fitted_states(data, template) if fit_spencer else np.zeros((len(data.blocks), 2))
+    states = np.asarray(states, dtype=float)
+    params = spencer_free_params(template) + state_free_params(data) if fit_spencer else []
+    n_sp = len(params)
+    for name in template.effects:
+        params += effect_free_params(name, name in set(magnitude_only))
+    obj = _Objective(data, template, params, states)
+    vals = {**template.flat_values(), **knee_values(template)}
+    vals.update({p.name: v for p, v in zip(state_free_params(data), states.ravel())})
+    q0 = np.array([p.to_q(vals[p.name]) for p in params])
+    frozen = None
+    if frozen_spencer is not None:
+        frozen = np.full((data.n_train, len(params)), np.nan)
+        frozen[:, :n_sp] = frozen_spencer[:, :n_sp]
     with contextlib.ExitStack() as own:
-        own_pool = pool is None
-        if own_pool:
-            pool = own.enter_context(ThreadPoolExecutor(THREADS))
-        if states is None:
-            states = fitted_states(data, template, pool) if fit_spencer else \
-                np.zeros((len(data.blocks), 2))
-        if own_pool:
+        if pool is None:
             # a refit of its own: one BLAS thread (the limit is process-wide, so callers that
-            # run refits side by side set it once around them: `rank_effects`). Set after the
-            # states' fit, as it always was: its optimiser's rounding differs with the threads
+            # run refits side by side set it once around them: `rank_effects`)
+            pool = own.enter_context(ThreadPoolExecutor(THREADS))
             own.enter_context(single_thread_blas())
-        states = np.asarray(states, dtype=float)
-        params = spencer_free_params(template) + state_free_params(data) if fit_spencer else []
-        n_sp = len(params)
-        for name in template.effects:
-            params += effect_free_params(name, name in set(magnitude_only))
-        obj = _Objective(data, template, params, states)
-        vals = {**template.flat_values(), **knee_values(template)}
-        vals.update({p.name: v for p, v in zip(state_free_params(data), states.ravel())})
-        q0 = np.array([p.to_q(vals[p.name]) for p in params])
-        frozen = None
-        if frozen_spencer is not None:
-            frozen = np.full((data.n_train, len(params)), np.nan)
-            frozen[:, :n_sp] = frozen_spencer[:, :n_sp]
         q, f, rss, J = _solve(obj, q0, max_iter=max_iter, frozen=frozen, full_every=full_every,
                               pool=pool, should_stop=should_stop, on_iter=on_iter)
     return RefitResult(obj.model(q), f, rss, len(params), J, time.perf_counter() - tic,
