@@ -3,11 +3,16 @@ the fits (per level in the worker pool, global) and the diagnosis (base, ranking
 simulated standard protocol with Coulomb friction hidden. The window's target: the bar moves
 at least every 2 s of a job.
 
-    python -m benchmarks.progress_cadence
+    python -m benchmarks.progress_cadence [--effect NAME] [--no-fits]
+
+`--effect`: another hidden effect, at `benchmarks.diagnosis`' magnitude and on its protocol
+(current steps for current_lag, a hot run for thermal_fade); the diagnosis adds that effect
+whatever it names.
 """
 from __future__ import annotations
 
 import os
+import sys
 import time
 
 
@@ -28,16 +33,23 @@ class Clock:
 
 
 def main(argv=()) -> int:
+    import argparse
+
+    from benchmarks.diagnosis import MAGNITUDES, protocol_for
     from drivers.simrig import simulate_session
     from fits.diagnosis.ranking import Diagnosis
     from fits.estimation.fit import fit
-    from workbench.protocol import standard_protocol
 
-    samples, meta = simulate_session(standard_protocol(), seed=0,
-                                     effects={"coulomb_friction": {"force_N": 40.0}})
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.progress_cadence")
+    ap.add_argument("--effect", default="coulomb_friction", choices=sorted(MAGNITUDES))
+    ap.add_argument("--no-fits", action="store_true", help="the diagnosis only")
+    args = ap.parse_args(argv)
+    effect = args.effect
+    samples, meta = simulate_session(protocol_for(effect), seed=0,
+                                     effects={effect: MAGNITUDES[effect]})
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     print("| job | wall [s] | progress calls | largest gap [s] | every 2 s |\n|---|---|---|---|---|")
-    for mode in ("per_level", "global"):
+    for mode in () if args.no_fits else ("per_level", "global"):
         clock = Clock()
         fit(samples, metadata=meta, mode=mode, progress=clock)
         print(clock.report(f"fit, {mode}"), flush=True)
@@ -48,10 +60,14 @@ def main(argv=()) -> int:
     diag.rank(progress=clock)
     print(clock.report("diagnosis: ranking"), flush=True)
     clock = Clock()
-    diag.add("coulomb_friction", progress=clock)
-    print(clock.report("diagnosis: add coulomb_friction"), flush=True)
+    diag.add(effect, progress=clock)
+    print(clock.report(f"diagnosis: add {effect}"), flush=True)
+    runs = [diag.data.spencer_runs(b) for b in range(len(diag.data.blocks))]
+    hits, misses = sum(r.hits for r in runs), sum(r.misses for r in runs)
+    print(f"\nSpencer runs of the diagnosis taken from its memo (fits.model.reuse): {hits} of "
+          f"{hits + misses}")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(sys.argv[1:]))
