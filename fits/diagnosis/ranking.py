@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -543,6 +544,28 @@ def _current_steps_scored(data: DiagnosisData, window_s: float = 0.1) -> bool:
 # ------------------------------------------------------------------ the diagnosis session
 
 
+class _SharedBar:
+    """One progress bar for jobs running side by side: each `part(share)` fills its share
+    (its own fraction times the share), the bar shows their sum and the latest message."""
+
+    def __init__(self, say: Callable[[float, str], None]):
+        self._say, self._done, self._lock = say, [], threading.Lock()
+        self._shares: list[float] = []
+
+    def part(self, share: float) -> Callable[[float, str], None]:
+        with self._lock:
+            k = len(self._shares)
+            self._shares.append(share)
+            self._done.append(0.0)
+
+        def tell(fraction: float, message: str) -> None:
+            with self._lock:         # told in order, so the bar never steps back
+                self._done[k] = max(self._done[k], min(1.0, fraction))
+                total = sum(w * f for w, f in zip(self._shares, self._done))
+                self._say(min(1.0, total), message)
+        return tell
+
+
 @dataclass
 class HistoryEntry:
     label: str                       # "base", "+fluid_inertia", ...
@@ -631,8 +654,10 @@ class Diagnosis:
         shape centred and the fitting engine's multi-start fit with all the model's effects.
         The base may have bent its Spencer numbers to mimic the missing effect, a valley a local
         refit does not leave; `fresh` is on by default for the effects that stall from zero
-        (free play, current lag), where that happens most. `progress(fraction, message)` hears
-        each start; stopped (`should_stop`), it keeps the best refit so far."""
+        (free play, current lag), where that happens most. The starts are independent and run
+        two at a time (each keeps its numbers: one BLAS thread throughout, ties go to the
+        earlier start). `progress(fraction, message)` hears them all, each filling its share of
+        the bar; stopped (`should_stop`), it keeps the best refit so far."""
         say = progress or (lambda fraction, message: None)
         stalls = get_effect(effect).stalls_from_zero          # an unknown effect raises here
         fresh = stalls if fresh is None else fresh
@@ -643,36 +668,46 @@ class Diagnosis:
             if c.effect == effect and c.model is not None:
                 start, states, cold_done = c.model, c.states, c.cold_checked
         samples, metadata, mode = self._source
-        best = None
+        bar = _SharedBar(say)
 
-        def start_from(what: str, model: DamperModel, n_iter: int, lo: float, hi: float,
-                       full_every: int = 1) -> None:
-            """Refit from `model` and the start's states, filling [lo, hi] of the bar; keep the best."""
-            nonlocal best
-            say(lo, f"{effect}: {what}")
-            res = refit(self.data, model, states=states, effects_to_fit=[effect],
-                        max_iter=n_iter, full_every=full_every, should_stop=should_stop,
-                        on_iter=lambda k: say(lo + (hi - lo) * min(1.0, k / n_iter),
-                                              f"{effect}: {what}, iteration {k}"))
-            if best is None or res.rss_train < best.rss_train:
-                best = res
+        def refit_from(what: str, model: DamperModel, n_iter: int, share: float,
+                       full_every: int = 1) -> RefitResult:
+            """Refit from `model` and the start's states, filling `share` of the bar."""
+            part = bar.part(share)
+            part(0.0, f"{effect}: {what}")
+            return refit(self.data, model, states=states, effects_to_fit=[effect],
+                         max_iter=n_iter, full_every=full_every, should_stop=should_stop,
+                         on_iter=lambda k: part(min(1.0, k / n_iter),
+                                                f"{effect}: {what}, iteration {k}"))
 
-        warm_to, cold_to = (0.25, 0.45) if fresh else (0.6, 1.0)
+        warm, cold = (0.25, 0.2) if fresh else (0.6, 0.4)
         if cold_done:            # the ranking's candidate is already the better of both
-            warm_to = cold_to
-        start_from("from the ranking's candidate", start, max_iter, 0.0, warm_to, full_every=3)
+            warm += cold
+        jobs = [lambda: refit_from("from the ranking's candidate", start, max_iter, warm, 3)]
         if not cold_done:
-            start_from("from the loops' rough model", self.cold_model(effect), COLD_ITER,
-                       warm_to, cold_to, full_every=3)
+            jobs.append(lambda: refit_from("from the loops' rough model", self.cold_model(effect),
+                                           COLD_ITER, cold, 3))
         if fresh:
-            start_from("loop shape centred", with_centred_loop_shape(start), max_iter,
-                       0.45, 0.55)
-            other = None if samples is None else base_from_fitter(
-                samples, metadata, mode, [*self.model.effects, effect], should_stop=should_stop,
-                progress=lambda f, m: say(0.55 + 0.36 * f, f"{effect}: multi-start fit: {m}"))
-            if other is not None:
-                start_from("from the multi-start fit", with_field_lag(other, self.data),
-                           max_iter, 0.91, 1.0)
+            jobs.append(lambda: refit_from("loop shape centred", with_centred_loop_shape(start),
+                                           max_iter, 0.1))
+
+            def from_multi_start() -> RefitResult | None:
+                part = bar.part(0.36)
+                other = None if samples is None else base_from_fitter(
+                    samples, metadata, mode, [*self.model.effects, effect],
+                    should_stop=should_stop,
+                    progress=lambda f, m: part(f, f"{effect}: multi-start fit: {m}"))
+                if other is None:
+                    return None
+                return refit_from("from the multi-start fit", with_field_lag(other, self.data),
+                                  max_iter, 0.09)
+            jobs.append(from_multi_start)
+        with ThreadPoolExecutor(THREADS) as lanes, single_thread_blas():
+            results = [r for r in lanes.map(lambda job: job(), jobs) if r is not None]
+        best = results[0]
+        for res in results[1:]:
+            if res.rss_train < best.rss_train:
+                best = res
         say(1.0, f"{effect} added")
         self.current = best
         self.last_ranking = None
