@@ -31,7 +31,7 @@ LEAD_IN_S = BUMP.start_s
 SMOOTH = ISO8608Road("A", 20.0, seed=1, duration_s_=6.0)
 
 REALISTIC = {
-    "current_lag": {"tau_s": 0.01, "second_tau_s": 0.02},
+    "current_lag": {"tau_s": 0.01, "second_tau_s": 0.02, "third_tau_s": 0.002},
     "fluid_inertia": {"mass_kg": 5.0},
     "coulomb_friction": {"force_N": 40.0, "breakaway_N": 20.0},
     "gas_spring": {"stiffness_N_m": 2.0e4, "gas_length_m": 0.1},
@@ -43,7 +43,7 @@ REALISTIC = {
 }
 #: each at zero magnitude, its other parameters away from their defaults
 ZERO = {
-    "current_lag": {"tau_s": 0.0, "second_tau_s": 0.0},
+    "current_lag": {"tau_s": 0.0, "second_tau_s": 0.0, "third_tau_s": 0.0},
     "fluid_inertia": {"mass_kg": 0.0},
     "coulomb_friction": {"force_N": 0.0, "breakaway_N": 0.0, "stribeck_m_s": 0.01},
     "gas_spring": {"stiffness_N_m": 0.0, "gas_length_m": 0.2},
@@ -109,16 +109,18 @@ def test_zero_magnitude_is_the_plain_damper_to_the_bit(tmp_path):
 # ------------------------------------------------------------------ the ride, by the physics
 
 
-def test_current_lag_runs_the_exact_three_pole_chain(tmp_path):
+def test_current_lag_runs_the_exact_four_pole_chain(tmp_path):
     road = ISO8608Road("C", 20.0, seed=3, duration_s_=2.0)
     plain = ride(fit_damper(tmp_path, {}, "plain.json"), road, Control("skyhook-onoff"),
                  substeps=1)
     lag = REALISTIC["current_lag"]
     r = ride(fit_damper(tmp_path, {"current_lag": lag}), road, Control("skyhook-onoff"),
              substeps=1)
-    # the field is the chain 1/((τ1 s + 1)(τ2 s + 1)(s/η + 1)) driven by the command held over
-    # each step (the command recorded at sample k acts from k − 1 to k)
-    den = np.polymul(np.polymul([lag["tau_s"], 1.0], [lag["second_tau_s"], 1.0]), [0.01, 1.0])
+    # the field is the chain 1/((τ1 s + 1)(τ2 s + 1)(τ3 s + 1)(s/η + 1)) driven by the command
+    # held over each step (the command recorded at sample k acts from k − 1 to k)
+    den = [0.01, 1.0]
+    for tau in (lag["tau_s"], lag["second_tau_s"], lag["third_tau_s"]):
+        den = np.polymul(den, [tau, 1.0])
     system = signal.cont2discrete(signal.tf2ss([1.0], den), r.dt_s, method="zoh")
     c = r.command
     _, exact, _ = signal.dlsim(system[:4] + (r.dt_s,), c[1:] - c[0])

@@ -213,20 +213,24 @@ class CurrentLag(Effect):
                    "catches up late after each current step.")
     signature = ("transients in the residual just after current steps, decaying within tens of "
                  "milliseconds; nothing in constant-current segments")
-    # Up to two first-order lags of the command (the driver or coil, and the eddy currents),
-    # in series with Spencer's own η filter: three real poles between a critically damped
-    # eddy-current lag and a single slow driver. Either stage at zero is off.
+    # Up to three first-order lags of the command in series with Spencer's own η filter: the
+    # current driver's closed loop, the coil and the eddy currents in the steel, which a
+    # critically damped pair of poles describes (generator B's recordings: η and three stages
+    # came to 15, 15, 7.4 and 2.0 ms against its 15, 15, 7.7 and 1.2; with two stages the
+    # missing one bent the others to 13, 13 and 13 ms and left 6.2 N after each step). A stage
+    # at zero is off.
     stalls_from_zero = True
     needs_current_steps = True
     params = (EffectParam("tau_s", 0.0, 0.0, 0.3, "s"),
-              EffectParam("second_tau_s", 0.0, 0.0, 0.3, "s"))
-    magnitudes = ("tau_s", "second_tau_s")
+              EffectParam("second_tau_s", 0.0, 0.0, 0.3, "s"),
+              EffectParam("third_tau_s", 0.0, 0.0, 0.3, "s"))
+    magnitudes = ("tau_s", "second_tau_s", "third_tau_s")
     trial_magnitudes = (0.01, 0.04)
 
     def transform(self, p, sig: Signals, state):
         t = np.ascontiguousarray(sig.time_s, dtype=np.float64)
         c = np.ascontiguousarray(sig.current_A, dtype=np.float64)
-        taus = [tau for tau in (p["tau_s"], p["second_tau_s"]) if tau > 0.0]
+        taus = [tau for tau in (p["tau_s"], p["second_tau_s"], p["third_tau_s"]) if tau > 0.0]
         # carried: the previous chunk's last time, command and each stage's output
         t_prev, c_prev, outs_prev = (None, None, None) if state is None else state
         out, outs = c, []

@@ -260,6 +260,7 @@ def effect_vector(effects: Mapping[str, Mapping[str, float]]
         runs.append(name)
         if name == "current_lag":
             vec[k.LAG_TAU_S], vec[k.LAG_SECOND_TAU_S] = p["tau_s"], p["second_tau_s"]
+            vec[k.LAG_THIRD_TAU_S] = p["third_tau_s"]
         elif name == "fluid_inertia":
             vec[k.INERTIA_KG] = p["mass_kg"]
         elif name == "coulomb_friction":

@@ -56,7 +56,7 @@ _ALPHA, _C0, _C1, _K0, _K1, _X0, _BETA, _GAMMA, _A, _N = range(10)
 
 # The effect vector (SI units; a zero magnitude turns its term off). control.effect_vector
 # fills it from a fit file's effects.
-(LAG_TAU_S, LAG_SECOND_TAU_S,                                  # current_lag
+(LAG_TAU_S, LAG_SECOND_TAU_S, LAG_THIRD_TAU_S,                 # current_lag
  INERTIA_KG,                                                   # fluid_inertia
  FRICTION_N, BREAKAWAY_N, STRIBECK_M_S, FRICTION_SMOOTHING_M_S,  # coulomb_friction
  GAS_STIFFNESS_N_M, GAS_LENGTH_M, GAS_INDEX,                   # gas_spring (κ the law's own)
@@ -65,8 +65,10 @@ _ALPHA, _C0, _C1, _K0, _K1, _X0, _BETA, _GAMMA, _A, _N = range(10)
  FADE_PER_J, YIELD_FADE_PER_J, COOLING_TIME_S,                 # thermal_fade
  PLAY_HALF_GAP_M, PLAY_COMPLIANCE_M_N,                         # free_play
  SERIES_COMPLIANCE_M_N,                                        # series_compliance
- ) = range(20)
-N_EFFECT_PARAMS = 20
+ ) = range(21)
+N_EFFECT_PARAMS = 21
+#: the command's lag chain: current_lag's three stages, then Spencer's η
+LAG_STAGES = 4
 
 #: The fitting library's laws take x > 0 as compression (fits.model.effects: GasSpring,
 #: ValveAsymmetry), the link's x_rel = xs − xu extension; so the library's stroke is
@@ -198,34 +200,35 @@ def _lag_transition(rates, n, dt):
         norm *= 0.5
         squarings += 1
     scale = dt * 0.5 ** squarings
-    m = np.zeros((3, 3))
+    m = np.zeros((LAG_STAGES, LAG_STAGES))
     for i in range(n):
         m[i, i] = -rates[i] * scale
         if i > 0:
             m[i, i - 1] = rates[i] * scale
-    out = np.zeros((3, 3))
-    term = np.zeros((3, 3))
-    for i in range(3):
+    out = np.zeros((LAG_STAGES, LAG_STAGES))
+    term = np.zeros((LAG_STAGES, LAG_STAGES))
+    for i in range(LAG_STAGES):
         out[i, i] = 1.0
         term[i, i] = 1.0
     for k in range(1, 18):
-        term = _mat3(term, m)
-        for i in range(3):
-            for j in range(3):
+        term = _matmul(term, m)
+        for i in range(LAG_STAGES):
+            for j in range(LAG_STAGES):
                 term[i, j] /= k
                 out[i, j] += term[i, j]
     for _ in range(squarings):
-        out = _mat3(out, out)
+        out = _matmul(out, out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _mat3(a, b):
-    out = np.zeros((3, 3))
-    for i in range(3):
-        for j in range(3):
+def _matmul(a, b):
+    n = a.shape[0]
+    out = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
             acc = 0.0
-            for k in range(3):
+            for k in range(n):
                 acc += a[i, k] * b[k, j]
             out[i, j] = acc
     return out
@@ -367,9 +370,9 @@ def simulate_mr(phi, g0, g1, a_c, b_c, x0, q, qd, sub, dt, levels, rows, extrap,
     fade = fade_c != 0.0 or fade_alpha != 0.0
     cooling = math.exp(-dt / fx[COOLING_TIME_S]) if fade else 1.0
     # the command's lag stages, then Spencer's η: one chain, integrated exactly
-    rates = np.zeros(3)
+    rates = np.zeros(LAG_STAGES)
     n_lag = 0
-    for tau in (fx[LAG_TAU_S], fx[LAG_SECOND_TAU_S]):
+    for tau in (fx[LAG_TAU_S], fx[LAG_SECOND_TAU_S], fx[LAG_THIRD_TAU_S]):
         if tau > 0.0:
             rates[n_lag] = 1.0 / tau
             n_lag += 1
@@ -378,8 +381,8 @@ def simulate_mr(phi, g0, g1, a_c, b_c, x0, q, qd, sub, dt, levels, rows, extrap,
         rates[n_lag] = eta
         n_lag += 1
     lag_phi = _lag_transition(rates, n_lag, dt)
-    stages = np.zeros(3)
-    stages_new = np.zeros(3)
+    stages = np.zeros(LAG_STAGES)
+    stages_new = np.zeros(LAG_STAGES)
 
     scaled = rows.copy()
     if play:          # the play kernels see the absolute force: the preload in the link's frame
