@@ -42,11 +42,12 @@ class DiagnosisData:
 
     def spencer_runs(self, block: int) -> SpencerRuns:
         """Block `block`'s memo, its share of the bytes by its length."""
-        if block not in self._runs:
+        runs = self._runs.get(block)
+        if runs is None:          # setdefault: two refit threads may ask first at once
             lo, hi = self.blocks[block]
-            self._runs[block] = SpencerRuns(max_bytes=int(MAX_BYTES * (hi - lo)
-                                                          / max(len(self.time_s), 1)))
-        return self._runs[block]
+            runs = self._runs.setdefault(block, SpencerRuns(
+                max_bytes=int(MAX_BYTES * (hi - lo) / max(len(self.time_s), 1))))
+        return runs
 
     @property
     def n_train(self) -> int:

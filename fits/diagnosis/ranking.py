@@ -704,10 +704,7 @@ class Diagnosis:
             jobs.append(from_multi_start)
         with ThreadPoolExecutor(THREADS) as lanes, single_thread_blas():
             results = [r for r in lanes.map(lambda job: job(), jobs) if r is not None]
-        best = results[0]
-        for res in results[1:]:
-            if res.rss_train < best.rss_train:
-                best = res
+        best = min(results, key=lambda res: res.rss_train)      # the earlier of equals
         say(1.0, f"{effect} added")
         self.current = best
         self.last_ranking = None
