@@ -39,6 +39,18 @@ class DiagnosisData:
     #: each block's memo of Spencer runs (`fits.model.reuse`): the arrays above never change
     _runs: dict[int, SpencerRuns] = field(default_factory=dict, init=False, repr=False,
                                           compare=False)
+    _steps_scored: bool | None = field(default=None, init=False, repr=False, compare=False)
+
+    def current_steps_scored(self) -> bool:
+        """True when scored samples follow, within 0.1 s, a current step inside a block (a
+        lag behind the command can show). Worked out once: the diagnosis asks often."""
+        if self._steps_scored is None:
+            t = self.time_s
+            steps = np.flatnonzero(np.abs(np.diff(self.current_A)) > 0.05) + 1
+            self._steps_scored = bool(any(
+                any(lo < k < hi for lo, hi in self.blocks)
+                and np.any(self.scored & (t >= t[k]) & (t < t[k] + 0.1)) for k in steps))
+        return self._steps_scored
 
     def spencer_runs(self, block: int) -> SpencerRuns:
         """Block `block`'s memo, its share of the bytes by its length."""

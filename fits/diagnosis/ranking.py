@@ -167,7 +167,7 @@ def field_lag_of(model: DamperModel, data: DiagnosisData,
                  metadata: dict | None = None) -> FieldLag | None:
     """The base's field lag, or None when it has none fitted (no current steps scored)."""
     eta = model.eta
-    if not math.isfinite(eta) or eta <= 0 or not _current_steps_scored(data):
+    if not math.isfinite(eta) or eta <= 0 or not data.current_steps_scored():
         return None
     given = (metadata or {}).get("coil_time_constant_s")
     if isinstance(given, (int, float)) and given > 0:
@@ -309,7 +309,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     say = progress or (lambda f, m: None)
     names = [n for n in (effects or EFFECTS) if n not in base.model.effects]
     not_ranked = {}
-    if not _current_steps_scored(data):
+    if not data.current_steps_scored():
         not_ranked = {n: NO_CURRENT_STEPS for n in names if EFFECTS[n].needs_current_steps}
         names = [n for n in names if n not in not_ranked]
     n_sp = len(spencer_free_params(base.model)) + len(state_free_params(data))
@@ -515,7 +515,7 @@ def with_field_lag(model: DamperModel, data: DiagnosisData) -> DamperModel:
     without it the lag after each step cannot be fitted, and a lag effect would have to stand
     in for η as well."""
     s = model.spencer
-    if isinstance(s, SpencerParams) and not math.isfinite(s.eta) and _current_steps_scored(data):
+    if isinstance(s, SpencerParams) and not math.isfinite(s.eta) and data.current_steps_scored():
         return DamperModel(replace(s, eta=200.0), model.effects, rtol=model.rtol)
     return model
 
@@ -531,14 +531,6 @@ def with_centred_loop_shape(model: DamperModel) -> DamperModel:
         other = "gamma" + key[len("beta"):]
         centred[key] = centred[other] = 0.5 * (vals[key] + vals[other])
     return model.with_values(centred)
-
-
-def _current_steps_scored(data: DiagnosisData, window_s: float = 0.1) -> bool:
-    """True when scored samples follow, within `window_s`, a current step inside a block."""
-    t = data.time_s
-    steps = np.flatnonzero(np.abs(np.diff(data.current_A)) > 0.05) + 1
-    return any(any(lo < k < hi for lo, hi in data.blocks)
-               and np.any(data.scored & (t >= t[k]) & (t < t[k] + window_s)) for k in steps)
 
 
 # ------------------------------------------------------------------ the diagnosis session
