@@ -98,12 +98,12 @@ def state_free_params(data: DiagnosisData) -> list[FreeParam]:
             for p in block_state_params(b, data.force_scale_N)]
 
 
-def fitted_states(data: DiagnosisData, model: DamperModel, pool=None) -> np.ndarray:
+def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
     """Each block's initial state with `model` held fixed, from rest: where a refit without
     given states starts them (`fits.estimation.engine.fit_initial_state`, its two difference
-    columns side by side in `pool`'s threads or its own)."""
+    columns side by side in threads)."""
     out = np.zeros((len(data.blocks), 2))
-    with contextlib.nullcontext(pool) if pool else ThreadPoolExecutor(THREADS) as threads:
+    with ThreadPoolExecutor(THREADS) as threads:
         for b, (lo, hi) in enumerate(data.blocks):
             tr = data.train[lo:hi]
             if tr.any():

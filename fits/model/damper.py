@@ -314,10 +314,9 @@ class DamperModel:
             sig, effect_states[eff.name] = eff.transform(p, sig, effect_states.get(eff.name))
 
         scaling = [eff.scaling(p) for eff, p in parameters]
-        if state is not None:
-            reuse = None
-        # what the inputs make of the record: the rest of the run's key is the kernel's
-        inputs_key = tuple((eff.name, tuple(sorted(p.items()))) for eff, p in inputs)
+        # what the inputs make of the record: the rest of a kept run's key is the kernel's
+        inputs_key = () if reuse is None else tuple(
+            (eff.name, tuple(sorted(p.items()))) for eff, p in inputs)
         f_sp, y, z, u, heat, kstate = self._run_spencer(
             sig, scaling, None if state is None else state.kernel, initial_state,
             reuse, inputs_key)

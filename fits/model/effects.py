@@ -230,7 +230,7 @@ class CurrentLag(Effect):
     def transform(self, p, sig: Signals, state):
         t = np.ascontiguousarray(sig.time_s, dtype=np.float64)
         c = np.ascontiguousarray(sig.current_A, dtype=np.float64)
-        taus = [tau for tau in (p["tau_s"], p["second_tau_s"], p["third_tau_s"]) if tau > 0.0]
+        taus = [p[stage] for stage in self.magnitudes if p[stage] > 0.0]
         # carried: the previous chunk's last time, command and each stage's output
         t_prev, c_prev, outs_prev = (None, None, None) if state is None else state
         out, outs = c, []
