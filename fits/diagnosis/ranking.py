@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from fits.diagnosis.data import DiagnosisData, block_output, simulate_force
+from fits.diagnosis.race import Race
 from fits.diagnosis.refit import (
     THREADS,
     RefitResult,
@@ -648,8 +649,9 @@ class Diagnosis:
         refit does not leave; `fresh` is on by default for the effects that stall from zero
         (free play, current lag), where that happens most. The starts are independent and run
         two at a time (each keeps its numbers: one BLAS thread throughout, ties go to the
-        earlier start). `progress(fraction, message)` hears them all, each filling its share of
-        the bar; stopped (`should_stop`), it keeps the best refit so far."""
+        earlier start), raced: a start that cannot catch the best one stops early
+        (`fits.diagnosis.race`). `progress(fraction, message)` hears them all, each filling its
+        share of the bar; stopped (`should_stop`), it keeps the best refit so far."""
         say = progress or (lambda fraction, message: None)
         stalls = get_effect(effect).stalls_from_zero          # an unknown effect raises here
         fresh = stalls if fresh is None else fresh
@@ -660,17 +662,24 @@ class Diagnosis:
             if c.effect == effect and c.model is not None:
                 start, states, cold_done = c.model, c.states, c.cold_checked
         samples, metadata, mode = self._source
-        bar = _SharedBar(say)
+        bar, race = _SharedBar(say), Race()
+        user_stop = should_stop or (lambda: False)
 
         def refit_from(what: str, model: DamperModel, n_iter: int, share: float,
                        full_every: int = 1) -> RefitResult:
-            """Refit from `model` and the start's states, filling `share` of the bar."""
+            """Refit from `model` and the start's states, filling `share` of the bar; stopped
+            early when it cannot catch the best start (`fits.diagnosis.race`)."""
             part = bar.part(share)
             part(0.0, f"{effect}: {what}")
-            return refit(self.data, model, states=states, effects_to_fit=[effect],
-                         max_iter=n_iter, full_every=full_every, should_stop=should_stop,
-                         on_iter=lambda k: part(min(1.0, k / n_iter),
-                                                f"{effect}: {what}, iteration {k}"))
+            entrant = race.entrant(n_iter)
+            res = refit(self.data, model, states=states, effects_to_fit=[effect],
+                        max_iter=n_iter, full_every=full_every,
+                        should_stop=lambda: user_stop() or entrant.should_stop(),
+                        on_iter=lambda k: part(min(1.0, k / n_iter),
+                                               f"{effect}: {what}, iteration {k}"),
+                        on_cost=entrant.at)
+            part(1.0, f"{effect}: {what}, done")
+            return res
 
         warm, cold = (0.25, 0.2) if fresh else (0.6, 0.4)
         if cold_done:            # the ranking's candidate is already the better of both

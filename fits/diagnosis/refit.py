@@ -188,7 +188,7 @@ class _Objective:
 
 
 def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray | None,
-           full_every: int, pool: ThreadPoolExecutor, should_stop, on_iter):
+           full_every: int, pool: ThreadPoolExecutor, should_stop, on_iter, on_cost=None):
     """The engine's least-squares call on the training residual in the coordinates q, with
     the shared Jacobian (`fits.estimation.jacobian`): frozen columns, Broyden updates between
     full differences every `full_every` iterates, at most `max_iter` iterates.
@@ -198,7 +198,8 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     on the box's edge: long refits still travel, but no first step lands decades away, where
     the stiff integration crawls. A fit that stops on a Broyden-updated Jacobian is checked
     from its end with a fresh one (a rough Jacobian can point nowhere). Returns (q, force,
-    rss, J) of the best point evaluated."""
+    rss, J) of the best point evaluated. `on_cost(k, cost)` hears the lowest cost so far after
+    each iterate k."""
     lo = np.array([p.q_bounds[0] for p in obj.params])
     hi = np.array([p.q_bounds[1] for p in obj.params])
     half = TRUST_BOX * np.array([1.0 if p.log else 3.0 for p in obj.params])
@@ -207,8 +208,14 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     # effect magnitudes and initial states: a step of 1 % of their scale (free play must
     # clear the LVDT's LSB)
     steps = [1e-2 if SEP in p.name else 1e-3 for p in obj.params]
+
+    def iterated(k: int) -> None:
+        if on_iter is not None:
+            on_iter(k)
+        if on_cost is not None:
+            on_cost(k, evals.best[0])
     jac = SharedJacobian(evals, steps, hi, frozen=frozen, full_every=full_every,
-                         max_iter=max(max_iter, 1), pool=pool, on_iter=on_iter,
+                         max_iter=max(max_iter, 1), pool=pool, on_iter=iterated,
                          local=obj.local_columns())
     evals(q)                            # the start always counts, even when stopped at once
     if max_iter <= 0:
@@ -250,13 +257,16 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
           effects_to_fit: Iterable[str] = (), fit_spencer: bool = True, max_iter: int = 30,
           frozen_spencer: np.ndarray | None = None,
           magnitude_only: Iterable[str] = (), full_every: int = 3, pool=None,
-          should_stop=None, on_iter: Callable[[int], None] | None = None) -> RefitResult:
+          should_stop=None, on_iter: Callable[[int], None] | None = None,
+          on_cost: Callable[[int, float], None] | None = None) -> RefitResult:
     """Refit `model`'s Spencer numbers, the blocks' initial states (from `states`, else from
     `fitted_states`) and the named effects' numbers on the training samples.
 
     Effects named but absent from `model` are added at their defaults (zero magnitude).
     Effects in `magnitude_only` free only their magnitude (their shape parameters have no
-    gradient while the magnitude is zero, so a first pass moves the magnitude alone)."""
+    gradient while the magnitude is zero, so a first pass moves the magnitude alone).
+    `on_iter(k)` after each iterate k, `on_cost(k, cost)` with the lowest training cost so far
+    (`fits.diagnosis.race`)."""
     tic = time.perf_counter()
     template = model
     for name in effects_to_fit:
@@ -285,6 +295,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
             pool = own.enter_context(ThreadPoolExecutor(THREADS))
             own.enter_context(single_thread_blas())
         q, f, rss, J = _solve(obj, q0, max_iter=max_iter, frozen=frozen, full_every=full_every,
-                              pool=pool, should_stop=should_stop, on_iter=on_iter)
+                              pool=pool, should_stop=should_stop, on_iter=on_iter,
+                              on_cost=on_cost)
     return RefitResult(obj.model(q), f, rss, len(params), J, time.perf_counter() - tic,
                        obj.states(q))

@@ -1,0 +1,67 @@
+"""Independent starts of one fit, raced: a start that is behind the lowest cost another start
+has found stops early when, even at `PACE_MARGIN` times its pace, it could not end more than
+`CLOSE` below that cost before its iteration budget runs out (`Race`). Its pace is the faster of
+its recent one (over `WINDOW` iterations) and its average since its first iteration, so a start
+resting on a plateau between two falls keeps the pace of its falls. The starts keep their own
+numbers; only those that cannot win are cut short.
+
+Which start is ahead at a given moment depends on how fast the starts run side by side, so a
+start could in principle be stopped on one run and not on another; stopping one that would have
+won needs it to speed up past the margin after the stop. On the sessions this was set on (both
+generators, free play and current lag, short and standard records) no start that won was
+stopped (see the README's diagnosis section)."""
+from __future__ import annotations
+
+import math
+import threading
+
+WINDOW = 10          # iterations over which a start's recent pace is measured; none stops before
+PACE_MARGIN = 2.0    # how much faster than its pace so far a start may yet become
+CLOSE = 0.05         # a win by less than 5 % of the cost is not worth running on for
+
+
+class Race:
+    """The lowest cost each start has reached; `entrant(max_iter)` for each start."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._best: list[float] = []
+
+    def entrant(self, max_iter: int) -> Entrant:
+        with self._lock:
+            self._best.append(math.inf)
+            return Entrant(self, len(self._best) - 1, max_iter)
+
+    def _report(self, index: int, cost: float) -> float:
+        """Record a start's cost; the lowest cost of the others."""
+        with self._lock:
+            self._best[index] = min(self._best[index], cost)
+            return min((c for k, c in enumerate(self._best) if k != index), default=math.inf)
+
+
+class Entrant:
+    """One start of a `Race`: `at(k, cost)` after each iteration (a refit's `on_cost`),
+    `should_stop()` for its optimiser."""
+
+    def __init__(self, race: Race, index: int, max_iter: int):
+        self._race, self._index, self._max_iter = race, index, max_iter
+        self._costs: dict[int, float] = {}
+        self._first: tuple[int, float] | None = None
+        self.stopped_at: int | None = None          # the iteration it was stopped at
+
+    def at(self, iteration: int, cost: float) -> None:
+        leader = self._race._report(self._index, cost)
+        self._first = self._first or (iteration, cost)
+        self._costs[iteration] = cost
+        earlier = self._costs.get(iteration - WINDOW)
+        if earlier is None or cost <= leader or self.stopped_at is not None:
+            return
+        k0, first = self._first
+        pace = max(math.log(earlier / cost) / WINDOW,                  # log cost per iteration
+                   math.log(first / cost) / max(iteration - k0, 1))
+        left = max(self._max_iter - iteration, 0)
+        if math.log(cost / ((1.0 - CLOSE) * leader)) > PACE_MARGIN * pace * left:
+            self.stopped_at = iteration
+
+    def should_stop(self) -> bool:
+        return self.stopped_at is not None
