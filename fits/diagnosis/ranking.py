@@ -678,7 +678,9 @@ class Diagnosis:
                         on_iter=lambda k: part(min(1.0, k / n_iter),
                                                f"{effect}: {what}, iteration {k}"),
                         on_cost=entrant.at)
-            part(1.0, f"{effect}: {what}, done")
+            part(1.0, f"{effect}: {what}, done" if entrant.stopped_at is None else
+                 f"{effect}: {what}, stopped at iteration {entrant.stopped_at}: it cannot catch "
+                 "the best start")
             return res
 
         warm, cold = (0.25, 0.2) if fresh else (0.6, 0.4)
