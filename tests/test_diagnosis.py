@@ -251,12 +251,19 @@ def test_add_reports_each_start_and_stops_when_asked():
     # within each refit, every LM iteration moves the bar (a long refit is not a frozen bar)
     assert any("from the ranking's candidate, iteration 1" in m for _, m in heard)
     assert any("loop shape centred, iteration" in m for _, m in heard)
+    # the last refit frees the load cell's zero; the ranking's candidates never do
+    assert any("free_play: the best start, with its sensor's numbers" in m for _, m in heard)
+    from fits.diagnosis.refit import effect_free_params
+    names = lambda **kw: [p.name for p in effect_free_params("free_play", **kw)]
+    assert names() == ["free_play__gap_m", "free_play__contact_compliance_m_N"]
+    assert names(polish=True)[-1] == "free_play__sensor_zero_N"
     # stopped at once: no start is refitted, the engine's multi-start is not run
     stopped = D.Diagnosis.start(s, base_model=DamperModel(sim_rig_damper()), base_iter=3)
     heard.clear()
     stopped.add("free_play", max_iter=3, should_stop=lambda: True,
                 progress=lambda f, m: heard.append((f, m)))
     assert not any("from the multi-start fit" in m for _, m in heard)
+    assert not any("sensor's numbers" in m for _, m in heard)
     assert [h.label for h in stopped.history] == ["base", "+free_play"]
 
 

@@ -61,14 +61,16 @@ def test_generator_b_effect_is_named_and_added_to_the_floor(case):
         assert after < 1.5 * floor, (diag.history[0].validation_rmse_N, after, floor)
 
 
-def test_generator_b_free_play_is_named_and_its_mount_recovered():
+def test_generator_b_free_play_is_named_and_its_mount_and_load_cell_zero_recovered():
     # B's mount: a 0.2 mm dead band with a 5 MN/m contact; the catalogue's play passes no
-    # force through the open gap and its contact gives (35.2 → 2.20 N held out, 1.37× the
-    # clean floor of 1.60 N; the rigid contact alone had stopped at 26.3 N). The add runs from
-    # the ranking's candidate and the cold start only: 1.2 s instead of 18 s with the fresh
-    # starts, to the same 2.18 N (test_diagnosis checks the fresh starts)
+    # force through the open gap and its contact gives. Seed 2's load cell reads 4.87 N low:
+    # while the gap is open the force sits there, not at 0 N, and a play that must read 0 N
+    # stopped at 1.57x the clean floor. add()'s last refit frees that zero. The add runs from
+    # the ranking's candidate and the cold start only (test_diagnosis checks the fresh starts)
+    from benchmarks.generator_b import generate
     from fits.diagnosis.ranking import Diagnosis
-    samples, meta, floors, _ = b_session("free_play", SEED, short=True)
+    seed = 2
+    samples, meta, floors, _ = b_session("free_play", seed, short=True)
     diag = Diagnosis.start(samples, metadata=meta)
     ranking = diag.rank(effects=("free_play", "series_compliance"))
     assert ranking.finding == "free_play"
@@ -77,4 +79,7 @@ def test_generator_b_free_play_is_named_and_its_mount_recovered():
     fitted = diag.model.effects["free_play"]
     assert fitted["gap_m"] == pytest.approx(0.0002, rel=0.15)
     assert fitted["contact_compliance_m_N"] == pytest.approx(2e-7, rel=0.3)
-    assert diag.history[-1].validation_rmse_N < 1.5 * floor
+    load_cell_zero = float(generate("free_play", seed, short=True).clean_noise_N.mean())
+    assert load_cell_zero < -4.0
+    assert fitted["sensor_zero_N"] == pytest.approx(load_cell_zero, abs=1.0)
+    assert diag.history[-1].validation_rmse_N < 1.35 * floor

@@ -328,10 +328,21 @@ def test_a_compliant_contact_at_800_Hz_is_the_same_physics_as_at_40_kHz():
     assert np.sqrt(np.mean((coarse - fine)[800:] ** 2)) < 0.5
 
 
-def test_free_play_without_a_gap_is_neutral_whatever_its_contact():
+def test_free_play_without_a_gap_is_neutral_whatever_its_contact_and_sensor_zero():
     rec = stroke(2.0)
-    assert np.array_equal(run({"free_play": {"contact_compliance_m_N": 2e-7}}, rec).force_N,
+    assert np.array_equal(run({"free_play": {"contact_compliance_m_N": 2e-7,
+                                             "sensor_zero_N": 5.0}}, rec).force_N,
                           run({}, rec).force_N)
+
+
+def test_free_play_reads_the_load_cells_zero_while_its_gap_is_open():
+    rec = stroke(2.0, amp_m=0.005, current=1.0)
+    play = {"gap_m": 3e-4, "contact_compliance_m_N": 2e-7}
+    tared = run({"free_play": play}, rec)
+    zeroed = run({"free_play": {**play, "sensor_zero_N": -4.9}}, rec)
+    assert np.allclose(zeroed.force_N, tared.force_N - 4.9, rtol=0, atol=1e-9)
+    assert np.allclose(zeroed.components["free_play"], tared.components["free_play"] - 4.9,
+                       rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", ["series_compliance", "free_play", "channel_skew"])

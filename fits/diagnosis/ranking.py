@@ -71,6 +71,8 @@ START_SAMPLE_BUDGET = 30_000
 #: iterations of add()'s cold start (Broyden updates between full Jacobians): from the
 #: loops' rough model it has far to go, but each iteration is cheap
 COLD_ITER = 60
+#: the bar's share of add()'s last refit, which frees an effect's `polished` numbers
+POLISH_SHARE = 0.1
 
 # ------------------------------------------------------------------------------- ranking
 
@@ -650,8 +652,10 @@ class Diagnosis:
         (free play, current lag), where that happens most. The starts are independent and run
         two at a time (each keeps its numbers: one BLAS thread throughout, ties go to the
         earlier start), raced: a start that cannot catch the best one stops early
-        (`fits.diagnosis.race`). `progress(fraction, message)` hears them all, each filling its
-        share of the bar; stopped (`should_stop`), it keeps the best refit so far."""
+        (`fits.diagnosis.race`). A last refit from the best start frees the effect's
+        `polished` numbers too (free play's load-cell zero). `progress(fraction, message)`
+        hears them all, each filling its share of the bar; stopped (`should_stop`), it keeps
+        the best refit so far."""
         say = progress or (lambda fraction, message: None)
         stalls = get_effect(effect).stalls_from_zero          # an unknown effect raises here
         fresh = stalls if fresh is None else fresh
@@ -662,7 +666,8 @@ class Diagnosis:
             if c.effect == effect and c.model is not None:
                 start, states, cold_done = c.model, c.states, c.cold_checked
         samples, metadata, mode = self._source
-        bar, race = _SharedBar(say), Race()
+        polish = bool(get_effect(effect).polished)
+        bar, race = _SharedBar(lambda f, m: say((1.0 - POLISH_SHARE * polish) * f, m)), Race()
         user_stop = should_stop or (lambda: False)
 
         def refit_from(what: str, model: DamperModel, n_iter: int, share: float,
@@ -708,6 +713,14 @@ class Diagnosis:
         with ThreadPoolExecutor(THREADS) as lanes, single_thread_blas():
             results = [r for r in lanes.map(lambda job: job(), jobs) if r is not None]
         best = min(results, key=lambda res: res.rss_train)      # the earlier of equals
+        if polish and not user_stop():
+            say(1.0 - POLISH_SHARE, f"{effect}: the best start, with its sensor's numbers")
+            last = refit(self.data, best.model, states=best.states, effects_to_fit=[effect],
+                         polish=[effect], max_iter=max_iter, should_stop=should_stop,
+                         on_iter=lambda k: say(1.0 - POLISH_SHARE * max(0.0, 1.0 - k / max_iter),
+                                               f"{effect}: the best start, with its sensor's "
+                                               f"numbers, iteration {k}"))
+            best = min((best, last), key=lambda res: res.rss_train)
         say(1.0, f"{effect} added")
         self.current = best
         self.last_ranking = None

@@ -116,12 +116,16 @@ def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
     return out
 
 
-def effect_free_params(name: str, magnitude_only: bool = False) -> list[FreeParam]:
+def effect_free_params(name: str, magnitude_only: bool = False,
+                       polish: bool = False) -> list[FreeParam]:
+    """The effect's fitted parameters (`magnitude_only`: its magnitudes; `polish`: its
+    `polished` ones too)."""
     eff = get_effect(name)
-    freed = eff.magnitude_names() if magnitude_only else eff.fitted
+    freed = eff.magnitude_names() if magnitude_only else \
+        eff.fitted + (eff.polished if polish else ())
     return [FreeParam(f"{name}{SEP}{p.name}", p.lower, p.upper, p.log,
                       1.0 if p.log else (p.upper - p.lower) / 20.0)
-            for p in eff.params if p.name in eff.fitted and p.name in freed]
+            for p in eff.params if p.name in freed]
 
 
 # ------------------------------------------------------------------------------ optimiser
@@ -256,7 +260,8 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
 def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None = None,
           effects_to_fit: Iterable[str] = (), fit_spencer: bool = True, max_iter: int = 30,
           frozen_spencer: np.ndarray | None = None,
-          magnitude_only: Iterable[str] = (), full_every: int = 3, pool=None,
+          magnitude_only: Iterable[str] = (), polish: Iterable[str] = (),
+          full_every: int = 3, pool=None,
           should_stop=None, on_iter: Callable[[int], None] | None = None,
           on_cost: Callable[[int, float], None] | None = None) -> RefitResult:
     """Refit `model`'s Spencer numbers, the blocks' initial states (from `states`, else from
@@ -265,6 +270,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
     Effects named but absent from `model` are added at their defaults (zero magnitude).
     Effects in `magnitude_only` free only their magnitude (their shape parameters have no
     gradient while the magnitude is zero, so a first pass moves the magnitude alone).
+    Effects in `polish` free their `polished` parameters too.
     `on_iter(k)` after each iterate k, `on_cost(k, cost)` with the lowest training cost so far
     (`fits.diagnosis.race`)."""
     tic = time.perf_counter()
@@ -279,7 +285,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
     params = spencer_free_params(template) + state_free_params(data) if fit_spencer else []
     n_sp = len(params)
     for name in template.effects:
-        params += effect_free_params(name, name in set(magnitude_only))
+        params += effect_free_params(name, name in set(magnitude_only), name in set(polish))
     obj = _Objective(data, template, params, states)
     vals = {**template.flat_values(), **knee_values(template)}
     vals.update({p.name: v for p, v in zip(state_free_params(data), states.ravel())})

@@ -336,6 +336,12 @@ class DamperModel:
             comps["spencer"] = f_sp
 
         total = f_sp.copy()
+        for eff, p in parameters:               # the load cell's zero, seen where no force passes
+            zero = eff.zero_N(p)
+            if zero:
+                total = total + zero
+                if components:
+                    comps[eff.name] = comps.get(eff.name, 0.0) + zero
         for eff, p in self._by_kind("force"):
             f_e = eff.force(p, sig)
             total = total + f_e

@@ -94,6 +94,10 @@ class Effect:
     #: extra starting magnitudes for a fit (besides zero) where the force is far from linear
     #: in the magnitude, so that a fit from zero alone can stall
     trial_magnitudes: ClassVar[tuple[float, ...]] = ()
+    #: parameters freed only by the last refit of `Diagnosis.add`, from its best start (free
+    #: play's load-cell zero): freed in the ranking's short refits they trade against the
+    #: Spencer numbers and lead them into the wrong valley
+    polished: ClassVar[tuple[str, ...]] = ()
     #: parameters shown beside the magnitudes where a fitted size is reported
     size_params: ClassVar[tuple[str, ...]] = ()
     #: a local refit from the base model often stalls (free play, current lag): the diagnosis
@@ -131,6 +135,12 @@ class Effect:
 
     def is_neutral(self, p: dict[str, float]) -> bool:
         return all(p[m] == 0.0 for m in self.magnitude_names())
+
+    def zero_N(self, p: dict[str, float]) -> float:
+        """What the load cell reads on top of the force the damper passes: its zero offset.
+        Only an effect that can stop the force from passing (free play) makes it visible;
+        without one the Spencer spring's k1·x0 carries any offset."""
+        return 0.0
 
 
 # ---------------------------------------------------------------------------------- force kind
@@ -298,16 +308,23 @@ class FreePlay(Effect):
     kind = "parameter"
     explanation = ("A loose mount or worn bush leaves a gap between the rig and the damper: "
                    "after every reversal the rig crosses it before the damper is taken up, "
-                   "and while it does no force passes, so the force sits near zero for a moment.")
+                   "and while it does no force passes, so the force sits at the load cell's zero for a "
+                   "moment.")
     signature = ("the force stays near zero for a short stretch after each reversal; the "
                  "residual sits at the loop's ends and is relatively strongest at small stroke "
                  "amplitude")
     # Evaluated inside the compiled loop (spencer.kernel.advance_with_play; a contact that
     # gives beyond the gap, a rubber bush, in advance_mount: generator B's worn mount, 0.2 mm
     # and 5 MN/m, fits as 0.199 mm and 0.197 mm/kN).
+    # sensor_zero_N: while the gap is open the load cell reads its own zero, not 0 N (generator
+    # B's load cell sits 4.9 N off in seed 2, where a fit that must read 0 N there stopped at
+    # 1.57x the noise floor; with the force tared, 1.25x)
     params = (EffectParam("gap_m", 0.0, 0.0, 0.004, "m"),
-              EffectParam("contact_compliance_m_N", 0.0, 0.0, 2.0e-6, "m/N"))
+              EffectParam("contact_compliance_m_N", 0.0, 0.0, 2.0e-6, "m/N"),
+              EffectParam("sensor_zero_N", 0.0, -500.0, 500.0, "N"))
     magnitudes = ("gap_m",)
+    fitted = ("gap_m", "contact_compliance_m_N")
+    polished = ("sensor_zero_N",)
     trial_magnitudes = (0.0001, 0.0004)
     stalls_from_zero = True
     size_params = ("contact_compliance_m_N",)
@@ -319,6 +336,9 @@ class FreePlay(Effect):
     #: difference step (1e-9 m/N) stays above it, so a rigid contact still sees the gradient.
     NO_GAP_M = 1e-9
     RIGID_M_N = 5e-10
+
+    def zero_N(self, p) -> float:
+        return p["sensor_zero_N"] if p["gap_m"] > self.NO_GAP_M else 0.0
 
     def scaling(self, p) -> ParameterScaling:
         # without a gap it is no free play (a load path's compliance alone is
