@@ -667,22 +667,34 @@ class Diagnosis:
                 start, states, cold_done = c.model, c.states, c.cold_checked
         samples, metadata, mode = self._source
         polish = bool(get_effect(effect).polished)
-        bar, race = _SharedBar(lambda f, m: say((1.0 - POLISH_SHARE * polish) * f, m)), Race()
+        bar, race = _SharedBar(say), Race()
+        scale = 1.0 - POLISH_SHARE * polish           # the starts' part of the bar
         user_stop = should_stop or (lambda: False)
 
         def refit_from(what: str, model: DamperModel, n_iter: int, share: float,
-                       full_every: int = 1) -> RefitResult:
-            """Refit from `model` and the start's states, filling `share` of the bar; stopped
-            early when it cannot catch the best start (`fits.diagnosis.race`)."""
+                       full_every: int = 1, from_states=None, polished=()) -> RefitResult:
+            """Refit from `model` and the start's states (or `from_states`), filling `share` of
+            the bar; stopped early when it cannot catch the best start
+            (`fits.diagnosis.race`). The message names each simulation, so that the bar
+            shows life through a long Jacobian."""
             part = bar.part(share)
             part(0.0, f"{effect}: {what}")
             entrant = race.entrant(n_iter)
-            res = refit(self.data, model, states=states, effects_to_fit=[effect],
-                        max_iter=n_iter, full_every=full_every,
+            done = {"k": 0, "n": 0}
+
+            def iterated(k: int) -> None:
+                done["k"] = k
+                part(min(1.0, k / n_iter), f"{effect}: {what}, iteration {k}")
+
+            def simulated() -> None:
+                done["n"] += 1
+                part(min(1.0, done["k"] / n_iter),
+                     f"{effect}: {what}, iteration {done['k']}, simulation {done['n']}")
+            res = refit(self.data, model, states=states if from_states is None else from_states,
+                        effects_to_fit=[effect], polish=polished, max_iter=n_iter,
+                        full_every=full_every,
                         should_stop=lambda: user_stop() or entrant.should_stop(),
-                        on_iter=lambda k: part(min(1.0, k / n_iter),
-                                               f"{effect}: {what}, iteration {k}"),
-                        on_cost=entrant.at)
+                        on_iter=iterated, on_eval=simulated, on_cost=entrant.at)
             part(1.0, f"{effect}: {what}, done" if entrant.stopped_at is None else
                  f"{effect}: {what}, stopped at iteration {entrant.stopped_at}: it cannot catch "
                  "the best start")
@@ -691,16 +703,17 @@ class Diagnosis:
         warm, cold = (0.25, 0.2) if fresh else (0.6, 0.4)
         if cold_done:            # the ranking's candidate is already the better of both
             warm += cold
-        jobs = [lambda: refit_from("from the ranking's candidate", start, max_iter, warm, 3)]
+        jobs = [lambda: refit_from("from the ranking's candidate", start, max_iter,
+                                   scale * warm, 3)]
         if not cold_done:
             jobs.append(lambda: refit_from("from the loops' rough model", self.cold_model(effect),
-                                           COLD_ITER, cold, 3))
+                                           COLD_ITER, scale * cold, 3))
         if fresh:
             jobs.append(lambda: refit_from("loop shape centred", with_centred_loop_shape(start),
-                                           max_iter, 0.1))
+                                           max_iter, scale * 0.1))
 
             def from_multi_start() -> RefitResult | None:
-                part = bar.part(0.36)
+                part = bar.part(scale * 0.36)
                 other = None if samples is None else base_from_fitter(
                     samples, metadata, mode, [*self.model.effects, effect],
                     should_stop=should_stop,
@@ -708,18 +721,14 @@ class Diagnosis:
                 if other is None:
                     return None
                 return refit_from("from the multi-start fit", with_field_lag(other, self.data),
-                                  max_iter, 0.09)
+                                  max_iter, scale * 0.09)
             jobs.append(from_multi_start)
         with ThreadPoolExecutor(THREADS) as lanes, single_thread_blas():
             results = [r for r in lanes.map(lambda job: job(), jobs) if r is not None]
         best = min(results, key=lambda res: res.rss_train)      # the earlier of equals
         if polish and not user_stop():
-            say(1.0 - POLISH_SHARE, f"{effect}: the best start, with its sensor's numbers")
-            last = refit(self.data, best.model, states=best.states, effects_to_fit=[effect],
-                         polish=[effect], max_iter=max_iter, should_stop=should_stop,
-                         on_iter=lambda k: say(1.0 - POLISH_SHARE * max(0.0, 1.0 - k / max_iter),
-                                               f"{effect}: the best start, with its sensor's "
-                                               f"numbers, iteration {k}"))
+            last = refit_from("the best start, with its sensor's numbers", best.model, max_iter,
+                              POLISH_SHARE, 3, from_states=best.states, polished=[effect])
             best = min((best, last), key=lambda res: res.rss_train)
         say(1.0, f"{effect} added")
         self.current = best

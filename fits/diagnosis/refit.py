@@ -192,7 +192,8 @@ class _Objective:
 
 
 def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray | None,
-           full_every: int, pool: ThreadPoolExecutor, should_stop, on_iter, on_cost=None):
+           full_every: int, pool: ThreadPoolExecutor, should_stop, on_iter, on_cost=None,
+           on_eval=None):
     """The engine's least-squares call on the training residual in the coordinates q, with
     the shared Jacobian (`fits.estimation.jacobian`): frozen columns, Broyden updates between
     full differences every `full_every` iterates, at most `max_iter` iterates.
@@ -203,12 +204,18 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     the stiff integration crawls. A fit that stops on a Broyden-updated Jacobian is checked
     from its end with a fresh one (a rough Jacobian can point nowhere). Returns (q, force,
     rss, J) of the best point evaluated. `on_cost(k, cost)` hears the lowest cost so far after
-    each iterate k."""
+    each iterate k; `on_eval()` each simulation of the whole record (also from the threads that
+    difference the columns)."""
     lo = np.array([p.q_bounds[0] for p in obj.params])
     hi = np.array([p.q_bounds[1] for p in obj.params])
     half = TRUST_BOX * np.array([1.0 if p.log else 3.0 for p in obj.params])
     q = np.clip(np.asarray(q0, float), lo, hi)
-    evals = Evaluations(obj.residual_and_force)
+    def residual_and_force(q: np.ndarray):
+        out = obj.residual_and_force(q)
+        if on_eval is not None:
+            on_eval()
+        return out
+    evals = Evaluations(residual_and_force)
     # effect magnitudes and initial states: a step of 1 % of their scale (free play must
     # clear the LVDT's LSB)
     steps = [1e-2 if SEP in p.name else 1e-3 for p in obj.params]
@@ -263,7 +270,8 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
           magnitude_only: Iterable[str] = (), polish: Iterable[str] = (),
           full_every: int = 3, pool=None,
           should_stop=None, on_iter: Callable[[int], None] | None = None,
-          on_cost: Callable[[int, float], None] | None = None) -> RefitResult:
+          on_cost: Callable[[int, float], None] | None = None,
+          on_eval: Callable[[], None] | None = None) -> RefitResult:
     """Refit `model`'s Spencer numbers, the blocks' initial states (from `states`, else from
     `fitted_states`) and the named effects' numbers on the training samples.
 
@@ -272,7 +280,7 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
     gradient while the magnitude is zero, so a first pass moves the magnitude alone).
     Effects in `polish` free their `polished` parameters too.
     `on_iter(k)` after each iterate k, `on_cost(k, cost)` with the lowest training cost so far
-    (`fits.diagnosis.race`)."""
+    (`fits.diagnosis.race`), `on_eval()` after each simulation."""
     tic = time.perf_counter()
     template = model
     for name in effects_to_fit:
@@ -302,6 +310,6 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
             own.enter_context(single_thread_blas())
         q, f, rss, J = _solve(obj, q0, max_iter=max_iter, frozen=frozen, full_every=full_every,
                               pool=pool, should_stop=should_stop, on_iter=on_iter,
-                              on_cost=on_cost)
+                              on_cost=on_cost, on_eval=on_eval)
     return RefitResult(obj.model(q), f, rss, len(params), J, time.perf_counter() - tic,
                        obj.states(q))
