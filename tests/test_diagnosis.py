@@ -252,7 +252,7 @@ def test_add_reports_each_start_and_stops_when_asked():
     assert any("from the ranking's candidate, iteration 1" in m for _, m in heard)
     assert any("loop shape centred, iteration" in m for _, m in heard)
     # the last refit frees the load cell's zero; the ranking's candidates never do
-    assert any("free_play: the best start, with its sensor's numbers" in m for _, m in heard)
+    assert any("free_play: the best start, with sensor_zero_N freed" in m for _, m in heard)
     from fits.diagnosis.refit import effect_free_params
     names = lambda **kw: [p.name for p in effect_free_params("free_play", **kw)]
     assert names() == ["free_play__gap_m", "free_play__contact_compliance_m_N"]
@@ -263,7 +263,7 @@ def test_add_reports_each_start_and_stops_when_asked():
     stopped.add("free_play", max_iter=3, should_stop=lambda: True,
                 progress=lambda f, m: heard.append((f, m)))
     assert not any("from the multi-start fit" in m for _, m in heard)
-    assert not any("sensor's numbers" in m for _, m in heard)
+    assert not any("freed" in m for _, m in heard)
     assert [h.label for h in stopped.history] == ["base", "+free_play"]
 
 

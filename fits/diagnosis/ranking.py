@@ -672,7 +672,7 @@ class Diagnosis:
         user_stop = should_stop or (lambda: False)
 
         def refit_from(what: str, model: DamperModel, n_iter: int, share: float,
-                       full_every: int = 1, from_states=None, polished=()) -> RefitResult:
+                       full_every: int = 1, from_states=None, polish=()) -> RefitResult:
             """Refit from `model` and the start's states (or `from_states`), filling `share` of
             the bar; stopped early when it cannot catch the best start
             (`fits.diagnosis.race`). The message names each simulation, so that the bar
@@ -691,7 +691,7 @@ class Diagnosis:
                 part(min(1.0, done["k"] / n_iter),
                      f"{effect}: {what}, iteration {done['k']}, simulation {done['n']}")
             res = refit(self.data, model, states=states if from_states is None else from_states,
-                        effects_to_fit=[effect], polish=polished, max_iter=n_iter,
+                        effects_to_fit=[effect], polish=polish, max_iter=n_iter,
                         full_every=full_every,
                         should_stop=lambda: user_stop() or entrant.should_stop(),
                         on_iter=iterated, on_eval=simulated, on_cost=entrant.at)
@@ -727,8 +727,9 @@ class Diagnosis:
             results = [r for r in lanes.map(lambda job: job(), jobs) if r is not None]
         best = min(results, key=lambda res: res.rss_train)      # the earlier of equals
         if polish and not user_stop():
-            last = refit_from("the best start, with its sensor's numbers", best.model, max_iter,
-                              POLISH_SHARE, 3, from_states=best.states, polished=[effect])
+            freed = ", ".join(get_effect(effect).polished)
+            last = refit_from(f"the best start, with {freed} freed", best.model, max_iter,
+                              POLISH_SHARE, 3, from_states=best.states, polish=[effect])
             best = min((best, last), key=lambda res: res.rss_train)
         say(1.0, f"{effect} added")
         self.current = best

@@ -210,6 +210,7 @@ def _solve(obj: _Objective, q0: np.ndarray, *, max_iter: int, frozen: np.ndarray
     hi = np.array([p.q_bounds[1] for p in obj.params])
     half = TRUST_BOX * np.array([1.0 if p.log else 3.0 for p in obj.params])
     q = np.clip(np.asarray(q0, float), lo, hi)
+
     def residual_and_force(q: np.ndarray):
         out = obj.residual_and_force(q)
         if on_eval is not None:

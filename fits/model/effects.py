@@ -308,8 +308,8 @@ class FreePlay(Effect):
     kind = "parameter"
     explanation = ("A loose mount or worn bush leaves a gap between the rig and the damper: "
                    "after every reversal the rig crosses it before the damper is taken up, "
-                   "and while it does no force passes, so the force sits at the load cell's zero for a "
-                   "moment.")
+                   "and while it does no force passes, so the force sits at the load cell's "
+                   "zero for a moment.")
     signature = ("the force stays near zero for a short stretch after each reversal; the "
                  "residual sits at the loop's ends and is relatively strongest at small stroke "
                  "amplitude")
