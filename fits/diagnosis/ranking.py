@@ -657,8 +657,8 @@ class Diagnosis:
         hears them all, each filling its share of the bar; stopped (`should_stop`), it keeps
         the best refit so far."""
         say = progress or (lambda fraction, message: None)
-        stalls = get_effect(effect).stalls_from_zero          # an unknown effect raises here
-        fresh = stalls if fresh is None else fresh
+        eff = get_effect(effect)                               # an unknown effect raises here
+        fresh = eff.stalls_from_zero if fresh is None else fresh
         if effect in self.model.effects:
             raise ValueError(f"{effect} is already in the model")
         start, states, cold_done = self.model, self.current.states, False
@@ -666,9 +666,8 @@ class Diagnosis:
             if c.effect == effect and c.model is not None:
                 start, states, cold_done = c.model, c.states, c.cold_checked
         samples, metadata, mode = self._source
-        polish = bool(get_effect(effect).polished)
         bar, race = _SharedBar(say), Race()
-        scale = 1.0 - POLISH_SHARE * polish           # the starts' part of the bar
+        scale = 1.0 - POLISH_SHARE * bool(eff.polished)    # the starts' part of the bar
         user_stop = should_stop or (lambda: False)
 
         def refit_from(what: str, model: DamperModel, n_iter: int, share: float,
@@ -726,8 +725,8 @@ class Diagnosis:
         with ThreadPoolExecutor(THREADS) as lanes, single_thread_blas():
             results = [r for r in lanes.map(lambda job: job(), jobs) if r is not None]
         best = min(results, key=lambda res: res.rss_train)      # the earlier of equals
-        if polish and not user_stop():
-            freed = ", ".join(get_effect(effect).polished)
+        if eff.polished and not user_stop():
+            freed = ", ".join(eff.polished)
             last = refit_from(f"the best start, with {freed} freed", best.model, max_iter,
                               POLISH_SHARE, 3, from_states=best.states, polish=[effect])
             best = min((best, last), key=lambda res: res.rss_train)
