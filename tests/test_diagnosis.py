@@ -251,6 +251,8 @@ def test_add_reports_each_start_and_stops_when_asked():
     # within each refit, every LM iteration moves the bar (a long refit is not a frozen bar)
     assert any("from the ranking's candidate, iteration 1" in m for _, m in heard)
     assert any("loop shape centred, iteration" in m for _, m in heard)
+    # ... nor a long Jacobian: each simulation names itself
+    assert any("loop shape centred, iteration 1, simulation" in m for _, m in heard)
     # the last refit frees the load cell's zero; the ranking's candidates never do
     assert any("free_play: the best start, with sensor_zero_N freed" in m for _, m in heard)
     from fits.diagnosis.refit import effect_free_params
