@@ -246,8 +246,16 @@ def test_add_reports_each_start_and_stops_when_asked():
     fractions = [f for f, _ in heard]
     assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
     for start in ("from the ranking's candidate", "from the loops' rough model",
-                  "loop shape centred", "multi-start fit"):
+                  "loop shape centred"):
         assert any(m.startswith(f"free_play: {start}") for _, m in heard), start
+    # the engine's multi-start fit is no start for a gap (effects.FreePlay.engine_start); an
+    # effect whose fresh starts include it reports it
+    assert not any("multi-start" in m for _, m in heard)
+    other = D.Diagnosis.start(s, base_model=DamperModel(sim_rig_damper()), base_iter=3)
+    told = []
+    other.add("coulomb_friction", fresh=True, max_iter=3, progress=lambda f, m: told.append(m))
+    assert any(m.startswith("coulomb_friction: multi-start fit") for m in told)
+    assert any(m.startswith("coulomb_friction: from the multi-start fit") for m in told)
     # within each refit, every LM iteration moves the bar (a long refit is not a frozen bar)
     assert any("from the ranking's candidate, iteration 1" in m for _, m in heard)
     assert any("loop shape centred, iteration" in m for _, m in heard)

@@ -28,19 +28,28 @@ def test_no_start_stops_before_its_window_and_a_close_one_only_when_it_cannot_wi
     assert _run(early, [1e6] * R.WINDOW) is None             # no pace known yet
     # flat just behind: it could not end more than CLOSE below the leader
     assert _run(race.entrant(150), [1.0 + 0.5 * R.CLOSE] * 40) == R.WINDOW + 1
-    # as close, but still falling 0.1 % an iteration: it could
-    assert _run(race.entrant(150), [(1.0 + 0.5 * R.CLOSE) * 0.999 ** k for k in range(40)]) is None
+    # 20 % behind, but still falling 0.5 % an iteration: within twice its iterations it could
+    assert _run(race.entrant(150), [1.2 * 0.995 ** k for k in range(40)]) is None
 
 
 def test_a_start_falling_fast_enough_to_catch_up_goes_on():
     race = R.Race()
     race.entrant(150).at(1, 1.0)
     steep = race.entrant(150)
-    # falls 5 % per iteration from 1000x the leader: twice its pace over what is left reaches it
-    assert _run(steep, [1000.0 * 0.95 ** k for k in range(60)]) is None
+    # falls 30 % per iteration from 1000x the leader: twice its pace over twice the
+    # iterations it has run reaches it
+    assert _run(steep, [1000.0 * 0.7 ** k for k in range(40)]) is None
     # the same pace with little budget left cannot
-    late = race.entrant(25)
-    assert _run(late, [1000.0 * 0.95 ** k for k in range(20)]) is not None
+    late = race.entrant(15)
+    assert _run(late, [1000.0 * 0.7 ** k for k in range(14)]) is not None
+
+
+def test_a_start_is_judged_over_twice_the_iterations_it_has_run_not_its_whole_budget():
+    race = R.Race()
+    race.entrant(150).at(1, 1.0)
+    # 5 % per iteration from 1000x: 139 iterations left at twice that pace would reach the
+    # leader, but not the 2 x 11 its horizon allows
+    assert _run(race.entrant(150), [1000.0 * 0.95 ** k for k in range(60)]) == R.WINDOW + 1
 
 
 def test_the_leader_is_the_best_of_the_others_and_a_start_never_races_itself():

@@ -1,9 +1,10 @@
 """Independent starts of one fit, raced: a start that is behind the lowest cost another start
 has found stops early when, even at `PACE_MARGIN` times its pace, it could not end more than
-`CLOSE` below that cost before its iteration budget runs out (`Race`). Its pace is the faster of
-its recent one (over `WINDOW` iterations) and its average since its first iteration, so a start
-resting on a plateau between two falls keeps the pace of its falls. The starts keep their own
-numbers; only those that cannot win are cut short.
+`CLOSE` below that cost within `HORIZON` times the iterations it has run, nor before its
+iteration budget runs out (`Race`). Its pace is the faster of its recent one (over `WINDOW`
+iterations) and its average since its first iteration, so a start resting on a plateau between
+two falls keeps the pace of its falls. The starts keep their own numbers; only those that
+cannot win are cut short.
 
 Which start is ahead at a given moment depends on how fast the starts run side by side, so a
 start could in principle be stopped on one run and not on another; stopping one that would have
@@ -18,6 +19,11 @@ import threading
 WINDOW = 10          # iterations over which a start's recent pace is measured; none stops before
 PACE_MARGIN = 2.0    # how much faster than its pace so far a start may yet become
 CLOSE = 0.05         # a win by less than 5 % of the cost is not worth running on for
+#: a start is judged over at most this many times the iterations it has run (and never beyond
+#: its budget): a fit's pace falls as it converges, so a long budget at today's pace promises
+#: what no start delivered (the centred start of the standard free-play session fell 5 % an
+#: iteration from 153x to 91x the leader's cost in 11 iterations, then 0.2 % an iteration)
+HORIZON = 2.0
 
 
 class Race:
@@ -59,7 +65,7 @@ class Entrant:
         k0, first = self._first
         pace = max(math.log(earlier / cost) / WINDOW,                  # log cost per iteration
                    math.log(first / cost) / max(iteration - k0, 1))
-        left = max(self._max_iter - iteration, 0)
+        left = min(max(self._max_iter - iteration, 0), HORIZON * (iteration - k0 + 1))
         if math.log(cost / ((1.0 - CLOSE) * leader)) > PACE_MARGIN * pace * left:
             self.stopped_at = iteration
 

@@ -646,7 +646,8 @@ class Diagnosis:
         samples: the ranking's candidate (warm, full Jacobians); a cold start, the loops' rough
         model (`initial_model`) with the model's effects and this one, unless the ranking has
         refitted the candidate from it already; and — `fresh` — the candidate with its loop
-        shape centred and the fitting engine's multi-start fit with all the model's effects.
+        shape centred and (the effect's `engine_start`) the fitting engine's multi-start fit
+        with all the model's effects.
         The base may have bent its Spencer numbers to mimic the missing effect, a valley a local
         refit does not leave; `fresh` is on by default for the effects that stall from zero
         (free play, current lag), where that happens most. The starts are independent and run
@@ -699,18 +700,22 @@ class Diagnosis:
                  "the best start")
             return res
 
-        warm, cold = (0.25, 0.2) if fresh else (0.6, 0.4)
+        multi = fresh and eff.engine_start
+        warm, cold = (0.25 + 0.45 * (not multi), 0.2) if fresh else (0.6, 0.4)
         if cold_done:            # the ranking's candidate is already the better of both
             warm += cold
-        jobs = [lambda: refit_from("from the ranking's candidate", start, max_iter,
-                                   scale * warm, 3)]
-        if not cold_done:
-            jobs.append(lambda: refit_from("from the loops' rough model", self.cold_model(effect),
-                                           COLD_ITER, scale * cold, 3))
+        # the longest (full Jacobians) and the cold start first: on a long record the cold one
+        # is the usual winner, and a leader found early stops the hopeless starts early
+        jobs = []
         if fresh:
             jobs.append(lambda: refit_from("loop shape centred", with_centred_loop_shape(start),
                                            max_iter, scale * 0.1))
-
+        if not cold_done:
+            jobs.append(lambda: refit_from("from the loops' rough model", self.cold_model(effect),
+                                           COLD_ITER, scale * cold, 3))
+        jobs.append(lambda: refit_from("from the ranking's candidate", start, max_iter,
+                                       scale * warm, 3))
+        if multi:
             def from_multi_start() -> RefitResult | None:
                 part = bar.part(scale * 0.36)
                 other = None if samples is None else base_from_fitter(

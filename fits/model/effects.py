@@ -103,6 +103,9 @@ class Effect:
     #: a local refit from the base model often stalls (free play, current lag): the diagnosis
     #: polishes it longer and tries fresh starts
     stalls_from_zero: ClassVar[bool] = False
+    #: whether those fresh starts include the fitting engine's multi-start fit with the effect
+    #: (its data-driven starts land in the right valley for a lag, not for a gap)
+    engine_start: ClassVar[bool] = True
     #: the effect leaves no trace unless the current changes inside scored, continuous data
     #: (a lag of the field behind the command): without such steps it is not ranked
     needs_current_steps: ClassVar[bool] = False
@@ -327,6 +330,9 @@ class FreePlay(Effect):
     polished = ("sensor_zero_N",)
     trial_magnitudes = (0.0001, 0.0004)
     stalls_from_zero = True
+    # in all 19 recorded adds (both generators, short and standard records) the engine's fit
+    # with a gap ended 1.6 to 900 times the best start's cost, never the best
+    engine_start = False
     size_params = ("contact_compliance_m_N",)
 
     #: below these the gap is none and the contact rigid: an optimiser that keeps its points
