@@ -159,6 +159,26 @@ def test_refit_recovers_an_effect_from_the_true_spencer():
     assert np.sqrt(res.rss_train / data.n_train) < 0.7
 
 
+def test_refit_fits_the_springs_offset_so_a_small_k1_can_still_move():
+    # with x0 fitted, a start at k1 = −10 N/m needs x0 = −7 m for the truth's offset, and
+    # moving k1 moves the offset by k1·x0: the refit stayed at k1 = −9.9 N/m, 1.26x the
+    # truth's cost. With the offset −k1·x0 fitted instead (as the engine does) k1 is free.
+    from fits.diagnosis.refit import OFFSET, knee_values, refit, spring_from_offset
+    data = D.DiagnosisData.from_samples(session_table(seconds=1.0, freqs=(2.0,),
+                                                      currents=(0.0, 1.0)))
+    truth = DamperModel(sim_rig_damper())
+    true_rss = float(((D.simulate_force(truth, data) - data.force_N)[data.train] ** 2).sum())
+    start = truth.with_values({"k1": -10.0, "x0": -500.0 * 0.143 / 10.0})   # the same offset
+    res = refit(data, start, max_iter=5)
+    assert res.rss_train < 1.02 * true_rss
+    assert res.model.spencer_values()["k1"] > 250.0
+    # the coordinates and back; at k1 = 0 it keeps 1e-9 N/m, where only k1·x0 matters
+    assert knee_values(truth)[OFFSET] == pytest.approx(-500.0 * 0.143)
+    assert spring_from_offset({OFFSET: -71.5, "k1": 500.0}, truth)["x0"] == pytest.approx(0.143)
+    flat = spring_from_offset({OFFSET: -71.5, "k1": 0.0}, truth)
+    assert flat["k1"] == 1e-9 and flat["k1"] * flat["x0"] == pytest.approx(71.5)
+
+
 def test_centred_loop_shape_keeps_where_z_saturates():
     from fits.spencer.parameters import CurrentTable, SpencerLevel
     bent = DamperModel(sim_rig_damper()).with_values({"beta": 1e3, "gamma": 9e6,
@@ -172,6 +192,27 @@ def test_centred_loop_shape_keeps_where_z_saturates():
         1.0: SpencerLevel(beta=8.0, gamma=2.0, **level)}))
     v = D.with_centred_loop_shape(table).flat_values()
     assert (v["beta_L0"], v["gamma_L0"], v["beta_L1"], v["gamma_L1"]) == (2.0, 2.0, 5.0, 5.0)
+    # a ratio at an end of its range (here 1e-4; one level of a table is enough) is one a
+    # base bent: add() then tries the centred start for any effect
+    assert D.loop_shape_at_an_end(bent) and not D.loop_shape_at_an_end(D.with_centred_loop_shape(bent))
+    assert not D.loop_shape_at_an_end(table)
+    ends = DamperModel(CurrentTable.from_levels({
+        0.0: SpencerLevel(beta=1.0, gamma=3.0, **level),
+        1.0: SpencerLevel(beta=99.0, gamma=1.0, **level)}))
+    assert D.loop_shape_at_an_end(ends)
+
+
+def test_add_tries_the_centred_start_for_any_effect_when_the_loop_shape_sits_at_an_end():
+    s = session_table({"coulomb_friction": {"force_N": 60.0}}, seconds=1.0, freqs=(2.0,),
+                      currents=(0.0, 1.0))
+    for beta, centred in ((1e3, True), (None, False)):
+        model = DamperModel(sim_rig_damper())
+        if beta is not None:
+            model = model.with_values({"beta": beta, "gamma": 2 * 3.63e6 - beta})
+        diag = D.Diagnosis.start(s, base_model=model, base_iter=0)
+        heard = []
+        diag.add("coulomb_friction", max_iter=3, progress=lambda f, m, heard=heard: heard.append(m))
+        assert any("loop shape centred" in m for m in heard) == centred, beta
 
 
 def test_residual_views_point_at_the_signature():

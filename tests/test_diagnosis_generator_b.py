@@ -29,7 +29,7 @@ CASES = {
     # generator B's asymmetry is in the valves (c0 and α by direction), not in the output
     "asymmetric_damping": ("valve_asymmetry", ("asymmetric_damping", "coulomb_friction"), False),
     "thermal_fade": ("thermal_fade", ("channel_skew", "fluid_inertia"), False),
-    # its add reaches 1.53× the floor (three lags in B, at most two stages and η here)
+    # B's field has four poles (its driver, the coil, an eddy pair); η and three stages fit them
     "current_lag": ("current_lag", ("channel_skew", "series_compliance"), False),
     "channel_skew": ("channel_skew", ("fluid_inertia", "series_compliance"), True),
     # the LVDT conditioner's low-pass: the force seems to lead the stroke by its delay

@@ -71,6 +71,10 @@ START_SAMPLE_BUDGET = 30_000
 #: iterations of add()'s cold start (Broyden updates between full Jacobians): from the
 #: loops' rough model it has far to go, but each iteration is cheap
 COLD_ITER = 60
+#: a loop shape ratio β/(β+γ) this close to 0 or 1 gets add() a centred start for any effect
+#: (generator B's valve asymmetry, seed 2: 0.009 from the ranking, 2.86 N held out after
+#: adding; 0.31 and 2.08 N when the base had not bent it)
+SHAPE_END = 0.05
 #: the bar's share of add()'s last refit, which frees an effect's `polished` numbers
 POLISH_SHARE = 0.1
 
@@ -523,6 +527,15 @@ def with_field_lag(model: DamperModel, data: DiagnosisData) -> DamperModel:
     return model
 
 
+def loop_shape_at_an_end(model: DamperModel) -> bool:
+    """Whether a Bouc-Wen shape ratio β/(β+γ) of `model` sits within `SHAPE_END` of 0 or 1:
+    a base that bent its loop to imitate a missing effect, worth a centred start."""
+    vals = model.spencer_values()
+    return any(min(r, 1.0 - r) < SHAPE_END for r in (
+        vals[key] / (vals[key] + vals["gamma" + key[len("beta"):]])
+        for key in vals if key == "beta" or key.startswith("beta_L")))
+
+
 def with_centred_loop_shape(model: DamperModel) -> DamperModel:
     """`model` with each Bouc-Wen shape ratio β/(β+γ) set to ½, the middle of its range, and
     β+γ (which sets where z saturates) kept: a restart for a base that pushed the ratio to an
@@ -701,13 +714,14 @@ class Diagnosis:
             return res
 
         multi = fresh and eff.engine_start
-        warm, cold = (0.25 + 0.45 * (not multi), 0.2) if fresh else (0.6, 0.4)
+        centred = fresh or loop_shape_at_an_end(start)
+        warm, cold = (0.25 + 0.45 * (not multi), 0.2) if fresh else (0.6 - 0.1 * centred, 0.4)
         if cold_done:            # the ranking's candidate is already the better of both
             warm += cold
         # the longest (full Jacobians) and the cold start first: on a long record the cold one
         # is the usual winner, and a leader found early stops the hopeless starts early
         jobs = []
-        if fresh:
+        if centred:
             jobs.append(lambda: refit_from("loop shape centred", with_centred_loop_shape(start),
                                            max_iter, scale * 0.1))
         if not cold_done:

@@ -36,6 +36,7 @@ THREADS = 2
 FTOL = 1e-5                         # a refit stops when an iterate gains less of the cost
 TRUST_BOX = 3.0                     # half-width of a refit call's box, in steps (see _solve)
 MAX_RECENTRES = 8
+OFFSET = "f0"                       # the Spencer spring's force offset −k1·x0, as in the engine
 
 
 def _pos(name, value, lo=1e-3, hi=1e20):
@@ -52,11 +53,13 @@ def _level_ends(model: DamperModel) -> list[str]:
 
 def knee_values(model: DamperModel) -> dict[str, float]:
     """The model's Bouc-Wen part in the fit's knee coordinates
-    (`fits.estimation.parameters.YIELD`, `Z_S`, `KNEE`); a current law's yield force has an
-    intercept `yield_N_a` and a slope `yield_N_b` (N/A)."""
+    (`fits.estimation.parameters.YIELD`, `Z_S`, `KNEE`), and its spring's force offset
+    `OFFSET` = −k1·x0; a current law's yield force has an intercept `yield_N_a` and a slope
+    `yield_N_b` (N/A)."""
     vals = model.spencer_values()
     out = {}
     for end in _level_ends(model):
+        out[OFFSET + end] = -vals["k1" + end] * vals["x0" + end]
         z_s, knee = knee_of(vals["beta" + end], vals["gamma" + end], vals["A" + end],
                             vals["n" + end])
         out[Z_S + end], out[KNEE + end] = z_s, knee
@@ -67,10 +70,27 @@ def knee_values(model: DamperModel) -> dict[str, float]:
     return out
 
 
+def spring_from_offset(values: dict[str, float], template: DamperModel) -> dict[str, float]:
+    """`values` with each spring offset `OFFSET` = −k1·x0 turned into x0 (k1 from `values`,
+    else `template`); k1 is kept at least 1e-9 N/m from zero, where only k1·x0 matters."""
+    out = {k: v for k, v in values.items() if not k.startswith(OFFSET)}
+    for key, f0 in values.items():
+        if key.startswith(OFFSET):
+            end = key[len(OFFSET):]
+            k1 = out["k1" + end] if "k1" + end in out else template.spencer_values()["k1" + end]
+            if abs(k1) < 1e-9:
+                k1 = out["k1" + end] = 1e-9 if k1 >= 0 else -1e-9
+            out["x0" + end] = -f0 / k1
+    return out
+
+
 def spencer_free_params(model: DamperModel) -> list[FreeParam]:
-    """Spencer numbers a refit frees, the Bouc-Wen part in knee coordinates (`knee_values`;
-    `_Objective.model` turns them back). A and n stay fixed (the Bouc-Wen scale redundancy);
-    β, γ > 0 keeps z bounded, at the price of excluding the rarely fitted β < 0 loops."""
+    """Spencer numbers a refit frees, the Bouc-Wen part in knee coordinates and the spring as
+    k1 and its offset (`knee_values`; `_Objective.model` turns them back). A and n stay fixed
+    (the Bouc-Wen scale redundancy); β, γ > 0 keeps z bounded, at the price of excluding the
+    rarely fitted β < 0 loops. The offset, not x0, is fitted, as in the fitting engine: with
+    x0 a small k1 moves the offset by k1·x0 (generator B's current-lag seed 1 ended at
+    k1 = −8.8 N/m, x0 = −3.6 m, 1.22 N above what its data allow held out)."""
     vals = {**model.spencer_values(), **knee_values(model)}
     law = isinstance(model.spencer, SpencerParams)
     out: list[FreeParam] = []
@@ -85,7 +105,7 @@ def spencer_free_params(model: DamperModel) -> list[FreeParam]:
                 sc = max(abs(vals[name]), 0.05 * abs(vals[ref]), 1e-6)
                 out.append(FreeParam(name, -1e12, 1e12, False, sc))
         out.append(FreeParam("k1" + end, -1e9, 1e9, False, max(abs(vals["k1" + end]), 100.0)))
-        out.append(FreeParam("x0" + end, -10.0, 10.0, False, max(abs(vals["x0" + end]), 0.01)))
+        out.append(FreeParam(OFFSET + end, -1e9, 1e9, False, max(abs(vals[OFFSET + end]), 1.0)))
     if law and math.isfinite(model.spencer.eta):
         out.append(_pos("eta", vals["eta"], 1.0, 1e5))
     return out
@@ -154,10 +174,11 @@ class _Objective:
         self.fixed = template.spencer_values()        # A and n of the knee coordinates
 
     def model(self, q: np.ndarray) -> DamperModel:
-        """The template at q, the knee coordinates turned back into α, β, γ."""
-        return self.template.with_values(spencer_from_knee(
+        """The template at q, the knee coordinates turned back into α, β, γ and the offset
+        into x0."""
+        return self.template.with_values(spring_from_offset(spencer_from_knee(
             {p.name: p.from_q(float(v)) for p, v in zip(self.params, q) if not p.is_state},
-            self.fixed))
+            self.fixed), self.template))
 
     def states(self, q: np.ndarray) -> np.ndarray:
         if self.state_start is None:
