@@ -658,9 +658,10 @@ class Diagnosis:
         """Refit with `effect` added, keeping the best of several starts on the training
         samples: the ranking's candidate (warm, full Jacobians); a cold start, the loops' rough
         model (`initial_model`) with the model's effects and this one, unless the ranking has
-        refitted the candidate from it already; and — `fresh` — the candidate with its loop
-        shape centred and (the effect's `engine_start`) the fitting engine's multi-start fit
-        with all the model's effects.
+        refitted the candidate from it already; the candidate with its loop shape centred
+        (`fresh`, or its shape ratio at an end: `loop_shape_at_an_end`); and — `fresh` and the
+        effect's `engine_start` — the fitting engine's multi-start fit with all the model's
+        effects.
         The base may have bent its Spencer numbers to mimic the missing effect, a valley a local
         refit does not leave; `fresh` is on by default for the effects that stall from zero
         (free play, current lag), where that happens most. The starts are independent and run
