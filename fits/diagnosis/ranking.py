@@ -527,13 +527,18 @@ def with_field_lag(model: DamperModel, data: DiagnosisData) -> DamperModel:
     return model
 
 
+def _shape_keys(vals: dict[str, float]) -> list[tuple[str, str]]:
+    """The (β, γ) names of each Bouc-Wen loop among a model's `spencer_values`."""
+    return [(key, "gamma" + key[len("beta"):]) for key in vals
+            if key == "beta" or key.startswith("beta_L")]
+
+
 def loop_shape_at_an_end(model: DamperModel) -> bool:
     """Whether a Bouc-Wen shape ratio β/(β+γ) of `model` sits within `SHAPE_END` of 0 or 1:
     a base that bent its loop to imitate a missing effect, worth a centred start."""
     vals = model.spencer_values()
-    return any(min(r, 1.0 - r) < SHAPE_END for r in (
-        vals[key] / (vals[key] + vals["gamma" + key[len("beta"):]])
-        for key in vals if key == "beta" or key.startswith("beta_L")))
+    return any(min(r, 1.0 - r) < SHAPE_END
+               for r in (vals[b] / (vals[b] + vals[g]) for b, g in _shape_keys(vals)))
 
 
 def with_centred_loop_shape(model: DamperModel) -> DamperModel:
@@ -543,9 +548,8 @@ def with_centred_loop_shape(model: DamperModel) -> DamperModel:
     looks like a loop whose z builds up late)."""
     vals = model.spencer_values()
     centred = {}
-    for key in (k for k in vals if k == "beta" or k.startswith("beta_L")):
-        other = "gamma" + key[len("beta"):]
-        centred[key] = centred[other] = 0.5 * (vals[key] + vals[other])
+    for b, g in _shape_keys(vals):
+        centred[b] = centred[g] = 0.5 * (vals[b] + vals[g])
     return model.with_values(centred)
 
 
@@ -656,7 +660,7 @@ class Diagnosis:
     def add(self, effect: str, *, max_iter: int = 150, fresh: bool | None = None,
             should_stop=None, progress=None) -> HistoryEntry:
         """Refit with `effect` added, keeping the best of several starts on the training
-        samples: the ranking's candidate (warm, full Jacobians); a cold start, the loops' rough
+        samples: the ranking's candidate (warm); a cold start, the loops' rough
         model (`initial_model`) with the model's effects and this one, unless the ranking has
         refitted the candidate from it already; the candidate with its loop shape centred
         (`fresh`, or its shape ratio at an end: `loop_shape_at_an_end`); and — `fresh` and the
