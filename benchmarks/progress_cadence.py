@@ -3,11 +3,12 @@ the fits (per level in the worker pool, global) and the diagnosis (base, ranking
 simulated standard protocol with Coulomb friction hidden. The window's target: the bar moves
 at least every 2 s of a job.
 
-    python -m benchmarks.progress_cadence [--effect NAME] [--no-fits]
+    python -m benchmarks.progress_cadence [--effect NAME|all] [--no-fits]
 
 `--effect`: another hidden effect, at `benchmarks.diagnosis`' magnitude and on its protocol
 (current steps for current_lag, a hot run for thermal_fade); the diagnosis adds that effect
-whatever it names.
+whatever it names. `all`: every effect of the catalogue in turn (the diagnosis only), with a
+last table of base + ranking and add against the issue's 20 s and 30 s.
 """
 from __future__ import annotations
 
@@ -41,31 +42,38 @@ def main(argv=()) -> int:
     from fits.estimation.fit import fit
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.progress_cadence")
-    ap.add_argument("--effect", default="coulomb_friction", choices=sorted(MAGNITUDES))
+    ap.add_argument("--effect", default="coulomb_friction", choices=sorted(MAGNITUDES) + ["all"])
     ap.add_argument("--no-fits", action="store_true", help="the diagnosis only")
     args = ap.parse_args(argv)
-    effect = args.effect
-    samples, meta = simulate_session(protocol_for(effect), seed=0,
-                                     effects={effect: MAGNITUDES[effect]})
+    effects = sorted(MAGNITUDES) if args.effect == "all" else [args.effect]
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     print("| job | wall [s] | progress calls | largest gap [s] | every 2 s |\n|---|---|---|---|---|")
-    for mode in () if args.no_fits else ("per_level", "global"):
+    totals = []
+    for effect in effects:
+        samples, meta = simulate_session(protocol_for(effect), seed=0,
+                                         effects={effect: MAGNITUDES[effect]})
+        for mode in () if args.no_fits or len(effects) > 1 else ("per_level", "global"):
+            clock = Clock()
+            fit(samples, metadata=meta, mode=mode, progress=clock)
+            print(clock.report(f"fit, {mode}"), flush=True)
         clock = Clock()
-        fit(samples, metadata=meta, mode=mode, progress=clock)
-        print(clock.report(f"fit, {mode}"), flush=True)
-    clock = Clock()
-    diag = Diagnosis.start(samples, metadata=meta, progress=clock)
-    print(clock.report("diagnosis: base"), flush=True)
-    clock = Clock()
-    diag.rank(progress=clock)
-    print(clock.report("diagnosis: ranking"), flush=True)
-    clock = Clock()
-    diag.add(effect, progress=clock)
-    print(clock.report(f"diagnosis: add {effect}"), flush=True)
-    runs = [diag.data.spencer_runs(b) for b in range(len(diag.data.blocks))]
-    hits, misses = sum(r.hits for r in runs), sum(r.misses for r in runs)
-    print(f"\nSpencer runs of the diagnosis taken from its memo (fits.model.reuse): {hits} of "
-          f"{hits + misses}")
+        diag = Diagnosis.start(samples, metadata=meta, progress=clock)
+        print(clock.report(f"{effect}: base"), flush=True)
+        base_s = clock.times[-1] - clock.times[0]
+        clock = Clock()
+        ranking = diag.rank(progress=clock)
+        print(clock.report(f"{effect}: ranking"), flush=True)
+        rank_s = clock.times[-1] - clock.times[0]
+        clock = Clock()
+        diag.add(effect, progress=clock)
+        print(clock.report(f"{effect}: add"), flush=True)
+        totals.append((effect, base_s + rank_s, clock.times[-1] - clock.times[0],
+                       ranking.verdict))
+    print("\n| hidden effect | base + ranking [s] | ≤ 20 s | add [s] | ≤ 30 s | verdict |\n"
+          "|---|---|---|---|---|---|")
+    for effect, diagnosis_s, add_s, verdict in totals:
+        print(f"| {effect} | {diagnosis_s:.1f} | {'yes' if diagnosis_s <= 20 else 'no'} | "
+              f"{add_s:.1f} | {'yes' if add_s <= 30 else 'no'} | {verdict} |")
     return 0
 
 

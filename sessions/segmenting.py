@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import median_filter
 
-from sessions.signals import detect_levels, noise_sigma
+from sessions.signals import detect_levels, noise_sigma, smooth_signal_noise
 
 MIN_LEVEL_S = 0.5            # a current level shorter than this (or 50 samples) is not a level
 RAMP_SMOOTH_SAMPLES = 25     # median filter over the current when locating the start of a step
@@ -88,15 +88,6 @@ def _interval(t: np.ndarray) -> float:
     if not dt > 0:
         raise ValueError("time must be increasing")
     return dt
-
-
-def _smooth_noise(signal: np.ndarray) -> float:
-    """White-noise sigma from the second differences (MAD): blind to a smooth, oversampled signal
-    where first differences would still see its slope."""
-    if len(signal) < 3:
-        return 0.0
-    d2 = np.diff(signal, 2)
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
 
 
 def _mm(metres: float) -> str:
@@ -337,7 +328,7 @@ def _speed(t: np.ndarray, x: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
     speed = np.empty(n)
     speed[w:n - w] = np.abs(x[2 * w:] - x[:n - 2 * w]) / (t[2 * w:] - t[:n - 2 * w])
     speed[:w], speed[n - w:] = speed[w], speed[n - w - 1]
-    noise = 5.0 * np.sqrt(2.0) * _smooth_noise(x) / (2 * w * dt)
+    noise = 5.0 * np.sqrt(2.0) * smooth_signal_noise(x) / (2 * w * dt)
     return speed, max(0.02 * float(np.percentile(speed, 99.0)), noise)
 
 
@@ -401,7 +392,7 @@ def _compare_cycles(t, x, f, stroke: Stroke, noise_N: float | None) -> _Comparis
     else:
         force_limit = AGREE_FACTOR * np.sqrt(2.0) * noise_sigma(f)
     disp_limit = (AGREE_FACTOR * typical_x if typical_x is not None
-                  else AGREE_FACTOR * np.sqrt(2.0) * _smooth_noise(x))
+                  else AGREE_FACTOR * np.sqrt(2.0) * smooth_signal_noise(x))
     force_limit = max(force_limit, 1e-4 * float(np.std(f)), 1e-9)
     disp_limit = max(disp_limit, 1e-4 * a_ref, 1e-12)
     agree = candidates & (d_force <= force_limit) & (d_disp <= disp_limit)
@@ -547,7 +538,7 @@ def current_settling(time_s, current_A, level_A: float) -> tuple[float, float] |
     if t.size < 3:
         return None
     head = int(min(t.size, max(3, np.searchsorted(t, t[0] + 2.0))))   # a step's rise: < 2 s
-    tol = max(CURRENT_SETTLED_A, 4.0 * _smooth_noise(i[:head]))
+    tol = max(CURRENT_SETTLED_A, 4.0 * smooth_signal_noise(i[:head]))
     # a short median filter: one noisy sample is not a current still moving
     off = np.abs(median_filter(i[:head], size=min(9, head), mode="nearest") - level_A) > tol
     if not off.any():

@@ -119,6 +119,18 @@ class Level:
         return self.stop - self.start
 
 
+def smooth_signal_noise(*pieces: np.ndarray) -> float:
+    """Robust white-noise sigma from the second differences (MAD) of one or more pieces of a
+    channel: blind to a smooth, oversampled signal, where first differences would still see its
+    slope (a stroke at kHz rates moves its second difference by ~A·ω²·dt²). Coloured (low-pass)
+    noise reads lower than its RMS."""
+    d2 = [np.diff(np.asarray(p, dtype=float), 2) for p in pieces if len(p) > 3]
+    if not d2:
+        return 0.0
+    d2 = np.concatenate(d2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+
+
 def noise_sigma(signal: np.ndarray) -> float:
     """Robust white-noise sigma from the first differences (MAD), insensitive to steps."""
     d = np.diff(np.asarray(signal, dtype=float))

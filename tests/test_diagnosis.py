@@ -325,6 +325,9 @@ def test_base_fit_reports_progress():
     fractions = [f for f, _ in heard]
     assert len(heard) >= 4 and fractions == sorted(fractions) and fractions[-1] == 1.0
     assert any("multi-start" in m for _, m in heard) and any("refit" in m for _, m in heard)
+    # the blocks' initial states and each simulation of the refit move the bar too
+    assert any("initial state" in m for _, m in heard)
+    assert any("simulation" in m for _, m in heard)
 
 
 def test_cli_diagnose_json_and_report(tmp_path, capsys):
@@ -443,6 +446,58 @@ def test_two_significant_candidates_are_both_refitted_from_the_cold_start():
         assert c.score.validation_rmse_N == pytest.approx(warm[name].score.validation_rmse_N)
 
 
+def test_a_candidate_that_leaves_only_noise_settles_the_ranking():
+    """When the best significant candidate's held-out error is within NOISE_EXPLAINED of the
+    load cell's white noise, no fresh start or cold check runs (no rival can do better); below
+    the rule, the two best are refitted from the cold start, and the first of those refits to
+    reach the noise stops both."""
+    from benchmarks.diagnosis import MAGNITUDES, standard
+    from drivers.simrig import simulate_session
+    both = {k: dict(MAGNITUDES[k]) for k in ("channel_skew", "coulomb_friction")}
+    samples, meta = simulate_session(standard(True), effects=both, seed=0)
+    data = D.DiagnosisData.from_samples(samples, metadata={k: v for k, v in meta.items()
+                                                           if k != "simulation"})
+    noise = data.force_noise_N
+    assert 1.5 < noise < 3.0                       # the simulated load cell's 2 N or so
+    base = D.refit(data, D.with_field_lag(D.initial_model(data), data), max_iter=1)
+    kw = dict(effects=["channel_skew", "coulomb_friction"], candidate_iter=4, polish_iter=2)
+
+    def ranked(rule, monkeypatch):
+        monkeypatch.setattr(D, "NOISE_EXPLAINED", rule)
+        calls, ticks = [], []
+
+        def cold(name):
+            calls.append(name)
+            return D.with_field_lag(base.model.with_values({}), data)
+        r = D.rank_effects(data, base, cold_start=cold, fresh_start=lambda *a: calls.append(a),
+                           progress=lambda f, m: ticks.append(m), **kw)
+        return r, calls, sum("from a cold start" in m for m in ticks)
+
+    with pytest.MonkeyPatch.context() as mp:
+        full, calls, full_ticks = ranked(0.0, mp)          # nothing is ever noise
+        assert sorted(calls) == ["channel_skew", "coulomb_friction"] and full_ticks > 10
+        best = full.candidates[0].score.validation_rmse_N
+        # a rule far above the candidates: they all leave "only noise", nothing more runs
+        settled, calls, _ = ranked(1e9, mp)
+        assert calls == [] and settled.verdict is not None
+        # the rule between the warm and the cold candidates: the cold check runs and stops
+        # when the first cold refit reaches it
+        warm = min(c.score.validation_rmse_N for c in settled.candidates)
+        assert best < 0.9 * warm
+        stopped, calls, ticks = ranked(0.97 * warm / noise, mp)
+        assert sorted(calls) == ["channel_skew", "coulomb_friction"]
+        assert ticks < full_ticks
+        assert stopped.candidates[0].score.validation_rmse_N < 0.97 * warm
+        # add() skips its cold start for a candidate that leaves only noise
+        for rule, cold_start in ((1e9, False), (0.0, True)):
+            mp.setattr(D, "NOISE_EXPLAINED", rule)
+            diag = D.Diagnosis(data, base)
+            diag.last_ranking = settled
+            heard = []
+            diag.add("coulomb_friction", max_iter=2, progress=lambda f, m, heard=heard: heard.append(m))
+            assert any("rough model" in m for m in heard) == cold_start
+
+
 def test_a_current_lag_is_not_ranked_where_no_current_step_is_scored():
     kw = dict(effects=["current_lag", "gas_spring"], candidate_iter=2, polish_iter=1)
     for currents, ranked in (((1.0,), False), ((0.0, 1.0), True)):
@@ -457,18 +512,25 @@ def test_a_current_lag_is_not_ranked_where_no_current_step_is_scored():
                                            ).to_dict()["not_ranked"]["current_lag"]
 
 
-def test_a_recording_cut_mid_stroke_starts_from_a_fitted_state():
-    """One initial-state rule with the fit: each block's y(0) and z(0) are fitted. A record
-    that starts mid-motion (an export cut out of a longer run) is not at rest: started at rest
-    the true model is off by many times the noise for seconds (the y mode's time constant,
-    (c0 + c1)/k0, is about 6.5 s), and a missing effect would be blamed for it."""
-    full = session_table(seconds=5.0, freqs=(2.0,), currents=(1.0,), noise=1.0)
-    model = DamperModel(sim_rig_damper())
+def _cut_mid_stroke(model, seconds):
+    """A 2 Hz record of `model` cut at 1.13 s (mid-stroke) and its true spring force k0·Δy
+    there."""
+    full = session_table(seconds=seconds, freqs=(2.0,), currents=(1.0,), noise=1.0)
     t = full.time_s.to_numpy()
     truth, _ = model.simulate(t, full.displacement_m.to_numpy(), full.velocity_m_s.to_numpy(),
                               full.current_A.to_numpy(), components=False)
     k = int(np.searchsorted(t, 1.13))
     data = D.DiagnosisData.from_samples(full.iloc[k:].reset_index(drop=True))
+    return data, model.spencer.k0 * (truth.y_m[k] - full.displacement_m.iloc[k])
+
+
+def test_a_recording_cut_mid_stroke_starts_from_a_fitted_state():
+    """One initial-state rule with the fit: each block's y(0) and z(0) are fitted. A record
+    that starts mid-motion (an export cut out of a longer run) is not at rest: started at rest
+    the true model is off by many times the noise for seconds (the y mode's time constant,
+    (c0 + c1)/k0, is about 6.5 s), and a missing effect would be blamed for it."""
+    model = DamperModel(sim_rig_damper())
+    data, true_spring_force = _cut_mid_stroke(model, seconds=5.0)
     assert data.scored[:20].all()                  # scored from the first sample
 
     def train_rms(force):
@@ -478,8 +540,22 @@ def test_a_recording_cut_mid_stroke_starts_from_a_fitted_state():
     res = D.refit(data, model, max_iter=10)
     assert at_rest > 5.0                           # noise 1 N
     assert train_rms(res.force_N) < 1.1
-    true_spring_force = sim_rig_damper().k0 * (truth.y_m[k] - full.displacement_m.iloc[k])
     assert res.states[0, 0] == pytest.approx(true_spring_force, rel=0.05)
+
+
+def test_a_long_blocks_initial_state_is_fitted_on_its_first_seconds():
+    """The state is fitted where it still shows (`refit.state_window`: five of the y mode's
+    memory times, at most 20 s): on a 40 s record cut mid-stroke, on its first 20 s, and the
+    state is the true one as on the whole record."""
+    from fits.diagnosis import refit as F
+    model = DamperModel(sim_rig_damper())
+    data, true_spring_force = _cut_mid_stroke(model, seconds=42.0)
+    n = F.state_window(data, model, 0)
+    assert data.time_s[n - 1] - data.time_s[0] == pytest.approx(F.STATE_WINDOW_S[1], abs=0.01)
+    lengths = []
+    state = F.fitted_states(data, model, on_block=lambda b: lengths.append(b))
+    assert state[0, 0] == pytest.approx(true_spring_force, rel=0.05)
+    assert 3 <= len(lengths) <= 130                # each simulation heard
 
 
 def test_a_blocks_state_columns_are_differenced_on_that_block_alone():

@@ -92,3 +92,15 @@ def test_a_refit_stops_when_its_entrant_cannot_catch_the_leader():
     assert entrant.stopped_at == R.WINDOW + 1 and len(ks) == R.WINDOW + 1
     assert raced.rss_train == costs[-1] >= free.rss_train
     assert np.isfinite(raced.force_N).all()
+
+
+def test_a_refit_that_has_stopped_paying_stops_and_one_still_falling_goes_on():
+    """`SlowFall` (the base refit's stop): less than `fraction` over `window` iterations."""
+    creeping = R.SlowFall(6, 1e-3)
+    # 0.01 % an iteration: 0.06 % over six, under the 0.1 %
+    assert _run(creeping, [2.5e8 * 0.9999 ** k for k in range(40)]) == 7
+    falling = R.SlowFall(6, 1e-3)
+    assert _run(falling, [2.5e8 * 0.999 ** k for k in range(40)]) is None      # 0.6 % over six
+    # a plateau that a fresh Jacobian ends within the window is no stall
+    jumpy = R.SlowFall(6, 1e-3)
+    assert _run(jumpy, [1.0] * 4 + [0.9] * 4 + [0.8] * 4) is None

@@ -14,7 +14,7 @@ from fits.estimation.parameters import state_offset
 from fits.estimation.problem import SIMULATION_FAILURES
 from fits.model.damper import DamperModel
 from fits.model.reuse import MAX_BYTES, SpencerRuns
-from sessions.signals import derivative
+from sessions.signals import derivative, smooth_signal_noise
 
 MIN_TRAIN_SAMPLES = 200             # scored training samples: ~10× the model's parameters
 MIN_VALID_SAMPLES = 20              # held-out samples the candidates are judged on
@@ -69,6 +69,12 @@ class DiagnosisData:
     def force_scale_N(self) -> float:
         """The training force's range: the scale of the blocks' initial spring forces."""
         return max(float(np.ptp(self.force_N[self.train])), 1e-6)
+
+    @property
+    def force_noise_N(self) -> float:
+        """The load cell's white-noise σ over the blocks (`sessions.signals.smooth_signal_noise`):
+        a model whose held-out error is this leaves nothing but noise to explain."""
+        return smooth_signal_noise(*(self.force_N[lo:hi] for lo, hi in self.blocks))
 
     def train_rows(self) -> list[slice]:
         """Where each block's training samples sit in the training residual (blocks in
@@ -130,22 +136,24 @@ def simulate_force(model: DamperModel, data: DiagnosisData,
 
 
 def block_force(model: DamperModel, data: DiagnosisData, block: int,
-                state: Sequence[float] | None = None) -> np.ndarray:
-    """Model force over one block; a simulation that fails (parameters where the integrator
-    divides by zero or overflows) scores as zero force, as a diverged one does."""
-    out = block_output(model, data, block, state)
+                state: Sequence[float] | None = None, head: int | None = None) -> np.ndarray:
+    """Model force over one block (its first `head` samples); a simulation that fails
+    (parameters where the integrator divides by zero or overflows) scores as zero force, as a
+    diverged one does."""
+    out = block_output(model, data, block, state, head)
     if out is None:
         lo, hi = data.blocks[block]
-        return np.zeros(hi - lo)
+        return np.zeros(min(hi - lo, head or hi - lo))
     return np.where(np.isfinite(out.force_N), out.force_N, 0.0)
 
 
 def block_output(model: DamperModel, data: DiagnosisData, block: int,
-                 state: Sequence[float] | None = None):
-    """The model's output over one block from `state` (None: at rest), or None when the
-    simulation fails."""
+                 state: Sequence[float] | None = None, head: int | None = None):
+    """The model's output over one block (its first `head` samples: without the block's memo
+    of whole runs) from `state` (None: at rest), or None when the simulation fails."""
     lo, hi = data.blocks[block]
-    sl = slice(lo, hi)
+    whole = head is None or head >= hi - lo
+    sl = slice(lo, hi if whole else lo + head)
     initial = (0.0, 0.0) if state is None else state_offset(
         model.spencer.at(float(data.current_A[lo])), float(state[0]), float(state[1]))
     try:
@@ -153,7 +161,7 @@ def block_output(model: DamperModel, data: DiagnosisData, block: int,
                                 data.velocity_m_s[sl], data.current_A[sl],
                                 acceleration_m_s2=data.acceleration_m_s2[sl],
                                 initial_state=initial, components=False,
-                                reuse=data.spencer_runs(block))
+                                reuse=data.spencer_runs(block) if whole else None)
     except SIMULATION_FAILURES:
         return None
     return out

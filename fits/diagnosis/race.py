@@ -10,7 +10,9 @@ Which start is ahead at a given moment depends on how fast the starts run side b
 start could in principle be stopped on one run and not on another; stopping one that would have
 won needs it to speed up past the margin after the stop. On the sessions this was set on (both
 generators, free play and current lag, short and standard records) no start that won was
-stopped (see the README's diagnosis section)."""
+stopped (see the README's diagnosis section).
+
+`SlowFall` stops a single refit whose cost no longer falls (the diagnosis's base)."""
 from __future__ import annotations
 
 import math
@@ -67,6 +69,28 @@ class Entrant:
                    math.log(first / cost) / max(iteration - k0, 1))
         left = min(max(self._max_iter - iteration, 0), HORIZON * (iteration - k0 + 1))
         if math.log(cost / ((1.0 - CLOSE) * leader)) > PACE_MARGIN * pace * left:
+            self.stopped_at = iteration
+
+    def should_stop(self) -> bool:
+        return self.stopped_at is not None
+
+
+class SlowFall:
+    """A refit that has stopped paying: `at(k, cost)` (its `on_cost`) and `should_stop()`, true
+    once the cost fell by less than `fraction` over the last `window` iterations. The base
+    refit of the standard free-play session crept 0.35 % in its last 30 of 40 iterations; the
+    ranking refits its reference with the candidates' effort anyway."""
+
+    def __init__(self, window: int, fraction: float):
+        self._window, self._fraction = window, fraction
+        self._costs: dict[int, float] = {}
+        self.stopped_at: int | None = None
+
+    def at(self, iteration: int, cost: float) -> None:
+        self._costs[iteration] = cost
+        earlier = self._costs.get(iteration - self._window)
+        if self.stopped_at is None and earlier is not None and \
+                cost > (1.0 - self._fraction) * earlier:
             self.stopped_at = iteration
 
     def should_stop(self) -> bool:

@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 from fits.diagnosis.data import DiagnosisData, block_output, simulate_force
-from fits.diagnosis.race import Race
+from fits.diagnosis.race import Race, SlowFall
 from fits.diagnosis.refit import (
     THREADS,
     RefitResult,
@@ -71,6 +71,15 @@ START_SAMPLE_BUDGET = 30_000
 #: iterations of add()'s cold start (Broyden updates between full Jacobians): from the
 #: loops' rough model it has far to go, but each iteration is cheap
 COLD_ITER = 60
+#: a candidate whose held-out error is within this factor of the load cell's white noise
+#: (`DiagnosisData.force_noise_N`) leaves nothing a rival could explain: no fresh start, cold
+#: check or cold start is run for it. The rig's sessions: the right effect 0.97-1.09, the best
+#: rival 2.25 and more; generator B's low-passed noise reads 2-2.7x under its RMS, so its
+#: sessions never skip them
+NOISE_EXPLAINED = 1.2
+#: the base refit stops when its cost fell by less than this over this many iterations
+#: (two full Jacobians: a Broyden-updated stretch can crawl before a fresh Jacobian jumps)
+BASE_SLOW_WINDOW, BASE_SLOW_FALL = 6, 1e-3
 #: a loop shape ratio β/(β+γ) this close to 0 or 1 gets add() a centred start for any effect
 #: (generator B's valve asymmetry, seed 2: 0.009 from the ranking, 2.86 N held out after
 #: adding; 0.31 and 2.08 N when the base had not bent it)
@@ -225,6 +234,12 @@ def is_significant(delta_bic: float, validation_gain: float) -> bool:
 ZERO_SIZE_FRACTION = 1e-3
 
 
+def leaves_only_noise(c: Candidate, data: DiagnosisData) -> bool:
+    """True when the candidate's held-out error is within `NOISE_EXPLAINED` of the load cell's
+    white noise."""
+    return c.score.validation_rmse_N <= NOISE_EXPLAINED * data.force_noise_N
+
+
 def fitted_to_zero(c: Candidate) -> bool:
     """True when the refit shrank the effect to (almost) nothing: the data do not want it."""
     eff = EFFECTS[c.effect]
@@ -296,7 +311,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  effects: Sequence[str] | None = None, candidate_iter: int = 8,
                  polish_top: int = 3, polish_iter: int = 5,
                  progress: Callable[[float, str], None] | None = None,
-                 fresh_start: Callable[[list[str]], DamperModel | None] | None = None,
+                 fresh_start: Callable[[list[str], Callable], DamperModel | None] | None = None,
                  should_stop=None, metadata: dict | None = None, threads: int = THREADS,
                  cold_start: Callable[[str], DamperModel] | None = None) -> Ranking:
     """Fit base + each effect (not already in the base) and rank them on held-out data.
@@ -307,7 +322,7 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
     stages as the candidates. `threads`: finite-difference columns, and candidates side by
     side (1 in a batch worker that has one core).
 
-    `fresh_start(effect_names)` may supply an independent start (a multi-start fit with the
+    `fresh_start(effect_names, progress)` may supply an independent start (a multi-start fit with the
     effects), tried for the candidates that look like a stalled local fit
     (`fresh_start_candidates`). `cold_start(effect_name)` gives the loops' rough model with the
     base's effects and that one: when two candidates are significant, both are refitted from it
@@ -386,28 +401,53 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         ref = done.pop(None)
         results.update(done)
     ref_score = Score.of("reference", data, ref.force_N, ref.rss_train, ref.n_params)
-    if fresh_start is not None:
-        for name in fresh_start_candidates(_candidates(data, results, ref_score)):
-            say(0.9, f"refitting {name} from a fresh start")
-            other = fresh_start([*base.model.effects, name])
+    cands = _candidates(data, results, ref_score)
+
+    def settled() -> bool:
+        # the best significant candidate leaves only noise: no rival can win
+        sig = [c for c in cands if c.significant]
+        return bool(sig) and leaves_only_noise(sig[0], data)
+    if fresh_start is not None and not settled():
+        rescue = fresh_start_candidates(cands)
+        for k, name in enumerate(rescue):
+            # the bar's [0.9, 0.92], shared: the multi-start fit first, then its refit
+            at, span = 0.9 + 0.02 * k / len(rescue), 0.02 / len(rescue)
+            message = f"refitting {name} from a fresh start"
+            say(at, message)
+            other = fresh_start([*base.model.effects, name],
+                                lambda f, m, at=at, span=span, message=message: say(
+                                    at + 0.5 * span * f, f"{message}: {m}"))
             if other is not None:
                 alt = refit(data, with_field_lag(other, data), states=base.states,
                             effects_to_fit=[name], max_iter=3 * polish_iter, full_every=1,
-                            should_stop=should_stop)
+                            should_stop=should_stop,
+                            on_iter=_ticker(say, at + 0.5 * span, 0.5 * span, 3 * polish_iter,
+                                            message))
                 if alt.rss_train < results[name].rss_train:
                     alt.seconds += results[name].seconds
                     results[name] = alt
-    cands = _candidates(data, results, ref_score)
+        cands = _candidates(data, results, ref_score)
     sig = [c for c in cands if c.significant]
     # two effects the data want: the base may have bent its Spencer numbers towards one of
     # them, a valley the warm refits do not leave; both are refitted from the cold start
-    contenders = [c.effect for c in sig[:2]] if cold_start is not None and len(sig) >= 2 else []
+    contenders = [c.effect for c in sig[:2]] \
+        if cold_start is not None and len(sig) >= 2 and not settled() else []
     if contenders:
         tick = _ticker(say, 0.92, 0.08, 2 * COLD_ITER, "checking the two best from a cold start")
 
+        # the first to leave only noise settles it: both stop there (add() goes on from it)
+        noise_cost = (NOISE_EXPLAINED * data.force_noise_N) ** 2 * data.n_train
+        settled_cold = threading.Event()
+
+        def at_noise(_k: int, cost: float) -> None:
+            if cost <= noise_cost:
+                settled_cold.set()
+
         def from_cold(name: str) -> RefitResult:
             return refit(data, cold_start(name), states=base.states, effects_to_fit=[name],
-                         max_iter=COLD_ITER, full_every=3, should_stop=should_stop, on_iter=tick)
+                         max_iter=COLD_ITER, full_every=3, on_iter=tick, on_cost=at_noise,
+                         should_stop=lambda: settled_cold.is_set()
+                         or (should_stop is not None and should_stop()))
         # side by side: between full Jacobians each step is one serial simulation
         with ThreadPoolExecutor(threads) as side_by_side:
             colds = list(side_by_side.map(from_cold, contenders))
@@ -625,9 +665,24 @@ class Diagnosis:
             # the engine's fit can land worse than the loops' rough model: one simulation each decides
             start = better_start(data, [m for m in (fitted, initial_model(data, mode)) if m])
         say(0.8, "base model: refit on the training cycles")
-        base = refit(data, with_field_lag(start, data), max_iter=base_iter, should_stop=should_stop,
-                     on_iter=lambda k: say(0.8 + 0.2 * min(1.0, k / base_iter),
-                                           f"base model: refit, iteration {k}"))
+        n_blocks, done = len(data.blocks), {"k": 0, "n": 0}
+
+        def iterated(k: int) -> None:
+            done["k"] = k
+            say(0.82 + 0.18 * min(1.0, k / max(base_iter, 1)), f"base model: refit, iteration {k}")
+
+        def simulated() -> None:      # the bar shows life through a long Jacobian
+            done["n"] += 1
+            say(0.82 + 0.18 * min(1.0, done["k"] / max(base_iter, 1)),
+                f"base model: refit, iteration {done['k']}, simulation {done['n']}")
+        creep = SlowFall(BASE_SLOW_WINDOW, BASE_SLOW_FALL)
+        base = refit(data, with_field_lag(start, data), max_iter=base_iter,
+                     should_stop=lambda: creep.should_stop() or (
+                         should_stop is not None and should_stop()),
+                     on_iter=iterated, on_eval=simulated, on_cost=creep.at,
+                     on_state=lambda b: say(0.8 + 0.02 * b / n_blocks,
+                                            f"base model: the initial state of block {b + 1} "
+                                            f"of {n_blocks}"))
         say(1.0, "base model ready")
         return cls(data, base, samples=samples, metadata=metadata, mode=mode)
 
@@ -651,7 +706,8 @@ class Diagnosis:
     def rank(self, effects: Sequence[str] | None = None, **kw) -> Ranking:
         samples, metadata, mode = self._source
         if samples is not None and "fresh_start" not in kw:
-            kw["fresh_start"] = lambda names: base_from_fitter(samples, metadata, mode, names)
+            kw["fresh_start"] = lambda names, progress: base_from_fitter(
+                samples, metadata, mode, names, progress=progress)
         kw.setdefault("cold_start", self.cold_model)
         kw.setdefault("metadata", metadata)
         self.last_ranking = rank_effects(self.data, self.current, effects=effects, **kw)
@@ -683,7 +739,9 @@ class Diagnosis:
         start, states, cold_done = self.model, self.current.states, False
         for c in self.last_ranking.candidates if self.last_ranking else []:
             if c.effect == effect and c.model is not None:
-                start, states, cold_done = c.model, c.states, c.cold_checked
+                # a candidate that leaves only noise needs no cold start to find its valley
+                start, states = c.model, c.states
+                cold_done = c.cold_checked or leaves_only_noise(c, self.data)
         samples, metadata, mode = self._source
         bar, race = _SharedBar(say), Race()
         scale = 1.0 - POLISH_SHARE * bool(eff.polished)    # the starts' part of the bar

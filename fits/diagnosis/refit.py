@@ -118,19 +118,48 @@ def state_free_params(data: DiagnosisData) -> list[FreeParam]:
             for p in block_state_params(b, data.force_scale_N)]
 
 
-def fitted_states(data: DiagnosisData, model: DamperModel) -> np.ndarray:
-    """Each block's initial state with `model` held fixed, from rest: where a refit without
-    given states starts them (`fits.estimation.engine.fit_initial_state`, its two difference
-    columns side by side in threads)."""
+#: a block's initial state is fitted on the stretch where it still shows: this many of the
+#: Spencer model's slowest memory time (c0 + c1)/k0 (the internal displacement y forgets its
+#: start at that rate; z within a stroke), between `STATE_WINDOW_S`. A k0 near zero never
+#: forgets, but then the state's k0·Δy is a constant force, as well placed on the first 20 s
+#: as on the whole block; the refit frees the states with the rest anyway
+STATE_MEMORY_TIMES = 5.0
+STATE_WINDOW_S = (2.0, 20.0)
+
+
+def state_window(data: DiagnosisData, model: DamperModel, block: int) -> int:
+    """How many of the block's first samples its initial state moves (`STATE_MEMORY_TIMES`)."""
+    lo, hi = data.blocks[block]
+    u = data.current_A[lo:hi]
+    levels = [model.spencer.at(float(c)) for c in (u.min(), u.max(), u[0])]
+    memory_s = max((p.c0 + p.c1) / max(p.k0, 1e-12) for p in levels)
+    span_s = min(max(STATE_MEMORY_TIMES * memory_s, STATE_WINDOW_S[0]), STATE_WINDOW_S[1])
+    return int(np.searchsorted(data.time_s[lo:hi], data.time_s[lo] + span_s)) + 1
+
+
+def fitted_states(data: DiagnosisData, model: DamperModel,
+                  on_block: Callable[[int], None] | None = None) -> np.ndarray:
+    """Each block's initial state with `model` held fixed, from rest, fitted on the block's
+    first samples (`state_window`): where a refit without given states starts them
+    (`fits.estimation.engine.fit_initial_state`, its two difference columns side by side in
+    threads). `on_block(b)` after each simulation of block b."""
     out = np.zeros((len(data.blocks), 2))
+    tick = on_block or (lambda b: None)
+
+    def residual(b: int, state, tr: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        force = block_force(model, data, b, state, head=len(tr))
+        tick(b)
+        return force[tr] - measured
     with ThreadPoolExecutor(THREADS) as threads:
         for b, (lo, hi) in enumerate(data.blocks):
-            tr = data.train[lo:hi]
+            n = state_window(data, model, b)
+            tr = data.train[lo:lo + n]
+            if not tr.any():              # the window is all held out or unscored
+                tr = data.train[lo:hi]
             if tr.any():
-                measured = data.force_N[lo:hi][tr]
-                state = fit_initial_state(lambda *s, b=b, tr=tr, measured=measured: block_force(
-                    model, data, b, s)[tr] - measured, [(0.0, 0.0)], data.force_scale_N,
-                    threads.map)
+                measured = data.force_N[lo:lo + len(tr)][tr]
+                state = fit_initial_state(lambda *s, b=b, tr=tr, measured=measured: residual(
+                    b, s, tr, measured), [(0.0, 0.0)], data.force_scale_N, threads.map)
                 if state is not None:
                     out[b] = state
     return out
@@ -293,7 +322,8 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
           full_every: int = 3, pool=None,
           should_stop=None, on_iter: Callable[[int], None] | None = None,
           on_cost: Callable[[int, float], None] | None = None,
-          on_eval: Callable[[], None] | None = None) -> RefitResult:
+          on_eval: Callable[[], None] | None = None,
+          on_state: Callable[[int], None] | None = None) -> RefitResult:
     """Refit `model`'s Spencer numbers, the blocks' initial states (from `states`, else from
     `fitted_states`) and the named effects' numbers on the training samples.
 
@@ -302,7 +332,8 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
     gradient while the magnitude is zero, so a first pass moves the magnitude alone).
     Effects in `polish` free their `polished` parameters too.
     `on_iter(k)` after each iterate k, `on_cost(k, cost)` with the lowest training cost so far
-    (`fits.diagnosis.race`), `on_eval()` after each simulation."""
+    (`fits.diagnosis.race`), `on_eval()` after each simulation, `on_state(b)` after each simulation of
+    block b while its initial state is fitted (without `states`)."""
     tic = time.perf_counter()
     template = model
     for name in effects_to_fit:
@@ -310,7 +341,8 @@ def refit(data: DiagnosisData, model: DamperModel, *, states: np.ndarray | None 
             template = template.with_values({f"{name}{SEP}{p.name}": p.default
                                              for p in get_effect(name).params})
     if states is None:
-        states = fitted_states(data, template) if fit_spencer else np.zeros((len(data.blocks), 2))
+        states = fitted_states(data, template, on_state) if fit_spencer \
+            else np.zeros((len(data.blocks), 2))
     states = np.asarray(states, dtype=float)
     params = spencer_free_params(template) + state_free_params(data) if fit_spencer else []
     n_sp = len(params)

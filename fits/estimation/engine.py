@@ -20,6 +20,7 @@ import numpy as np
 
 from fits.estimation.parameters import block_state_params
 from fits.estimation.problem import Problem
+from sessions.signals import smooth_signal_noise
 
 
 class FitCancelled(RuntimeError):
@@ -208,12 +209,9 @@ def _mean_square(residual: np.ndarray) -> float:
 
 
 def force_noise(problem: Problem) -> float:
-    """Robust white-noise σ of the measured force (N) from second differences (MAD): the
-    smooth signal contributes ~A·ω²·dt², far below sensor noise at kHz rates."""
-    d2 = np.concatenate([np.diff(b.f, 2) for b in problem.blocks if len(b.f) > 3])
-    if d2.size == 0:
-        return 0.0
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+    """Robust white-noise σ of the measured force (N) over the problem's blocks
+    (`sessions.signals.smooth_signal_noise`)."""
+    return smooth_signal_noise(*(b.f for b in problem.blocks))
 
 
 def _diversified(ranked, starts):
