@@ -556,6 +556,13 @@ def test_a_long_blocks_initial_state_is_fitted_on_its_first_seconds():
     state = F.fitted_states(data, model, on_block=lambda b: lengths.append(b))
     assert state[0, 0] == pytest.approx(true_spring_force, rel=0.05)
     assert 3 <= len(lengths) <= 130                # each simulation heard
+    # blocks shorter than the window (separate files): each block's own samples, whole
+    two = session_table(seconds=1.0, freqs=(2.0,), currents=(0.0, 1.0), noise=1.0)
+    two.loc[two.segment == 1, "time_s"] += 1.0      # a 1 s gap: two blocks
+    data = D.DiagnosisData.from_samples(two)
+    assert len(data.blocks) == 2
+    assert [F.state_window(data, model, b) for b in range(2)] == [hi - lo for lo, hi in data.blocks]
+    assert F.fitted_states(data, model).shape == (2, 2)
 
 
 def test_a_blocks_state_columns_are_differenced_on_that_block_alone():

@@ -134,7 +134,7 @@ def state_window(data: DiagnosisData, model: DamperModel, block: int) -> int:
     levels = [model.spencer.at(float(c)) for c in (u.min(), u.max(), u[0])]
     memory_s = max((p.c0 + p.c1) / max(p.k0, 1e-12) for p in levels)
     span_s = min(max(STATE_MEMORY_TIMES * memory_s, STATE_WINDOW_S[0]), STATE_WINDOW_S[1])
-    return int(np.searchsorted(data.time_s[lo:hi], data.time_s[lo] + span_s)) + 1
+    return min(int(np.searchsorted(data.time_s[lo:hi], data.time_s[lo] + span_s)) + 1, hi - lo)
 
 
 def fitted_states(data: DiagnosisData, model: DamperModel,
