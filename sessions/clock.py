@@ -200,7 +200,10 @@ def _fit(t: np.ndarray) -> tuple[float, float]:
     for i in range(0, n, _CHUNK):
         k = np.arange(i, min(i + _CHUNK, n), dtype=np.float64)
         k -= km
-        skt += float(np.dot(k, t[i:i + _CHUNK] - tm))
+        # numpy's pairwise sum, not BLAS's dot: the same bits whatever BLAS's thread count
+        # (a multithreaded dot splits the sum differently with each)
+        k *= t[i:i + _CHUNK] - tm
+        skt += float(k.sum())
     skk = n * (n * n - 1.0) / 12.0
     b = skt / skk
     return tm - b * km, b

@@ -150,3 +150,21 @@ def test_rate_recovered_from_rounded_stamps(rate, fraction, t0):
     c = estimate_clock(t)
     assert c.rate_Hz == pytest.approx(rate, rel=1e-6)
     assert c.kind in ("uniform", "quantised")
+
+
+def test_the_rebuilt_clock_is_the_same_whatever_blas_threads_run():
+    """The time axis's line fit gives the same bits with one and two BLAS threads: a BLAS dot
+    splits its sum by thread (generator B's current-lag seed 1 imported to other time stamps,
+    and its diagnosis moved by 12 %)."""
+    from threadpoolctl import threadpool_limits
+
+    from sessions import clock
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        n = 300_000
+        t = np.round(12.3 + np.arange(n) / 2000.0 + rng.normal(0, 2e-6, n), 5)
+        fits = []
+        for threads in (1, 2):
+            with threadpool_limits(threads, user_api="blas"):
+                fits.append(clock._fit(t))
+        assert fits[0] == fits[1]
