@@ -174,8 +174,8 @@ def test_refit_fits_the_springs_offset_so_a_small_k1_can_still_move():
     assert res.model.spencer_values()["k1"] > 250.0
     # the coordinates and back; at k1 = 0 it keeps 1e-9 N/m, where only k1·x0 matters
     assert knee_values(truth)[OFFSET] == pytest.approx(-500.0 * 0.143)
-    assert spring_from_offset({OFFSET: -71.5, "k1": 500.0}, truth)["x0"] == pytest.approx(0.143)
-    flat = spring_from_offset({OFFSET: -71.5, "k1": 0.0}, truth)
+    assert spring_from_offset({OFFSET: -71.5, "k1": 500.0})["x0"] == pytest.approx(0.143)
+    flat = spring_from_offset({OFFSET: -71.5, "k1": 0.0})
     assert flat["k1"] == 1e-9 and flat["k1"] * flat["x0"] == pytest.approx(71.5)
 
 

@@ -70,14 +70,15 @@ def knee_values(model: DamperModel) -> dict[str, float]:
     return out
 
 
-def spring_from_offset(values: dict[str, float], template: DamperModel) -> dict[str, float]:
-    """`values` with each spring offset `OFFSET` = −k1·x0 turned into x0 (k1 from `values`,
-    else `template`); k1 is kept at least 1e-9 N/m from zero, where only k1·x0 matters."""
+def spring_from_offset(values: dict[str, float]) -> dict[str, float]:
+    """`values` with each spring offset `OFFSET` = −k1·x0 turned into x0 (a refit frees k1 with
+    its offset, so k1 is among `values`); k1 is kept at least 1e-9 N/m from zero, where only
+    k1·x0 matters."""
     out = {k: v for k, v in values.items() if not k.startswith(OFFSET)}
     for key, f0 in values.items():
         if key.startswith(OFFSET):
             end = key[len(OFFSET):]
-            k1 = out["k1" + end] if "k1" + end in out else template.spencer_values()["k1" + end]
+            k1 = out["k1" + end]
             if abs(k1) < 1e-9:
                 k1 = out["k1" + end] = 1e-9 if k1 >= 0 else -1e-9
             out["x0" + end] = -f0 / k1
@@ -207,7 +208,7 @@ class _Objective:
         into x0."""
         return self.template.with_values(spring_from_offset(spencer_from_knee(
             {p.name: p.from_q(float(v)) for p, v in zip(self.params, q) if not p.is_state},
-            self.fixed), self.template))
+            self.fixed)))
 
     def states(self, q: np.ndarray) -> np.ndarray:
         if self.state_start is None:
