@@ -445,6 +445,28 @@ def test_two_significant_candidates_are_both_refitted_from_the_cold_start():
         assert c.cold_checked
         assert c.score.validation_rmse_N == pytest.approx(warm[name].score.validation_rmse_N)
 
+    # the cold refits race the warm ones' costs (fits.diagnosis.race, no margin) and stop
+    # when their entrant says so
+    posted = []
+
+    class Judge(D.Race):
+        def post(self, cost):
+            posted.append((self.close, cost))
+            super().post(cost)
+
+        def entrant(self, max_iter):
+            e = super().entrant(max_iter)
+            e.should_stop = lambda: e._costs != {}      # stopped after its first iterate
+            return e
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(D, "Race", Judge)
+        heard = []
+        D.rank_effects(data, base, cold_start=cold, progress=lambda f, m: heard.append(m), **kw)
+    assert {close for close, _ in posted} == {0.0}
+    assert sorted(cost for _, cost in posted) == pytest.approx(
+        sorted(c.score.rmse_N ** 2 * data.n_train for c in warm.values()))
+    assert sum("from a cold start" in m for m in heard) <= 4      # 53 when not stopped
+
 
 def test_a_candidate_that_leaves_only_noise_settles_the_ranking():
     """When the best significant candidate's held-out error is within NOISE_EXPLAINED of the
@@ -603,3 +625,25 @@ def test_a_fresh_start_goes_to_stalled_fits_and_of_the_others_only_the_best():
     found = stalled + [cand("channel_skew", -900.0, 0.4, significant=True)]
     assert D.fresh_start_candidates(found) == ["free_play"]
     assert D.fresh_start_candidates([cand("gas_spring", -40.0, 0.07)]) == []
+
+
+def test_the_views_say_when_the_yield_force_misses_the_current_law_level_by_level():
+    """A saturating coil under a linear current law: the residual in the direction of motion
+    bends along the current (the real Quiroz 10 mm / 1 Hz session: −29, +37, +56, −59 N at
+    0.25–1 A). The same misfit at every level (a friction) or one growing with the current
+    (a law's slope) is no such sign."""
+    from fits.diagnosis.residuals import where_it_fails
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 10.0, 1e-3)
+    x, v = 0.01 * np.sin(2 * np.pi * t), 0.02 * np.pi * np.cos(2 * np.pi * t)
+    current = np.repeat([0.0, 0.25, 0.5, 0.75, 1.0], t.size // 5)
+    noise = 5.0 * rng.standard_normal(t.size)
+    level = np.round(current * 4).astype(int)
+
+    def summary(per_level_N):
+        return where_it_fails(x, v, current, noise + np.asarray(per_level_N)[level]
+                              * np.sign(v))["summary"]
+    bent = summary([-15.0, -29.0, 37.0, 56.0, -59.0])
+    assert "misses the model's current law" in bent and "+56 N at 0.75 A" in bent
+    for fine in ([20.0] * 5, [0.0, 10.0, 20.0, 30.0, 40.0], [0.0] * 5):
+        assert "current law" not in summary(fine)

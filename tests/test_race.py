@@ -104,3 +104,18 @@ def test_a_refit_that_has_stopped_paying_stops_and_one_still_falling_goes_on():
     # a plateau that a fresh Jacobian ends within the window is no stall
     jumpy = R.SlowFall(6, 1e-3)
     assert _run(jumpy, [1.0] * 4 + [0.9] * 4 + [0.8] * 4) is None
+
+
+def test_a_posted_cost_leads_and_without_a_margin_any_win_keeps_a_start_going():
+    """The ranking's cold check (`rank_effects`) posts the warm refits' costs and races the cold
+    ones with no margin: a cold refit that could still beat them at all goes on, one that
+    cannot stops."""
+    strict, usual = R.Race(close=0.0), R.Race()
+    for race in (strict, usual):
+        race.post(1.0)
+    # 3 % behind, falling 0.1 % an iteration: within twice its iterations it gains 4.4 %
+    nearly = [1.03 * 0.999 ** k for k in range(40)]
+    assert _run(strict.entrant(60), nearly) is None
+    assert _run(usual.entrant(60), nearly) == R.WINDOW + 1          # not 5 % below: stops
+    # far behind and crawling: stopped either way
+    assert _run(strict.entrant(60), [30.0 * 0.999 ** k for k in range(40)]) == R.WINDOW + 1

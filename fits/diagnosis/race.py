@@ -31,9 +31,15 @@ HORIZON = 2.0
 class Race:
     """The lowest cost each start has reached; `entrant(max_iter)` for each start."""
 
-    def __init__(self):
+    def __init__(self, close: float = CLOSE):
         self._lock = threading.Lock()
         self._best: list[float] = []
+        self.close = close           # a win by less than this fraction is not worth running on
+
+    def post(self, cost: float) -> None:
+        """A cost reached elsewhere, to be beaten (a fit already done)."""
+        with self._lock:
+            self._best.append(cost)
 
     def entrant(self, max_iter: int) -> Entrant:
         with self._lock:
@@ -68,7 +74,7 @@ class Entrant:
         pace = max(math.log(earlier / cost) / WINDOW,                  # log cost per iteration
                    math.log(first / cost) / max(iteration - k0, 1))
         left = min(max(self._max_iter - iteration, 0), HORIZON * (iteration - k0 + 1))
-        if math.log(cost / ((1.0 - CLOSE) * leader)) > PACE_MARGIN * pace * left:
+        if math.log(cost / ((1.0 - self._race.close) * leader)) > PACE_MARGIN * pace * left:
             self.stopped_at = iteration
 
     def should_stop(self) -> bool:

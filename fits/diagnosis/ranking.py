@@ -438,15 +438,22 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
         # the first to leave only noise settles it: both stop there (add() goes on from it)
         noise_cost = (NOISE_EXPLAINED * data.force_noise_N) ** 2 * data.n_train
         settled_cold = threading.Event()
-
-        def at_noise(_k: int, cost: float) -> None:
-            if cost <= noise_cost:
-                settled_cold.set()
+        # and each stops when it cannot beat the best warm refit (`fits.diagnosis.race`, any
+        # win counts: it would change the verdict)
+        race = Race(close=0.0)
+        for name in contenders:
+            race.post(results[name].rss_train)
 
         def from_cold(name: str) -> RefitResult:
+            entrant = race.entrant(COLD_ITER)
+
+            def heard(k: int, cost: float) -> None:
+                entrant.at(k, cost)
+                if cost <= noise_cost:
+                    settled_cold.set()
             return refit(data, cold_start(name), states=base.states, effects_to_fit=[name],
-                         max_iter=COLD_ITER, full_every=3, on_iter=tick, on_cost=at_noise,
-                         should_stop=lambda: settled_cold.is_set()
+                         max_iter=COLD_ITER, full_every=3, on_iter=tick, on_cost=heard,
+                         should_stop=lambda: settled_cold.is_set() or entrant.should_stop()
                          or (should_stop is not None and should_stop()))
         # side by side: between full Jacobians each step is one serial simulation
         with ThreadPoolExecutor(threads) as side_by_side:

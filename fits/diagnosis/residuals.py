@@ -186,13 +186,46 @@ def where_it_fails(x, v, current, residual) -> dict:
     }
     rms = lambda m: float(np.sqrt(np.mean(residual[m] ** 2))) if m.any() else float("nan")
     total = rms(np.ones_like(residual, bool))
-    levels = [{"current_A": float(c), "rmse_N": rms(ids == k)} for k, c in enumerate(reps)]
+    stroking = np.abs(v) > 0.15 * vmax
+    levels = [{"current_A": float(c), "rmse_N": rms(ids == k),
+               "yield_misfit_N": yield_misfit(residual, v, (ids == k) & stroking)}
+              for k, c in enumerate(reps)]
     loop = {name: rms(m) for name, m in parts.items()}
     worst_part = max(loop, key=loop.get)
     return {"rmse_N": total, "levels": levels, "loop_parts": loop,
             "worst_level_A": max(levels, key=lambda d: d["rmse_N"])["current_A"] if levels else None,
             "worst_part": worst_part,
             "summary": _where_sentence(total, levels, loop, worst_part)}
+
+
+def yield_misfit(residual: np.ndarray, v: np.ndarray, mask: np.ndarray) -> float:
+    """How far the measured yield force sits above the model's (N): the residual's mean in the
+    direction of motion, mean(r·sign(v)), over the stroking samples of `mask`."""
+    return float(np.mean(residual[mask] * np.sign(v[mask]))) if mask.any() else float("nan")
+
+
+#: per-level yield-force misfits this far from a straight line in the current (against the
+#: overall RMS), at three levels or more, say that the force does not follow the model's law
+CURRENT_LAW_MISFIT = 0.5
+
+
+def current_law_sentence(levels: list[dict], total: float) -> str | None:
+    """A sentence when the yield force misses the model's current law level by level, beyond
+    what a straight line in the current takes up (the same misfit at every level is a
+    friction, one growing with the current a law's slope; a saturating coil under a linear
+    law bends: −, +, +, − along the current)."""
+    known = [d for d in levels if np.isfinite(d["yield_misfit_N"])]
+    if len(known) < 3 or not total > 0:
+        return None
+    u = np.array([d["current_A"] for d in known])
+    m = np.array([d["yield_misfit_N"] for d in known])
+    bend = m - np.polyval(np.polyfit(u, m, 1), u)
+    if np.abs(bend).max() < CURRENT_LAW_MISFIT * total:
+        return None
+    values = ", ".join(f"{d['yield_misfit_N']:+.0f} N at {d['current_A']:g} A" for d in known)
+    return (f"The yield force misses the model's current law level by level ({values}): the "
+            "damper's force does not follow it (a coil that saturates, or a law too simple); "
+            "a per-level fit (mode per_level) follows each level.")
 
 
 def _where_sentence(total, levels, loop, worst_part) -> str:
@@ -202,8 +235,9 @@ def _where_sentence(total, levels, loop, worst_part) -> str:
     lv = ("worst at " + ", ".join(f"{d['current_A']:g} A" for d in bad)) if bad else \
         "spread evenly over the current levels"
     ratio = loop[worst_part] / total if total > 0 else 1.0
+    law = current_law_sentence(levels, total)
     return (f"Residual RMS {total:.1f} N, {lv}; largest in the {worst_part} "
-            f"({ratio:.1f}× the overall RMS).")
+            f"({ratio:.1f}× the overall RMS)." + (f" {law}" if law else ""))
 
 
 def residual_views(t, x, v, a, current, force, model_force, *, mask=None,
