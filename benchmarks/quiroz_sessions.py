@@ -6,6 +6,8 @@ errors with those transients left out (default) and put back (`--include-transie
     python -m benchmarks.quiroz_sessions 10mm1Hz    # one
     python -m benchmarks.quiroz_sessions --diagnose # also the whole diagnosis of each (verdict,
                                                     # the best candidates and why)
+    python -m benchmarks.quiroz_sessions --diagnose --per-level   # on a per-level base (the
+                                                    # coil saturates: the global law misses it)
 
 Prints a Markdown table; the target of the import issue is held-out / training ≤ 1.25.
 """
@@ -35,11 +37,11 @@ def base_errors(session, include_transients: bool) -> tuple[float, float, float]
     return base.rmse_N, base.validation_rmse_N, time.perf_counter() - t0
 
 
-def diagnosis_row(session) -> str:
+def diagnosis_row(session, mode: str = "global") -> str:
     """Verdict and the three best candidates (size, held-out gain, why) of a whole diagnosis."""
     from fits.diagnosis.ranking import Diagnosis, candidate_note, ranked_for_display, size_text
     t0 = time.perf_counter()
-    diag = Diagnosis.start(session.samples, metadata=session.metadata, mode="global")
+    diag = Diagnosis.start(session.samples, metadata=session.metadata, mode=mode)
     ranking = diag.rank()
     best = "; ".join(f"{c.effect} {size_text(c)} ({100 * c.validation_gain:+.1f} %, ΔBIC "
                      f"{c.delta_bic:.0f}: {candidate_note(c)})"
@@ -55,12 +57,17 @@ def main(argv=()) -> int:
     argv = list(argv)
     if "--diagnose" in argv:
         argv.remove("--diagnose")
+        mode = "global"
+        if "--per-level" in argv:
+            argv.remove("--per-level")
+            mode = "per_level"
+        print(f"base: {mode}\n")
         print("| session | verdict | reference held-out | best three candidates | wall |")
         print("|---|---|---|---|---|")
         with tempfile.TemporaryDirectory() as tmp:
             for row in argv or list(ROW_LABEL):
                 s = import_session(row, Path(tmp) / row)
-                print(f"| {ROW_LABEL[row]} | {diagnosis_row(s)} |", flush=True)
+                print(f"| {ROW_LABEL[row]} | {diagnosis_row(s, mode)} |", flush=True)
         return 0
     rows = list(argv) or list(ROW_LABEL)
     print("| session | flagged (run-in + stop, of all samples) | base train / held-out [N], "
