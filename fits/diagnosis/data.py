@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import pandas as pd
@@ -70,10 +71,11 @@ class DiagnosisData:
         """The training force's range: the scale of the blocks' initial spring forces."""
         return max(float(np.ptp(self.force_N[self.train])), 1e-6)
 
-    @property
+    @cached_property
     def force_noise_N(self) -> float:
         """The load cell's white-noise σ over the blocks (`sessions.signals.smooth_signal_noise`):
-        a model whose held-out error is this leaves nothing but noise to explain."""
+        a model whose held-out error is this leaves nothing but noise to explain. Worked out
+        once: the arrays never change."""
         return smooth_signal_noise(*(self.force_N[lo:hi] for lo, hi in self.blocks))
 
     def train_rows(self) -> list[slice]:

@@ -307,6 +307,29 @@ def _ticker(say, start: float, span: float, iterations: int, message: str):
     return tick
 
 
+def _refit_ticks(report: Callable[[float, str], None], n_iter: int, label: str):
+    """(on_iter, on_eval) for a refit of `n_iter` iterations moving `report(fraction,
+    message)` over [0, 1]; the message names each simulation, so that the bar shows life
+    through a long Jacobian."""
+    done = {"k": 0, "n": 0}
+
+    def iterated(k: int) -> None:
+        done["k"] = k
+        report(min(1.0, k / max(n_iter, 1)), f"{label}, iteration {k}")
+
+    def simulated() -> None:
+        done["n"] += 1
+        report(min(1.0, done["k"] / max(n_iter, 1)),
+               f"{label}, iteration {done['k']}, simulation {done['n']}")
+    return iterated, simulated
+
+
+def _any_stop(*checks: Callable[[], bool] | None) -> Callable[[], bool]:
+    """A `should_stop` true when any of `checks` (None: never) is."""
+    live = [c for c in checks if c is not None]
+    return lambda: any(c() for c in live)
+
+
 def rank_effects(data: DiagnosisData, base: RefitResult, *,
                  effects: Sequence[str] | None = None, candidate_iter: int = 8,
                  polish_top: int = 3, polish_iter: int = 5,
@@ -453,8 +476,8 @@ def rank_effects(data: DiagnosisData, base: RefitResult, *,
                     settled_cold.set()
             return refit(data, cold_start(name), states=base.states, effects_to_fit=[name],
                          max_iter=COLD_ITER, full_every=3, on_iter=tick, on_cost=heard,
-                         should_stop=lambda: settled_cold.is_set() or entrant.should_stop()
-                         or (should_stop is not None and should_stop()))
+                         should_stop=_any_stop(settled_cold.is_set, entrant.should_stop,
+                                               should_stop))
         # side by side: between full Jacobians each step is one serial simulation
         with ThreadPoolExecutor(threads) as side_by_side:
             colds = list(side_by_side.map(from_cold, contenders))
@@ -672,20 +695,12 @@ class Diagnosis:
             # the engine's fit can land worse than the loops' rough model: one simulation each decides
             start = better_start(data, [m for m in (fitted, initial_model(data, mode)) if m])
         say(0.8, "base model: refit on the training cycles")
-        n_blocks, done = len(data.blocks), {"k": 0, "n": 0}
-
-        def iterated(k: int) -> None:
-            done["k"] = k
-            say(0.82 + 0.18 * min(1.0, k / max(base_iter, 1)), f"base model: refit, iteration {k}")
-
-        def simulated() -> None:      # the bar shows life through a long Jacobian
-            done["n"] += 1
-            say(0.82 + 0.18 * min(1.0, done["k"] / max(base_iter, 1)),
-                f"base model: refit, iteration {done['k']}, simulation {done['n']}")
+        n_blocks = len(data.blocks)
+        iterated, simulated = _refit_ticks(lambda f, m: say(0.82 + 0.18 * f, m), base_iter,
+                                           "base model: refit")
         creep = SlowFall(BASE_SLOW_WINDOW, BASE_SLOW_FALL)
         base = refit(data, with_field_lag(start, data), max_iter=base_iter,
-                     should_stop=lambda: creep.should_stop() or (
-                         should_stop is not None and should_stop()),
+                     should_stop=_any_stop(creep.should_stop, should_stop),
                      on_iter=iterated, on_eval=simulated, on_cost=creep.at,
                      on_state=lambda b: say(0.8 + 0.02 * b / n_blocks,
                                             f"base model: the initial state of block {b + 1} "
@@ -757,26 +772,16 @@ class Diagnosis:
         def refit_from(what: str, model: DamperModel, n_iter: int, share: float,
                        full_every: int = 1, from_states=None, polish=()) -> RefitResult:
             """Refit from `model` and the start's states (or `from_states`), filling `share` of
-            the bar; stopped early when it cannot catch the best start
-            (`fits.diagnosis.race`). The message names each simulation, so that the bar
-            shows life through a long Jacobian."""
+            the bar (`_refit_ticks`); stopped early when it cannot catch the best start
+            (`fits.diagnosis.race`)."""
             part = bar.part(share)
             part(0.0, f"{effect}: {what}")
             entrant = race.entrant(n_iter)
-            done = {"k": 0, "n": 0}
-
-            def iterated(k: int) -> None:
-                done["k"] = k
-                part(min(1.0, k / n_iter), f"{effect}: {what}, iteration {k}")
-
-            def simulated() -> None:
-                done["n"] += 1
-                part(min(1.0, done["k"] / n_iter),
-                     f"{effect}: {what}, iteration {done['k']}, simulation {done['n']}")
+            iterated, simulated = _refit_ticks(part, n_iter, f"{effect}: {what}")
             res = refit(self.data, model, states=states if from_states is None else from_states,
                         effects_to_fit=[effect], polish=polish, max_iter=n_iter,
                         full_every=full_every,
-                        should_stop=lambda: user_stop() or entrant.should_stop(),
+                        should_stop=_any_stop(should_stop, entrant.should_stop),
                         on_iter=iterated, on_eval=simulated, on_cost=entrant.at)
             part(1.0, f"{effect}: {what}, done" if entrant.stopped_at is None else
                  f"{effect}: {what}, stopped at iteration {entrant.stopped_at}: it cannot catch "
